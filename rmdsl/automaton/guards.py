@@ -1,0 +1,230 @@
+"""Guards: propositional formulas over propositions, as canonical BDDs.
+
+A :class:`Guard` is an immutable Boolean function of proposition names. All
+guards live in one process-wide BDD manager, so guards of different machines
+can be combined and compared directly (``==`` is semantic equivalence).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from rmdsl.automaton.bdd import BDD, FALSE, TRUE
+
+_MANAGER = BDD()
+
+
+def manager() -> BDD:
+    """The BDD manager every :class:`Guard` lives in."""
+    return _MANAGER
+
+
+class Guard:
+    """A propositional formula over proposition names.
+
+    Build guards with :meth:`var`, :meth:`true`, :meth:`false` and the
+    operators ``&``, ``|``, ``~`` (not), ``>>`` (implies).
+    """
+
+    __slots__ = ("node",)
+
+    def __init__(self, node: int) -> None:
+        self.node = node
+
+    # -- construction -----------------------------------------------------
+    @staticmethod
+    def var(name: str) -> "Guard":
+        """The guard that holds iff proposition ``name`` is true."""
+        return Guard(_MANAGER.var(name))
+
+    @staticmethod
+    def true() -> "Guard":
+        """The guard that always holds."""
+        return Guard(TRUE)
+
+    @staticmethod
+    def false() -> "Guard":
+        """The guard that never holds."""
+        return Guard(FALSE)
+
+    @staticmethod
+    def cube(literals: Mapping[str, bool]) -> "Guard":
+        """The conjunction of literals, e.g. ``{"a": True, "b": False}``."""
+        return Guard(_MANAGER.cube(literals))
+
+    @staticmethod
+    def valuation(true_props: Iterable[str], propositions: Iterable[str]) -> "Guard":
+        """The guard that holds exactly for one valuation of ``propositions``."""
+        true_set = set(true_props)
+        return Guard.cube({p: p in true_set for p in propositions})
+
+    @staticmethod
+    def any_of(guards: Iterable["Guard"]) -> "Guard":
+        """Disjunction of guards."""
+        return Guard(_MANAGER.or_all([g.node for g in guards]))
+
+    @staticmethod
+    def all_of(guards: Iterable["Guard"]) -> "Guard":
+        """Conjunction of guards."""
+        return Guard(_MANAGER.and_all([g.node for g in guards]))
+
+    @staticmethod
+    def at_most_one(names: Iterable[str]) -> "Guard":
+        """The guard that no two of ``names`` hold together."""
+        names = list(names)
+        result = Guard.true()
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                result = result & ~(Guard.var(a) & Guard.var(b))
+        return result
+
+    # -- operators --------------------------------------------------------
+    def __and__(self, other: "Guard") -> "Guard":
+        return Guard(_MANAGER.and_(self.node, other.node))
+
+    def __or__(self, other: "Guard") -> "Guard":
+        return Guard(_MANAGER.or_(self.node, other.node))
+
+    def __invert__(self) -> "Guard":
+        return Guard(_MANAGER.not_(self.node))
+
+    def __rshift__(self, other: "Guard") -> "Guard":
+        return Guard(_MANAGER.implies(self.node, other.node))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Guard) and other.node == self.node
+
+    def __hash__(self) -> int:
+        return hash(("Guard", self.node))
+
+    def __bool__(self) -> bool:
+        raise TypeError("a Guard has no truth value; use is_false()/is_true() or evaluate()")
+
+    # -- queries ----------------------------------------------------------
+    def is_false(self) -> bool:
+        """Whether the guard is unsatisfiable."""
+        return self.node == FALSE
+
+    def is_true(self) -> bool:
+        """Whether the guard is valid."""
+        return self.node == TRUE
+
+    def implies(self, other: "Guard") -> bool:
+        """Whether every valuation satisfying ``self`` satisfies ``other``."""
+        return (self & ~other).is_false()
+
+    def evaluate(self, true_props: "set[str] | frozenset[str]") -> bool:
+        """Evaluates the guard where exactly ``true_props`` hold."""
+        return _MANAGER.evaluate(self.node, true_props)
+
+    @property
+    def support(self) -> frozenset[str]:
+        """The propositions the guard depends on."""
+        return _MANAGER.support(self.node)
+
+    def witness(self, propositions: Iterable[str] = ()) -> frozenset[str] | None:
+        """A set of true propositions satisfying the guard (``None`` if none)."""
+        assignment = _MANAGER.pick(self.node)
+        if assignment is None:
+            return None
+        return frozenset(p for p, v in assignment.items() if v)
+
+    def rename(self, mapping: Mapping[str, str]) -> "Guard":
+        """The same formula with propositions renamed."""
+        if not mapping:
+            return self
+        return Guard(_MANAGER.compose(self.node, {a: _MANAGER.var(b) for a, b in mapping.items()}))
+
+    def count(self, propositions: Iterable[str]) -> int:
+        """How many valuations of ``propositions`` satisfy the guard."""
+        props = tuple(dict.fromkeys(propositions))
+        for p in props:
+            _MANAGER.declare(p)
+        missing = self.support - set(props)
+        if missing:
+            raise ValueError(f"guard depends on {sorted(missing)} outside the given propositions")
+        return _MANAGER.count(self.node, props)
+
+    # -- display ----------------------------------------------------------
+    def cover(self, care: "Guard | None" = None) -> list[dict[str, bool]]:
+        """A prime, irredundant sum-of-products cover of the guard.
+
+        Args:
+            care: Valuations that can occur; the cover may differ from the
+                guard outside them (don't-cares), which keeps it short.
+
+        Returns:
+            Cubes (proposition -> required value); an empty list is false,
+            ``[{}]`` is true.
+        """
+        return sop_cover(self.node, TRUE if care is None else care.node)
+
+    def to_formula(self, care: "Guard | None" = None, order: Iterable[str] | None = None) -> str:
+        """The guard as a short formula string, e.g. ``"a & !b | c"``."""
+        return format_cover(self.cover(care), order)
+
+    def __str__(self) -> str:
+        return self.to_formula()
+
+    def __repr__(self) -> str:
+        return f"Guard({self.to_formula()!r})"
+
+
+def sop_cover(on: int, care: int) -> list[dict[str, bool]]:
+    """Espresso-style expand/irredundant cover of ``on`` with don't-cares ``!care``.
+
+    The cover is exact on ``care``: ``cover & care == on & care``.
+    """
+    m = _MANAGER
+    on_care = m.and_(on, care)
+    if on_care == FALSE:
+        return []
+    allowed = m.or_(on, m.not_(care))  # a cube may grow as long as it stays inside
+    if allowed == TRUE:
+        return [{}]
+    cubes: list[dict[str, bool]] = []
+    covered = FALSE
+    for path in m.paths(on_care):
+        cube_node = m.cube(path)
+        if m.and_(cube_node, m.not_(covered)) == FALSE:
+            continue
+        # Expand: drop literals while the cube stays inside the allowed set; try
+        # later-ordered variables first so the result favours early propositions.
+        literals = dict(path)
+        for name in sorted(literals, key=lambda n: -(m.level_of(n) or 0)):
+            trial = {k: v for k, v in literals.items() if k != name}
+            if m.and_(m.cube(trial), m.not_(allowed)) == FALSE:
+                literals = trial
+        cubes.append(literals)
+        covered = m.or_(covered, m.cube(literals))
+    # Irredundant: drop cubes the others already cover (on the care set).
+    nodes = [m.cube(c) for c in cubes]
+    keep = list(range(len(cubes)))
+    for i in sorted(range(len(cubes)), key=lambda i: len(cubes[i]), reverse=True):
+        others = m.or_all([nodes[j] for j in keep if j != i])
+        if m.and_(on_care, m.not_(others)) == FALSE:
+            keep.remove(i)
+    # Deduplicate (identical cubes can arise from different paths).
+    result: list[dict[str, bool]] = []
+    for i in keep:
+        if cubes[i] not in result:
+            result.append(cubes[i])
+    return result
+
+
+def format_cover(cubes: list[dict[str, bool]], order: Iterable[str] | None = None) -> str:
+    """Formats a sum-of-products cover, e.g. ``a & !b | c``."""
+    if not cubes:
+        return "false"
+    if any(not c for c in cubes):
+        return "true"
+    rank = {p: i for i, p in enumerate(order or ())}
+
+    def key(name: str) -> tuple[int, int, str]:
+        return (rank.get(name, len(rank)), _MANAGER.level_of(name) or 0, name)
+
+    terms = []
+    for cube in sorted(cubes, key=lambda c: (sorted(key(p) for p in c), [not c[p] for p in sorted(c, key=key)])):
+        lits = [("" if cube[p] else "!") + p for p in sorted(cube, key=key)]
+        terms.append(" & ".join(lits))
+    return " | ".join(terms)

@@ -1,0 +1,478 @@
+"""Parsing of task files, formulas and guards (lark, LALR) into the AST.
+
+Parse errors become :class:`~rmdsl.errors.SourceError` with the position and
+a readable list of what was expected. Input that is too large, not text, or
+nested too deeply is refused with a clear message rather than a traceback or
+a hang.
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+from pathlib import Path
+
+from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark.visitors import Transformer_NonRecursive
+
+from rmdsl.errors import InputLimitError, SourceError, Span
+from rmdsl.syntax import ast
+
+#: Largest task file accepted (bytes); real task files are a few KiB.
+MAX_SOURCE_BYTES = 1 << 20
+#: Deepest nesting of formulas and expressions accepted.
+MAX_DEPTH = 200
+
+
+def grammar_path(name: str = "rmdsl.lark") -> Path:
+    """Locates a grammar file: inside the installed package, else the repo's ``grammar/``."""
+    packaged = resources.files("rmdsl").joinpath("grammar", name)
+    if packaged.is_file():
+        return Path(str(packaged))
+    repo = Path(__file__).resolve().parents[2] / "grammar" / name
+    if repo.is_file():
+        return repo
+    raise FileNotFoundError(f"grammar file {name!r} not found (looked in the package and {repo.parent})")
+
+
+@functools.cache
+def _lark(start: str = "task_file") -> Lark:
+    # One parser per start symbol: shared LALR states would otherwise make
+    # "expected ..." hints mention tokens of the other entry points.
+    return Lark(
+        grammar_path().read_text(encoding="utf-8"),
+        parser="lalr",
+        start=start,
+        propagate_positions=True,
+        maybe_placeholders=True,
+    )
+
+
+def _span_of(meta_or_token: object) -> Span | None:
+    line = getattr(meta_or_token, "line", None)
+    if line is None:
+        return None
+    return Span(
+        line,
+        getattr(meta_or_token, "column", 1),
+        getattr(meta_or_token, "end_line", None),
+        getattr(meta_or_token, "end_column", None),
+    )
+
+
+def _string_literal(token: Token) -> str:
+    body = token[1:-1]
+    out: list[str] = []
+    i = 0
+    escapes = {"n": "\n", "t": "\t", '"': '"', "\\": "\\"}
+    while i < len(body):
+        ch = body[i]
+        if ch == "\\" and i + 1 < len(body):
+            out.append(escapes.get(body[i + 1], body[i + 1]))
+            i += 2
+        else:
+            out.append(ch)
+            i += 1
+    return "".join(out)
+
+
+class _ToAst(Transformer_NonRecursive):
+    """Turns the lark parse tree into :mod:`rmdsl.syntax.ast` nodes."""
+
+    # The base class calls rule methods with the children; positions come from
+    # the tree's meta, which __default__-style hooks cannot see, so each rule
+    # goes through _call_userfunc below.
+    def _call_userfunc(self, tree: Tree, new_children: list | None = None):  # type: ignore[override]
+        children = new_children if new_children is not None else tree.children
+        method = getattr(self, tree.data, None)
+        if method is None:
+            return Tree(tree.data, children, tree.meta)
+        return method(_span_of(tree.meta) if not tree.meta.empty else None, children)
+
+    # ---- formulas
+    def formula(self, span, c):
+        return c[0]
+
+    guard_only = formula
+
+    def f_true(self, span, c):
+        return ast.Const(True, span=span)
+
+    def f_false(self, span, c):
+        return ast.Const(False, span=span)
+
+    def f_prop(self, span, c):
+        return ast.Prop(str(c[0]), span=_span_of(c[0]))
+
+    def f_not(self, span, c):
+        return ast.Not(c[0], span=span)
+
+    def f_next(self, span, c):
+        return ast.Next(c[0], span=span)
+
+    def f_weak_next(self, span, c):
+        return ast.WeakNext(c[0], span=span)
+
+    def f_eventually(self, span, c):
+        return ast.Eventually(c[0], span=span)
+
+    def f_always(self, span, c):
+        return ast.Always(c[0], span=span)
+
+    def f_and(self, span, c):
+        return ast.And(c[0], c[1], span=span)
+
+    def f_or(self, span, c):
+        return ast.Or(c[0], c[1], span=span)
+
+    def f_implies(self, span, c):
+        return ast.Implies(c[0], c[1], span=span)
+
+    def f_iff(self, span, c):
+        return ast.Iff(c[0], c[1], span=span)
+
+    def f_until(self, span, c):
+        return ast.Until(c[0], c[1], span=span)
+
+    def f_release(self, span, c):
+        return ast.Release(c[0], c[1], span=span)
+
+    def f_seq(self, span, c):
+        # Sequencing is associative, so nested chains flatten into one node
+        # (this also makes print -> parse an exact round trip).
+        steps: tuple[ast.Formula, ...] = ()
+        for part in c:
+            steps += part.steps if isinstance(part, ast.Then) else (part,)
+        return ast.Then(steps, span=span)
+
+    def f_either(self, span, c):
+        return ast.Either(tuple(c), span=span)
+
+    def f_forever(self, span, c):
+        return ast.Forever(c[0], span=span)
+
+    # ---- expressions
+    def e_number(self, span, c):
+        return ast.Number(float(c[0]), span=_span_of(c[0]))
+
+    def e_true(self, span, c):
+        return ast.BoolLit(True, span=span)
+
+    def e_false(self, span, c):
+        return ast.BoolLit(False, span=span)
+
+    def e_name(self, span, c):
+        return ast.Name(str(c[0]), span=_span_of(c[0]))
+
+    def e_call(self, span, c):
+        args = tuple(a for a in c[1:] if a is not None)
+        return ast.Call(str(c[0]), args, span=span)
+
+    def e_tuple(self, span, c):
+        return ast.TupleExpr(tuple(c), span=span)
+
+    def e_minus(self, span, c):
+        return ast.Unary("-", c[0], span=span)
+
+    def e_neg(self, span, c):
+        return ast.Unary("!", c[0], span=span)
+
+    def _binary(op):  # noqa: N805 - a small factory used in the class body
+        def rule(self, span, c):
+            return ast.Binary(op, c[0], c[1], span=span)
+
+        return rule
+
+    e_add = _binary("+")
+    e_sub = _binary("-")
+    e_mul = _binary("*")
+    e_div = _binary("/")
+    e_and = _binary("&")
+    e_or = _binary("|")
+
+    def e_compare(self, span, c):
+        operands = tuple(c[0::2])
+        ops = tuple(str(t) for t in c[1::2])
+        return ast.Compare(operands, ops, span=span)
+
+    # ---- rewards
+    def reward_constant(self, span, c):
+        return (float(c[0]), ())
+
+    def reward_named(self, span, c):
+        return (0.0, ((str(c[0]), 1.0, _span_of(c[0])),))
+
+    def reward_scaled(self, span, c):
+        return (0.0, ((str(c[1]), float(c[0]), _span_of(c[1])),))
+
+    def reward_negated(self, span, c):
+        const, terms = c[0]
+        return (-const, tuple((n, -k, s) for n, k, s in terms))
+
+    def reward_plus(self, span, c):
+        return c[0]
+
+    reward_minus = reward_negated
+
+    def reward_expr(self, span, c):
+        const = 0.0
+        terms: list[tuple[str, float, Span | None]] = []
+        for k, ts in c:
+            const += k
+            terms.extend(ts)
+        return ast.RewardExpr(const, tuple(terms), span=span)
+
+    # ---- statements
+    def task_file(self, span, c):
+        return tuple(c)
+
+    def task_stmt(self, span, c):
+        return ast.TaskStmt(str(c[0]), _string_literal(c[1]) if c[1] is not None else None, span=span)
+
+    def description_stmt(self, span, c):
+        return ast.DescriptionStmt(_string_literal(c[0]), span=span)
+
+    def env_stmt(self, span, c):
+        args = tuple(a for a in c[1:] if a is not None)
+        return ast.EnvStmt(_string_literal(c[0]), args, span=span)
+
+    def env_arg(self, span, c):
+        return ast.EnvArg(str(c[0]), c[1], span=span)
+
+    def number_value(self, span, c):
+        text = str(c[0])
+        return int(text) if text.isdigit() else float(text)
+
+    def negative_number_value(self, span, c):
+        return -self.number_value(span, c)
+
+    def string_value(self, span, c):
+        return _string_literal(c[0])
+
+    def true_value(self, span, c):
+        return True
+
+    def false_value(self, span, c):
+        return False
+
+    def none_value(self, span, c):
+        return None
+
+    def list_value(self, span, c):
+        return [v for v in c if v is not None] if c != [None] else []
+
+    def max_steps_stmt(self, span, c):
+        return ast.MaxStepsStmt(float(c[0]), span=span)
+
+    def start_dist(self, span, c):
+        args = tuple(a for a in c[2:] if a is not None)
+        return ast.StartStmt(str(c[0]), str(c[1]), args, span=span)
+
+    def start_fixed(self, span, c):
+        return ast.StartStmt(str(c[0]), "fixed", (c[1],), span=span)
+
+    def point_stmt(self, span, c):
+        return ast.PointStmt(str(c[0]), c[1], span=_span_of(c[0]))
+
+    def prop_stmt(self, span, c):
+        return ast.PropStmt(str(c[0]), c[1], span=_span_of(c[0]))
+
+    def exclusive_stmt(self, span, c):
+        return ast.ExclusiveStmt(tuple((str(t), _span_of(t)) for t in c), span=span)
+
+    def assume_stmt(self, span, c):
+        return ast.AssumeStmt(c[0], span=span)
+
+    def spec_stmt(self, span, c):
+        return ast.SpecStmt(c[0], span=span)
+
+    def reward_stmt(self, span, c):
+        return ast.RewardStmt(str(c[0]), c[1], span=span)
+
+    def machine_stmt(self, span, c):
+        return ast.MachineStmt(tuple(c), span=span)
+
+    def machine_initial(self, span, c):
+        return ast.MachineInitial(str(c[0]), span=span)
+
+    def machine_terminal(self, span, c):
+        return ast.MachineTerminal(tuple(str(t) for t in c), span=span)
+
+    def machine_edge(self, span, c):
+        return ast.MachineEdge(str(c[0]), str(c[1]), c[2], c[3], span=span)
+
+    def else_guard(self, span, c):
+        return None
+
+
+_FRIENDLY_TERMINALS = {
+    "NAME": "a name",
+    "NUMBER": "a number",
+    "STRING": 'a "string"',
+    "CMP_OP": "a comparison (<, <=, >, >=, ==, !=)",
+    "REWARD_KIND": "complete, cycle, step or fail",
+    "$END": "end of input",
+}
+_STATEMENT_KEYWORDS = {
+    "task", "description", "env", "max_steps", "start", "point", "prop",
+    "exclusive", "assume", "spec", "reward", "machine",
+}
+
+
+def _describe_expected(expected: set[str]) -> str:
+    parser = _lark()
+    words: set[str] = set()
+    for name in expected:
+        if name in _FRIENDLY_TERMINALS:
+            words.add(_FRIENDLY_TERMINALS[name])
+            continue
+        try:
+            pattern = parser.get_terminal(name).pattern
+        except KeyError:
+            words.add(name.lower())
+            continue
+        if pattern.type == "str":
+            words.add(f"'{pattern.value}'")
+        else:
+            words.add(name.lower())
+    keywords = {w for w in words if w.strip("'") in _STATEMENT_KEYWORDS}
+    if len(keywords) > 3:
+        words -= keywords
+        words.add("a statement (task, env, point, prop, spec, reward, machine, ...)")
+    ordered = sorted(words)
+    if len(ordered) > 12:
+        ordered = ordered[:12] + ["..."]
+    return ", ".join(ordered)
+
+
+def _accepted(exc: UnexpectedInput) -> set[str]:
+    # The interactive parser knows exactly which terminals the state accepts;
+    # lark's own `expected` can be a superset after state merging.
+    parser = getattr(exc, "interactive_parser", None)
+    if parser is not None:
+        try:
+            return set(parser.accepts())
+        except Exception:  # pragma: no cover - fall back to lark's own list
+            pass
+    return set(getattr(exc, "expected", None) or getattr(exc, "allowed", None) or ())
+
+
+def _to_source_error(exc: UnexpectedInput, text: str, filename: str | None) -> SourceError:
+    if isinstance(exc, UnexpectedCharacters):
+        ch = text[exc.pos_in_stream] if 0 <= exc.pos_in_stream < len(text) else "?"
+        return SourceError(
+            f"unexpected character {ch!r}",
+            text=text,
+            filename=filename,
+            span=Span(exc.line, exc.column),
+            hint=f"expected {_describe_expected(_accepted(exc))}" if _accepted(exc) else None,
+        )
+    if isinstance(exc, UnexpectedToken) and exc.token.type != "$END":
+        tok = exc.token
+        return SourceError(
+            f"unexpected {tok.type.lower() if tok.type in ('NAME', 'NUMBER', 'STRING') else 'token'} {str(tok)!r}",
+            text=text,
+            filename=filename,
+            span=Span(tok.line, tok.column, tok.end_line, tok.end_column),
+            hint=f"expected {_describe_expected(_accepted(exc))}",
+        )
+    expected = _accepted(exc) - {"$END"}
+    lines = text.splitlines() or [""]
+    last_line = len(lines)
+    return SourceError(
+        "unexpected end of input",
+        text=text,
+        filename=filename,
+        span=Span(last_line, len(lines[-1]) + 1),
+        hint=f"expected {_describe_expected(expected)}" if expected else None,
+    )
+
+
+def _check_depth(tree: Tree, text: str, filename: str | None) -> None:
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            meta = node.meta
+            span = Span(meta.line, meta.column) if not meta.empty else None
+            raise SourceError(
+                f"expression nested more than {MAX_DEPTH} levels deep",
+                text=text,
+                filename=filename,
+                span=span,
+                hint="split it into named propositions or simpler formulas",
+            )
+        stack.extend((ch, depth + 1) for ch in node.children if isinstance(ch, Tree))
+
+
+def _parse(text: str, start: str, filename: str | None):
+    if len(text) > MAX_SOURCE_BYTES:
+        raise InputLimitError(
+            f"{filename or '<input>'}: input is {len(text) / 1e6:.1f} MB; "
+            f"the limit is {MAX_SOURCE_BYTES // 1024} KiB"
+        )
+    if "\x00" in text:
+        raise SourceError("input contains NUL bytes: this is not a text file", filename=filename)
+    try:
+        tree = _lark(start).parse(text)
+    except UnexpectedInput as exc:
+        raise _to_source_error(exc, text, filename) from None
+    _check_depth(tree, text, filename)
+    return _ToAst().transform(tree)
+
+
+def decode_source(data: bytes, filename: str | None = None) -> str:
+    """Decodes the bytes of a source file, refusing binary or oversized input."""
+    if len(data) > MAX_SOURCE_BYTES:
+        raise InputLimitError(
+            f"{filename or '<input>'}: file is {len(data) / 1e6:.1f} MB; "
+            f"the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
+        )
+    if b"\x00" in data:
+        raise SourceError("file contains NUL bytes: this is not a text file", filename=filename)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise SourceError(
+            f"file is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})",
+            filename=filename,
+            span=Span(line, col),
+        ) from None
+
+
+def read_source(path: str | Path) -> str:
+    """Reads a source file as text, with the checks of :func:`decode_source`."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise SourceError(f"cannot read file: {exc.strerror}", filename=str(path)) from None
+    if p.is_dir():
+        raise SourceError("is a directory, not a task file", filename=str(path))
+    if size > MAX_SOURCE_BYTES:
+        raise InputLimitError(
+            f"{path}: file is {size / 1e6:.1f} MB; the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
+        )
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise SourceError(f"cannot read file: {exc.strerror}", filename=str(path)) from None
+    return decode_source(data, str(path))
+
+
+def parse_task_file(text: str, filename: str | None = None) -> ast.TaskFile:
+    """Parses the text of a task file."""
+    statements = _parse(text, "task_file", filename)
+    return ast.TaskFile(statements, text=text, filename=filename)
+
+
+def parse_formula(text: str, filename: str | None = None) -> ast.Formula:
+    """Parses a temporal formula (LTLf with the sequencing forms)."""
+    return _parse(text, "formula", filename)
+
+
+def parse_guard(text: str, filename: str | None = None) -> ast.Formula:
+    """Parses a propositional formula (no ``then``/``either``/``forever`` at top level)."""
+    return _parse(text, "guard_only", filename)

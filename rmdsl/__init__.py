@@ -14,6 +14,7 @@ from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
 from rmdsl.compiler.formula import compile_formula
+from rmdsl.compiler.task import Task, load_task, parse_and_compile
 from rmdsl.errors import MachineError, RmdslError, SourceError
 
 __version__ = "0.1.0"
@@ -27,9 +28,12 @@ __all__ = [
     "RewardMachine",
     "RmdslError",
     "SourceError",
+    "Task",
     "compile_formula",
     "equivalent",
     "find_difference",
+    "load_task",
     "minimize",
+    "parse_and_compile",
     "rename_machine",
 ]

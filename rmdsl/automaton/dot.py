@@ -1,0 +1,252 @@
+"""Reward machines as Graphviz DOT text (pure string building, no Graphviz needed).
+
+The diagram follows automata conventions, with a few cues so that it reads
+without a legend:
+
+* the initial state has an arrow from a small dot;
+* accepting states have a double border;
+* terminal (absorbing) states are filled and carry a second, small line of
+  text: ``success`` (terminal and accepting, green), ``fail`` (terminal and not
+  accepting, red; edges into it are dashed red) or ``end`` (terminal in a
+  machine without acceptance information, such as a legacy machine, grey);
+* every edge is labelled ``guard / reward``; parallel edges between the same two
+  states are drawn as one arrow with one line per reward, and edges paying a
+  positive constant reward are drawn in green.
+
+Guards are simplified using the machine's domain as don't-cares, so an edge
+label may omit literals that the domain makes redundant.
+
+Render the text with :func:`rmdsl.render.render` or any Graphviz tool.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from typing import TYPE_CHECKING
+
+from rmdsl.automaton.guards import Guard
+from rmdsl.automaton.machine import Reward
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rmdsl.automaton.machine import RewardMachine
+
+__all__ = ["to_dot", "escape_string", "escape_html"]
+
+#: The Graphviz ``rankdir`` values.
+RANKDIRS = ("LR", "RL", "TB", "BT")
+
+_FONT = "Helvetica"
+_INK = "#333333"
+_EDGE = "#555555"
+# (fill, border, text) per state kind.
+_SUCCESS = ("#d5f0d5", "#2e7d32", "#1b5e20")
+_FAIL = ("#f9d6d5", "#c62828", "#8e1b1b")
+_END = ("#e6e6e6", "#555555", "#333333")
+_ACCEPTING_BORDER = "#2e7d32"
+_REWARD_EDGE = "#2e7d32"
+_FAIL_EDGE = "#c0504d"
+
+#: Name :mod:`rmdsl.automaton.raw` gives the sink of legacy machines.
+_FALL_OFF = "fall-off"
+
+_GUARD_WIDTH = 32  # wrap long guards at ``|`` beyond this many characters
+_TITLE_WIDTH = 72
+_LONG_STATE_LABEL = 6  # longer state labels get rounded boxes instead of circles
+
+
+def escape_string(text: str) -> str:
+    """``text`` as the inside of a DOT double-quoted string, shown literally.
+
+    Backslashes and quotes are escaped (so Graphviz's ``\\n``/``\\N``-style
+    escapes in the text are not interpreted), line breaks become centred DOT
+    line breaks and other control characters become spaces.
+    """
+    out: list[str] = []
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    for line in lines:
+        line = "".join(" " if ord(ch) < 32 or ord(ch) == 127 else ch for ch in line)
+        out.append(line.replace("\\", "\\\\").replace('"', '\\"'))
+    return "\\n".join(out)
+
+
+def escape_html(text: str) -> str:
+    """``text`` as the text of a Graphviz HTML-like label, shown literally."""
+    text = "".join(" " if ord(ch) < 32 or ord(ch) == 127 else ch for ch in text)
+    return (
+        text.replace("&", "&amp;")
+        .replace("<", "&lt;")
+        .replace(">", "&gt;")
+        .replace('"', "&quot;")
+        .replace("'", "&#39;")
+    )
+
+
+def _quote(text: str) -> str:
+    return '"' + escape_string(text) + '"'
+
+
+def _attrs(pairs: list[tuple[str, str]]) -> str:
+    """``[k=v, ...]``; values are emitted as given (quote them beforehand)."""
+    return "[" + ", ".join(f"{k}={v}" for k, v in pairs) + "]"
+
+
+def _wrap_guard(formula: str) -> list[str]:
+    """Splits a long sum-of-products formula into lines at ``|``."""
+    if len(formula) <= _GUARD_WIDTH or " | " not in formula:
+        return [formula]
+    lines: list[str] = []
+    current = ""
+    for term in formula.split(" | "):
+        if not current:
+            current = term
+        elif len(current) + 3 + len(term) <= _GUARD_WIDTH:
+            current += " | " + term
+        else:
+            lines.append(current + " |")
+            current = term
+    lines.append(current)
+    return lines
+
+
+def _state_kind(machine: "RewardMachine", u: int) -> str | None:
+    """``success``/``fail``/``end`` for terminal states, else ``None``."""
+    if u not in machine.terminal:
+        return None
+    if u in machine.accepting:
+        return "success"
+    if machine.accepting or machine.state_label(u) == _FALL_OFF:
+        return "fail"
+    return "end"
+
+
+def to_dot(
+    machine: "RewardMachine",
+    *,
+    title: str | None = None,
+    rankdir: str = "LR",
+    show_state_names: bool = True,
+) -> str:
+    """The machine as Graphviz DOT text.
+
+    The output is deterministic: the same machine gives the same text.
+
+    Args:
+        machine: The reward machine to draw.
+        title: Caption above the diagram; defaults to the machine's name, and
+            ``""`` draws none.
+        rankdir: Graphviz layout direction: ``"LR"`` (default), ``"RL"``,
+            ``"TB"`` or ``"BT"``.
+        show_state_names: Label states with their descriptive names
+            (:meth:`~rmdsl.automaton.machine.RewardMachine.state_label`); when
+            false, states are labelled ``u0``, ``u1``, ... by index.
+
+    Raises:
+        ValueError: ``rankdir`` is not a Graphviz layout direction.
+    """
+    if rankdir not in RANKDIRS:
+        raise ValueError(f"rankdir must be one of {', '.join(RANKDIRS)}, not {rankdir!r}")
+    caption = machine.name if title is None else title
+    labels = [machine.state_label(u) if show_state_names else f"u{u}" for u in machine.states]
+    boxes = any(len(label) > _LONG_STATE_LABEL for label in labels)
+    kinds = [_state_kind(machine, u) for u in machine.states]
+
+    lines = ["digraph reward_machine {"]
+    graph = [
+        ("rankdir", rankdir),
+        ("fontname", _quote(_FONT)),
+        ("fontsize", "14"),
+        ("fontcolor", _quote(_INK)),
+        ("nodesep", "0.35"),
+        ("ranksep", "0.75"),
+        ("pad", "0.25"),
+        ("bgcolor", "white"),
+    ]
+    if caption:
+        wrapped = "\n".join(textwrap.wrap(caption, _TITLE_WIDTH, break_on_hyphens=False)) or caption
+        graph += [("label", _quote(wrapped)), ("labelloc", "t"), ("labeljust", "c")]
+    lines.append(f"  graph {_attrs(graph)};")
+    node_shape = ("box", '"rounded,filled"') if boxes else ("circle", "filled")
+    lines.append(
+        "  node "
+        + _attrs(
+            [
+                ("shape", node_shape[0]),
+                ("style", node_shape[1]),
+                ("fillcolor", "white"),
+                ("color", _quote(_INK)),
+                ("fontcolor", _quote(_INK)),
+                ("fontname", _quote(_FONT)),
+                ("fontsize", "12"),
+                ("penwidth", "1.2"),
+                ("margin", '"0.06,0.04"' if boxes else "0.04"),
+            ]
+        )
+        + ";"
+    )
+    lines.append(
+        "  edge "
+        + _attrs(
+            [
+                ("color", _quote(_EDGE)),
+                ("fontcolor", _quote(_INK)),
+                ("fontname", _quote(_FONT)),
+                ("fontsize", "10"),
+                ("arrowsize", "0.7"),
+                ("penwidth", "1.0"),
+            ]
+        )
+        + ";"
+    )
+
+    # Initial marker: a small dot with an arrow into the initial state.
+    lines.append(
+        '  __start [shape=point, width=0.09, height=0.09, style=filled, fillcolor="#333333", label="", tooltip="start"];'
+    )
+    lines.append(f'  __start -> s{machine.initial} [penwidth=1.4, arrowsize=0.8, tooltip="start"];')
+
+    for u in machine.states:
+        kind = kinds[u]
+        text = escape_html(labels[u])
+        attrs: list[tuple[str, str]] = []
+        if kind is not None and kind not in labels[u]:
+            text += f'<BR/><FONT POINT-SIZE="9">{kind}</FONT>'
+        attrs.append(("label", f"<{text}>"))
+        if kind is not None:
+            fill, border, ink = {"success": _SUCCESS, "fail": _FAIL, "end": _END}[kind]
+            attrs += [
+                ("fillcolor", _quote(fill)),
+                ("color", _quote(border)),
+                ("fontcolor", _quote(ink)),
+                ("penwidth", "1.6"),
+            ]
+        elif u in machine.accepting:
+            attrs.append(("color", _quote(_ACCEPTING_BORDER)))
+        if u in machine.accepting:
+            attrs.append(("peripheries", "2"))
+        attrs.append(("tooltip", _quote(labels[u] + (f" ({kind})" if kind else ""))))
+        lines.append(f"  s{u} {_attrs(attrs)};")
+
+    # One arrow per (source, target); one label line per distinct reward.
+    grouped: dict[tuple[int, int], dict[Reward, Guard]] = {}
+    for e in machine.edges:
+        by_reward = grouped.setdefault((e.source, e.target), {})
+        by_reward[e.reward] = by_reward.get(e.reward, Guard.false()) | e.guard
+    for (s, t), by_reward in sorted(grouped.items()):
+        label_lines: list[str] = []
+        pays = False
+        for reward in sorted(by_reward):
+            guard = by_reward[reward]
+            formula = guard.to_formula(machine.domain, order=machine.propositions)
+            guard_lines = _wrap_guard(formula)
+            guard_lines[-1] += f" / {reward}"
+            label_lines += guard_lines
+            pays = pays or reward.constant > 0
+        attrs = [("label", _quote("\n".join(label_lines)))]
+        if kinds[t] == "fail" and s != t:
+            attrs += [("color", _quote(_FAIL_EDGE)), ("fontcolor", _quote(_FAIL_EDGE)), ("style", "dashed")]
+        elif pays:
+            attrs += [("color", _quote(_REWARD_EDGE)), ("fontcolor", _quote(_REWARD_EDGE)), ("penwidth", "1.5")]
+        attrs.append(("tooltip", _quote(f"{labels[s]} -> {labels[t]}")))
+        lines.append(f"  s{s} -> s{t} {_attrs(attrs)};")
+    lines.append("}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,62 @@
+"""The ``rmc`` command line: compile, check and render task files.
+
+Exit codes: 0 success, 1 check findings (or machines that differ), 2 errors in
+the input or usage. User mistakes print ``file:line:col: error: ...`` with the
+offending line, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from rmdsl.errors import RmdslError, SourceError
+
+EXIT_OK, EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL = 0, 1, 2, 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    from rmdsl.cli import check_cmd, compile_cmd, render_cmd
+
+    parser = argparse.ArgumentParser(
+        prog="rmc",
+        description="Compile LTL-like task files into reward machines, check them and draw them.",
+    )
+    from rmdsl import __version__
+
+    parser.add_argument("--version", action="version", version=f"rmc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in (compile_cmd, check_cmd, render_cmd):
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Runs ``rmc`` with ``argv`` (default: the process arguments); returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except RmdslError as exc:
+        # SourceErrors render as `file:line:col: error: ...` with a caret.
+        print(exc.render() if isinstance(exc, SourceError) else f"rmc: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("rmc: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # e.g. `rmc compile ... | head`
+        return EXIT_OK
+    except Exception as exc:  # a bug in rmdsl, not a user mistake
+        if os.environ.get("RMDSL_DEBUG"):
+            raise
+        print(f"rmc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print("  this is a bug in rmdsl; rerun with RMDSL_DEBUG=1 for the traceback and report it", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

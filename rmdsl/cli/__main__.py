@@ -1,0 +1,4 @@
+from rmdsl.cli import main
+import sys
+
+sys.exit(main())

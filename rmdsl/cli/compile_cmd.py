@@ -1,0 +1,79 @@
+"""``rmc compile``: compile task files and show or export their machines."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from rmdsl.cli.loading import load_machine
+from rmdsl.cli.summary import machine_lines, task_summary
+from rmdsl.errors import RmdslError
+
+FORMATS = ("json", "legacy", "dot")
+
+
+def register(sub) -> None:
+    """Adds the ``compile`` subcommand."""
+    p = sub.add_parser(
+        "compile",
+        help="compile task files to reward machines",
+        description="Compile task files (or legacy .txt machines) and print a summary and the machine as JSON.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="task files (.rm) or legacy machines (.txt)")
+    p.add_argument("--json", action="store_true", help="print only the JSON of the machine")
+    p.add_argument("--summary", action="store_true", help="print only the summary")
+    p.add_argument("-o", "--output", metavar="OUT", help="write the machine to OUT (format from --format or the suffix)")
+    p.add_argument("--format", choices=FORMATS, help="export format for -o (default: from the suffix; .txt = legacy)")
+    p.set_defaults(run=run)
+
+
+def export_text(machine, fmt: str) -> str:
+    """The machine in an export format."""
+    if fmt == "json":
+        return machine.to_json() + "\n"
+    if fmt == "legacy":
+        from rmdsl.compiler.legacy import to_legacy
+
+        return to_legacy(machine)
+    return machine.to_dot()
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` via a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.output and len(args.files) != 1:
+        raise RmdslError("-o/--output takes exactly one input file")
+    for i, path in enumerate(args.files):
+        machine, task = load_machine(path)
+        if args.output:
+            out = Path(args.output)
+            fmt = args.format or {".txt": "legacy", ".dot": "dot", ".gv": "dot"}.get(out.suffix.lower(), "json")
+            write_atomic(out, export_text(machine, fmt))
+            print(f"wrote {out} ({fmt})", file=sys.stderr)
+        if i:
+            print()
+        if not args.json:
+            if task is not None:
+                print(task_summary(task))
+            else:
+                print(f"legacy machine {path}")
+                print("\n".join("  " + line for line in machine_lines(machine)))
+        if not args.summary and not args.output:
+            if not args.json:
+                print()
+            print(machine.to_json())
+    return 0

@@ -1,0 +1,35 @@
+"""``rmc render``: draw a task's reward machine with Graphviz."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rmdsl.cli.loading import load_machine
+
+
+def register(sub) -> None:
+    """Adds the ``render`` subcommand."""
+    p = sub.add_parser(
+        "render",
+        help="draw a reward machine (svg, png, pdf, dot)",
+        description="Draw the reward machine of a task file or legacy machine. .dot needs no Graphviz binary.",
+    )
+    p.add_argument("file", metavar="FILE", help="task file (.rm) or legacy machine (.txt)")
+    p.add_argument("-o", "--output", metavar="OUT", help="output file; the suffix picks the format (default: FILE's name + .svg)")
+    p.add_argument("--title", help="diagram title (default: the task name)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rmdsl.render import render
+
+    machine, task = load_machine(args.file)
+    out = Path(args.output) if args.output else Path(Path(args.file).stem + ".svg")
+    title = args.title
+    if title is None and task is not None:
+        title = f"{task.name}: {task.description}" if task.description else task.name
+    written = render(machine, out, title=title)
+    print(f"wrote {written}", file=sys.stderr)
+    return 0

@@ -1,0 +1,68 @@
+"""What each known environment exposes to task files.
+
+Task files name environment quantities (``x``, ``y``, velocities, ...) in
+proposition predicates and reward terms (``reward_ctrl``, ...). For the
+environments listed here the compiler checks those names, so a typo is a
+compile error rather than a crash mid-training. Unknown environments are
+accepted; their names are checked when the environment is created.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class EnvQuantities:
+    """The quantities and reward terms one environment provides.
+
+    Attributes:
+        position: The position quantities, in coordinate order (``("x",)`` or
+            ``("x", "y")``); ``dist``/``near`` and points use these.
+        quantities: Quantity name -> the ``info`` key it is read from.
+        reward_terms: ``info`` keys usable as per-step reward terms.
+        reset_quantities: Quantities available in the ``info`` of ``reset``.
+    """
+
+    position: tuple[str, ...]
+    quantities: dict[str, str]
+    reward_terms: frozenset[str]
+    reset_quantities: frozenset[str]
+
+
+_CHEETAH_LIKE = EnvQuantities(
+    position=("x",),
+    quantities={"x": "x_position", "x_velocity": "x_velocity"},
+    reward_terms=frozenset({"reward_ctrl", "reward_forward"}),
+    reset_quantities=frozenset({"x"}),
+)
+_ANT_LIKE = EnvQuantities(
+    position=("x", "y"),
+    quantities={
+        "x": "x_position",
+        "y": "y_position",
+        "x_velocity": "x_velocity",
+        "y_velocity": "y_velocity",
+        "distance_from_origin": "distance_from_origin",
+    },
+    reward_terms=frozenset({"reward_ctrl", "reward_forward", "reward_contact", "reward_survive"}),
+    reset_quantities=frozenset({"x", "y", "distance_from_origin"}),
+)
+_POINT_2D = EnvQuantities(
+    position=("x", "y"),
+    quantities=dict(_ANT_LIKE.quantities),
+    reward_terms=frozenset({"reward_ctrl", "reward_forward"}),
+    reset_quantities=frozenset({"x", "y", "distance_from_origin"}),
+)
+
+KNOWN_ENVS: dict[str, EnvQuantities] = {
+    "HalfCheetah-v5": _CHEETAH_LIKE,
+    "Ant-v5": _ANT_LIKE,
+    "rmdsl/PointMass1D-v0": _CHEETAH_LIKE,
+    "rmdsl/PointMass2D-v0": _POINT_2D,
+}
+
+
+def env_quantities(env_id: str) -> EnvQuantities | None:
+    """What ``env_id`` exposes, or ``None`` for environments rmdsl does not know."""
+    return KNOWN_ENVS.get(env_id)

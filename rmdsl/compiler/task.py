@@ -1,0 +1,576 @@
+"""Compiling task files: parse tree -> checked :class:`Task` with a minimal machine.
+
+A task file binds an environment, names points, defines propositions by
+predicates over environment quantities, states domain constraints, and gives
+either a temporal specification (``spec``) with rewards or an explicit machine
+block. The spec's meaning as a reward machine:
+
+* a plain spec (LTLf with ``then``/``either``): the episode terminates when the
+  trace first satisfies the spec, paying ``reward complete``; it also
+  terminates (paying ``reward fail``) once the spec can no longer be satisfied;
+* ``forever(body)`` or ``g1 then ... then forever(body)``: each time the body is
+  completed, ``reward cycle`` is paid and the body starts again from the next
+  step; the machine never terminates on its own;
+* every other step pays ``reward step`` (e.g. the control penalty).
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rmdsl.automaton.guards import Guard
+from rmdsl.automaton.machine import Edge, Reward, RewardMachine
+from rmdsl.automaton.minimize import minimize
+from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
+from rmdsl.compiler.formula import KEYWORDS
+from rmdsl.compiler.guards import guard_from_ast
+from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
+from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value, disjoint, region_of
+from rmdsl.compiler.quantities import EnvQuantities, env_quantities
+from rmdsl.errors import MachineError, SourceError, Span
+from rmdsl.syntax import ast, parse_task_file, read_source
+
+DEFAULT_MAX_STEPS = 1000
+START_DISTRIBUTIONS = {"uniform": 2, "fixed": 1}
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """How one position quantity is drawn at reset.
+
+    Attributes:
+        quantity: ``x`` or ``y``.
+        distribution: ``"uniform"`` (``low``..``high``) or ``"fixed"`` (``low``).
+    """
+
+    quantity: str
+    distribution: str
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A domain constraint, declared in the file or derived from geometry."""
+
+    origin: str  # "declared" or "derived"
+    description: str
+    guard: Guard
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A compiled task: environment binding, labelling predicates and machine.
+
+    Attributes:
+        name: Task name.
+        description: One-line description.
+        env_id: Gymnasium environment id.
+        env_kwargs: Keyword arguments for ``gymnasium.make``.
+        max_episode_steps: The time limit (truncation).
+        start: Start-state distribution, one entry per position quantity.
+        points: Named points (coordinates).
+        predicates: Proposition -> compiled predicate, in proposition order.
+        machine: The minimal reward machine.
+        raw_machine: The explicit machine as written (``None`` for specs).
+        constraints: Domain constraints (declared and derived).
+        quantity_keys: Quantity -> ``info`` key (for known environments).
+        findings: Warnings found while compiling (e.g. unused propositions).
+        source: The task file text.
+        filename: Where it was read from.
+    """
+
+    name: str
+    description: str
+    env_id: str
+    env_kwargs: dict
+    max_episode_steps: int
+    start: tuple[StartSpec, ...]
+    points: dict[str, tuple[float, ...]]
+    predicates: dict[str, Predicate]
+    machine: RewardMachine
+    raw_machine: RawMachine | None
+    constraints: tuple[Constraint, ...]
+    quantity_keys: dict[str, str]
+    env_info: EnvQuantities | None
+    findings: tuple[Finding, ...] = ()
+    source: str = field(default="", repr=False)
+    filename: str | None = None
+
+    @property
+    def propositions(self) -> tuple[str, ...]:
+        """The propositions, in the machine's order."""
+        return self.machine.propositions
+
+    @property
+    def quantities(self) -> frozenset[str]:
+        """Every environment quantity the propositions read."""
+        out: set[str] = set()
+        for p in self.predicates.values():
+            out |= p.quantities
+        return frozenset(out)
+
+    def labels(self, values) -> frozenset[str]:
+        """The set of true propositions for one set of quantity values."""
+        return frozenset(n for n, p in self.predicates.items() if p.evaluate(values))
+
+
+class _Compiler:
+    def __init__(self, tree: ast.TaskFile, strict: bool = True) -> None:
+        self.strict = strict
+        self.tree = tree
+        self.text = tree.text
+        self.filename = tree.filename
+        self.findings: list[Finding] = []
+
+    def error(self, span: Span | None, msg: str, hint: str | None = None) -> SourceError:
+        return SourceError(msg, text=self.text, filename=self.filename, span=span, hint=hint)
+
+    def single(self, kind: type, what: str, required: bool = False):
+        found = [s for s in self.tree.statements if isinstance(s, kind)]
+        if len(found) > 1:
+            first = found[0].span.line if found[0].span else "?"
+            raise self.error(found[1].span, f"duplicate {what} statement (the first is on line {first})")
+        if required and not found:
+            raise self.error(None, f"missing {what} statement")
+        return found[0] if found else None
+
+    def compile(self) -> Task:
+        task_stmt = self.single(ast.TaskStmt, "'task'", required=True)
+        desc_stmt = self.single(ast.DescriptionStmt, "'description'")
+        env_stmt = self.single(ast.EnvStmt, "'env'", required=True)
+        max_stmt = self.single(ast.MaxStepsStmt, "'max_steps'")
+        spec_stmt = self.single(ast.SpecStmt, "'spec'")
+        machine_stmt = self.single(ast.MachineStmt, "'machine'")
+        if spec_stmt is None and machine_stmt is None:
+            raise self.error(None, "the task has neither a 'spec' nor a 'machine' block", "add e.g. `spec at_a then at_b`")
+        if spec_stmt is not None and machine_stmt is not None:
+            raise self.error(machine_stmt.span, "a task has either a 'spec' or a 'machine' block, not both")
+        description = task_stmt.description or ""
+        if desc_stmt is not None:
+            if task_stmt.description:
+                raise self.error(desc_stmt.span, "the description is already given in the 'task' statement")
+            description = desc_stmt.text
+
+        env_info = env_quantities(env_stmt.env_id)
+        kwargs: dict = {}
+        for arg in env_stmt.args:
+            if arg.name in kwargs:
+                raise self.error(arg.span, f"duplicate env argument {arg.name!r}")
+            kwargs[arg.name] = arg.value
+        max_steps = DEFAULT_MAX_STEPS
+        if max_stmt is not None:
+            if max_stmt.steps != int(max_stmt.steps) or max_stmt.steps < 1:
+                raise self.error(max_stmt.span, "max_steps must be a positive whole number")
+            max_steps = int(max_stmt.steps)
+
+        position = env_info.position if env_info else ("x", "y")
+        quantities = frozenset(env_info.quantities) if env_info else None
+        points = self.points(position)
+        predicates = self.props(points, quantities, position)
+        scope = Scope(points, quantities, position, predicates)
+        start = self.start(points, position, env_info)
+        constraints = self.constraints(predicates, scope)
+        domain = Guard.all_of(c.guard for c in constraints)
+        rewards = self.rewards(env_info)
+        order = tuple(predicates)
+        raw_machine = None
+        if spec_stmt is not None:
+            machine = self.spec_machine(spec_stmt, order, domain, rewards, task_stmt.name)
+            used = _formula_props(spec_stmt.formula)
+        else:
+            raw_machine = self.explicit_machine(machine_stmt, order, domain, rewards, task_stmt.name)
+            try:
+                machine = minimize(to_machine(raw_machine, legacy_semantics=not self.strict))
+            except MachineError as exc:  # pragma: no cover - lint() reports these first
+                raise self.error(machine_stmt.span, str(exc)) from None
+            used = set().union(*(e.guard.support for e in raw_machine.edges)) if raw_machine.edges else set()
+        for name, pred in predicates.items():
+            referenced = any(name in _expr_names(p.expr) for p in predicates.values())
+            if name not in used and not referenced:
+                stmt = next(s for s in self.tree.statements if isinstance(s, ast.PropStmt) and s.name == name)
+                self.findings.append(
+                    Finding("unused-proposition", "warning", f"proposition {name!r} is defined but never used", stmt.span)
+                )
+        keys = dict(env_info.quantities) if env_info else {}
+        return Task(
+            name=task_stmt.name,
+            description=description,
+            env_id=env_stmt.env_id,
+            env_kwargs=kwargs,
+            max_episode_steps=max_steps,
+            start=start,
+            points=points,
+            predicates=predicates,
+            machine=machine,
+            raw_machine=raw_machine,
+            constraints=constraints,
+            quantity_keys=keys,
+            env_info=env_info,
+            findings=tuple(self.findings),
+            source=self.text,
+            filename=self.filename,
+        )
+
+    # -- declarations ---------------------------------------------------
+    def check_new_name(self, name: str, span: Span | None, taken: dict[str, str]) -> None:
+        if name in taken:
+            raise self.error(span, f"duplicate name {name!r}: already defined as a {taken[name]}")
+
+    def points(self, position: tuple[str, ...]) -> dict[str, tuple[float, ...]]:
+        points: dict[str, tuple[float, ...]] = {}
+        for s in self.tree.statements:
+            if isinstance(s, ast.PointStmt):
+                self.check_new_name(s.name, s.span, {p: "point" for p in points})
+                if s.name in position:
+                    raise self.error(s.span, f"{s.name!r} is a position quantity and cannot name a point")
+                value = constant_value(s.value, points, text=self.text, filename=self.filename)
+                if len(value) not in (1, len(position)):
+                    raise self.error(
+                        s.value.span,
+                        f"type error: point {s.name} has {len(value)} coordinates; "
+                        f"positions here are {len(position)}D ({', '.join(position)})",
+                    )
+                points[s.name] = value
+        return points
+
+    def props(self, points, quantities, position) -> dict[str, Predicate]:
+        predicates: dict[str, Predicate] = {}
+        for s in self.tree.statements:
+            if not isinstance(s, ast.PropStmt):
+                continue
+            taken = {p: "point" for p in points} | {p: "proposition" for p in predicates}
+            taken |= {q: "quantity" for q in (quantities or ())}
+            self.check_new_name(s.name, s.span, taken)
+            if s.name in KEYWORDS:
+                raise self.error(s.span, f"{s.name!r} is a keyword of the formula language and cannot name a proposition")
+            scope = Scope(points, quantities, position, predicates)
+            predicates[s.name] = compile_predicate(s.name, s.predicate, scope, text=self.text, filename=self.filename)
+        if not predicates:
+            raise self.error(None, "the task defines no propositions", "add e.g. `prop at_b = x >= 2`")
+        return predicates
+
+    def start(self, points, position, env_info) -> tuple[StartSpec, ...]:
+        out: list[StartSpec] = []
+        seen: set[str] = set()
+        for s in self.tree.statements:
+            if not isinstance(s, ast.StartStmt):
+                continue
+            if s.quantity not in position:
+                raise self.error(
+                    s.span,
+                    f"cannot set the start of {s.quantity!r}: only position quantities ({', '.join(position)}) can be set",
+                )
+            if s.quantity in seen:
+                raise self.error(s.span, f"duplicate start for {s.quantity!r}")
+            seen.add(s.quantity)
+            if s.distribution not in START_DISTRIBUTIONS:
+                raise self.error(
+                    s.span, f"unknown start distribution {s.distribution!r}", f"available: {', '.join(START_DISTRIBUTIONS)}"
+                )
+            want = START_DISTRIBUTIONS[s.distribution]
+            if len(s.args) != want:
+                raise self.error(s.span, f"{s.distribution}() takes {want} argument(s), got {len(s.args)}")
+            values = []
+            for a in s.args:
+                v = constant_value(a, points, text=self.text, filename=self.filename)
+                if len(v) != 1:
+                    raise self.error(a.span, "type error: a start bound must be a number (or a 1D point)")
+                values.append(v[0])
+            low, high = (values[0], values[0]) if len(values) == 1 else (values[0], values[1])
+            if low > high:
+                raise self.error(s.span, f"empty start range: {low} > {high}")
+            out.append(StartSpec(s.quantity, s.distribution, low, high))
+        return tuple(out)
+
+    def check_prop_ref(self, names: Iterable[str], span_of, predicates) -> None:
+        for name in names:
+            if name not in predicates:
+                close = difflib.get_close_matches(name, list(predicates), n=1)
+                hint = f"did you mean {close[0]!r}?" if close else f"defined propositions: {', '.join(predicates)}"
+                raise self.error(span_of(name), f"undefined proposition {name!r}", hint)
+
+    def guard_checker(self, predicates):
+        def check(p: ast.Prop) -> None:
+            self.check_prop_ref([p.name], lambda _: p.span, predicates)
+
+        return check
+
+    def constraints(self, predicates, scope: Scope) -> tuple[Constraint, ...]:
+        out: list[Constraint] = []
+        for s in self.tree.statements:
+            if isinstance(s, ast.ExclusiveStmt):
+                spans = dict(s.names)
+                names = [n for n, _ in s.names]
+                self.check_prop_ref(names, spans.get, predicates)
+                out.append(Constraint("declared", f"exclusive {', '.join(names)}", Guard.at_most_one(names)))
+            elif isinstance(s, ast.AssumeStmt):
+                g = guard_from_ast(s.formula, self.guard_checker(predicates), text=self.text, filename=self.filename)
+                out.append(Constraint("declared", f"assume {g.to_formula(order=tuple(predicates))}", g))
+        declared = Guard.all_of(c.guard for c in out)
+        regions = {n: region_of(p, scope) for n, p in predicates.items()}
+        names = list(predicates)
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                ra, rb = regions[a], regions[b]
+                if ra is None or rb is None or not disjoint(ra, rb, scope.position):
+                    continue
+                g = ~(Guard.var(a) & Guard.var(b))
+                if declared.implies(g):
+                    continue
+                out.append(Constraint("derived", f"{a} and {b} exclude each other (disjoint regions)", g))
+        domain = Guard.all_of(c.guard for c in out)
+        if domain.is_false():
+            raise self.error(None, "the domain constraints exclude every valuation")
+        return tuple(out)
+
+    def rewards(self, env_info) -> dict[str, Reward]:
+        rewards: dict[str, Reward] = {}
+        for s in self.tree.statements:
+            if isinstance(s, ast.RewardStmt):
+                if s.kind in rewards:
+                    raise self.error(s.span, f"duplicate 'reward {s.kind}' statement")
+                rewards[s.kind] = self.reward(s.reward, env_info)
+        step = rewards.get("step", Reward())
+        rewards.setdefault("step", step)
+        rewards.setdefault("fail", step)
+        rewards.setdefault("complete", Reward.of(1.0))
+        rewards.setdefault("cycle", Reward.of(1.0))
+        return rewards
+
+    def reward(self, r: ast.RewardExpr, env_info) -> Reward:
+        for name, _, span in r.terms:
+            if env_info is not None and name not in env_info.reward_terms:
+                close = difflib.get_close_matches(name, list(env_info.reward_terms), n=1)
+                raise self.error(
+                    span,
+                    f"unknown reward term {name!r} for this environment",
+                    f"did you mean {close[0]!r}?" if close else f"available: {', '.join(sorted(env_info.reward_terms))}",
+                )
+        return Reward.of(r.constant, [(n, k) for n, k, _ in r.terms])
+
+    # -- machines -------------------------------------------------------
+    def spec_machine(self, stmt: ast.SpecStmt, order, domain: Guard, rewards, name: str) -> RewardMachine:
+        formula = stmt.formula
+        props = _formula_prop_nodes(formula)
+        predicates = {p: None for p in order}
+        for p in props:
+            self.check_prop_ref([p.name], lambda _, p=p: p.span, predicates)
+        prefix: ast.Formula | None = None
+        body: ast.Formula | None = None
+        if isinstance(formula, ast.Forever):
+            body = formula.body
+        elif isinstance(formula, ast.Then) and isinstance(formula.steps[-1], ast.Forever):
+            body = formula.steps[-1].body
+            # The steps before forever(...) are goals to reach, even if only one.
+            prefix = ast.Then(formula.steps[:-1], span=formula.span)
+        if body is not None and is_propositional(body):
+            body = ast.Then((body,), span=body.span)  # forever(g): reach g again and again
+        compile_args = dict(domain=domain, text=self.text, filename=self.filename)
+        if body is None:
+            dfa = compile_ltlf(formula, list(order), **compile_args)
+            machine = _goal_machine(dfa, rewards)
+        else:
+            loop = compile_ltlf(body, list(order), **compile_args)
+            first = compile_ltlf(prefix, list(order), **compile_args) if prefix is not None else None
+            machine = _loop_machine(first, loop, rewards)
+        return minimize(machine.with_changes(name=name))
+
+    def explicit_machine(self, stmt: ast.MachineStmt, order, domain: Guard, rewards, name: str) -> RawMachine:
+        predicates = {p: None for p in order}
+        initial = [i for i in stmt.items if isinstance(i, ast.MachineInitial)]
+        if len(initial) != 1:
+            raise self.error(stmt.span, "a machine block needs exactly one 'initial' state" + (f" (found {len(initial)})" if initial else ""))
+        terminal: set[str] = set()
+        for t in (i for i in stmt.items if isinstance(i, ast.MachineTerminal)):
+            terminal |= set(t.states)
+        states: dict[str, None] = {initial[0].state: None}
+        edges_ast = [i for i in stmt.items if isinstance(i, ast.MachineEdge)]
+        for e in edges_ast:
+            states.setdefault(e.source, None)
+            states.setdefault(e.target, None)
+        for t in sorted(terminal):
+            states.setdefault(t, None)
+        check = self.guard_checker(predicates)
+        guards: dict[int, Guard] = {}
+        for i, e in enumerate(edges_ast):
+            if e.guard is not None:
+                guards[i] = guard_from_ast(e.guard, check, text=self.text, filename=self.filename)
+        raw_edges: list[RawEdge] = []
+        for i, e in enumerate(edges_ast):
+            if e.guard is None:
+                if sum(1 for x in edges_ast if x.source == e.source and x.guard is None) > 1:
+                    raise self.error(e.span, f"state {e.source} has more than one 'else' edge")
+                others = [guards[j] for j, x in enumerate(edges_ast) if x.source == e.source and j in guards]
+                g = ~Guard.any_of(others)
+            else:
+                g = guards[i]
+            reward = self.reward(e.reward, self._env_info) if e.reward is not None else rewards["step"]
+            raw_edges.append(RawEdge(e.source, e.target, g, reward, e.span))
+        raw = RawMachine(
+            states=tuple(states),
+            initial=initial[0].state,
+            terminal=frozenset(terminal),
+            edges=tuple(raw_edges),
+            propositions=tuple(order),
+            domain=domain,
+            name=name,
+        )
+        findings = lint(raw)
+        errors = [f for f in findings if f.severity == "error"]
+        if errors and self.strict:
+            first = errors[0]
+            more = f" (and {len(errors) - 1} more problem(s); run `rmc check`)" if len(errors) > 1 else ""
+            raise self.error(first.span, first.message + more)
+        self.findings.extend(findings)
+        return raw
+
+    _env_info: EnvQuantities | None = None
+
+
+def _goal_machine(dfa: RewardMachine, rewards: dict[str, Reward]) -> RewardMachine:
+    """Turns a spec DFA into the task machine: stop on success or failure."""
+    success = [u for u in dfa.states if u in dfa.accepting]
+    failure = [u for u in dfa.terminal if u not in dfa.accepting]
+    live = [u for u in dfa.states if u not in dfa.accepting and u not in dfa.terminal]
+    index = {u: i for i, u in enumerate(live)}
+    ok, bad = len(live), len(live) + 1
+    edges = []
+    for e in dfa.edges:
+        if e.source not in index:
+            continue
+        if e.target in dfa.accepting:
+            edges.append(Edge(index[e.source], ok, e.guard, rewards["complete"]))
+        elif e.target in failure:
+            edges.append(Edge(index[e.source], bad, e.guard, rewards["fail"]))
+        else:
+            edges.append(Edge(index[e.source], index[e.target], e.guard, rewards["step"]))
+    if not live:
+        raise MachineError("the spec is decided before the first step")
+    names = tuple(f"u{i}" for i in range(len(live))) + ("done", "failed")
+    return RewardMachine(
+        propositions=dfa.propositions,
+        num_states=len(live) + 2,
+        initial=index[dfa.initial] if dfa.initial in index else 0,
+        edges=tuple(edges),
+        terminal=frozenset({ok, bad}),
+        accepting=frozenset({ok}) if success else frozenset(),
+        domain=dfa.domain,
+        state_names=names,
+    )
+
+
+def _loop_machine(first: RewardMachine | None, loop: RewardMachine, rewards: dict[str, Reward]) -> RewardMachine:
+    """The machine of ``first then forever(loop)``: restart the body after each cycle."""
+    parts = ([first] if first is not None else []) + [loop]
+    for m in parts:
+        if m.initial in m.terminal:
+            raise MachineError("a part of the spec is decided before its first step (e.g. `forever(false)`)")
+    offsets: list[dict[int, int]] = []
+    count = 0
+    for m in parts:
+        live = [u for u in m.states if u not in m.accepting and u not in m.terminal]
+        offsets.append({u: count + i for i, u in enumerate(live)})
+        count += len(live)
+    bad = count
+    edges: list[Edge] = []
+    for k, m in enumerate(parts):
+        idx = offsets[k]
+        is_loop = k == len(parts) - 1
+        restart = offsets[-1][loop.initial]
+        for e in m.edges:
+            if e.source not in idx:
+                continue
+            if e.target in m.accepting:
+                reward = rewards["cycle"] if is_loop else rewards["step"]
+                edges.append(Edge(idx[e.source], restart, e.guard, reward))
+            elif e.target in m.terminal:
+                edges.append(Edge(idx[e.source], bad, e.guard, rewards["fail"]))
+            else:
+                edges.append(Edge(idx[e.source], idx[e.target], e.guard, rewards["step"]))
+    return RewardMachine(
+        propositions=loop.propositions,
+        num_states=count + 1,
+        initial=offsets[0][parts[0].initial],
+        edges=tuple(edges),
+        terminal=frozenset({bad}),
+        domain=loop.domain,
+    )
+
+
+def _formula_prop_nodes(f: ast.Formula) -> list[ast.Prop]:
+    out: list[ast.Prop] = []
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, ast.Prop):
+            out.append(g)
+            continue
+        for attr in ("arg", "left", "right", "body"):
+            child = getattr(g, attr, None)
+            if isinstance(child, ast.Formula):
+                stack.append(child)
+        for attr in ("steps", "branches"):
+            stack.extend(getattr(g, attr, ()))
+    return out[::-1]
+
+
+def _formula_props(f: ast.Formula) -> set[str]:
+    return {p.name for p in _formula_prop_nodes(f)}
+
+
+def _expr_names(e: ast.Expr) -> set[str]:
+    out: set[str] = set()
+    stack = [e]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, ast.Name):
+            out.add(x.name)
+        for attr in ("arg", "left", "right"):
+            child = getattr(x, attr, None)
+            if isinstance(child, ast.Expr):
+                stack.append(child)
+        for attr in ("args", "operands", "items"):
+            stack.extend(getattr(x, attr, ()))
+    return out
+
+
+def compile_task(tree: ast.TaskFile, strict: bool = True) -> Task:
+    """Compiles a parsed task file.
+
+    Args:
+        tree: The parsed file.
+        strict: Refuse explicit machines that are nondeterministic or
+            incomplete. With ``strict=False`` (used by ``rmc check``) those
+            problems become findings and the machine follows the legacy
+            semantics (first matching edge wins, gaps fall off to a terminal
+            state).
+
+    Raises:
+        SourceError: Any problem in the file, located at ``file:line:col``.
+    """
+    compiler = _Compiler(tree, strict)
+    env = next((s for s in tree.statements if isinstance(s, ast.EnvStmt)), None)
+    compiler._env_info = env_quantities(env.env_id) if env is not None else None
+    try:
+        return compiler.compile()
+    except MachineError as exc:
+        raise SourceError(str(exc), text=tree.text, filename=tree.filename) from None
+
+
+def parse_and_compile(text: str, filename: str | None = None, strict: bool = True) -> Task:
+    """Parses and compiles task-file text (see :func:`compile_task`)."""
+    return compile_task(parse_task_file(text, filename), strict)
+
+
+def load_task(path: str | Path, strict: bool = True) -> Task:
+    """Reads, parses and compiles a task file (see :func:`compile_task`).
+
+    Raises:
+        SourceError: Problems in the file (with ``file:line:col``).
+        InputLimitError: The file is too large.
+    """
+    return parse_and_compile(read_source(path), str(path), strict)

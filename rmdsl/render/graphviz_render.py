@@ -1,0 +1,144 @@
+"""Writing reward-machine diagrams to files.
+
+``.dot`` (or ``.gv``) files are the DOT text itself and need nothing else;
+``.svg``, ``.png`` and ``.pdf`` are laid out by Graphviz's ``dot`` program,
+run as a subprocess. This is the only module that runs Graphviz.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import subprocess
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rmdsl.automaton.dot import to_dot
+from rmdsl.errors import RmdslError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rmdsl.automaton.machine import RewardMachine
+
+__all__ = ["SUPPORTED_FORMATS", "DOT_NOT_FOUND", "have_dot", "render"]
+
+#: Output formats :func:`render` writes.
+SUPPORTED_FORMATS = ("dot", "svg", "png", "pdf")
+
+_SUFFIX_FORMATS = {".dot": "dot", ".gv": "dot", ".svg": "svg", ".png": "png", ".pdf": "pdf"}
+
+#: The message of the error raised when ``dot`` is needed but missing.
+DOT_NOT_FOUND = (
+    "Graphviz 'dot' not found: install it (Debian/Ubuntu: apt-get install graphviz; "
+    "macOS: brew install graphviz) or render to .dot"
+)
+
+_PNG_DPI = 144  # crisp on high-density screens, still small files
+_DOT_TIMEOUT_S = 120
+
+
+def _find_dot() -> str | None:
+    """The path of the ``dot`` executable on ``PATH``, or ``None``."""
+    return shutil.which("dot")
+
+
+def have_dot() -> bool:
+    """Whether Graphviz's ``dot`` program is available (needed for svg/png/pdf)."""
+    return _find_dot() is not None
+
+
+def _supported() -> str:
+    return ", ".join("." + f for f in SUPPORTED_FORMATS) + " (.gv is also read as .dot)"
+
+
+def _resolve_format(path: Path, format: str | None) -> str:
+    if format is not None:
+        fmt = format.lower().lstrip(".")
+        if fmt == "gv":
+            fmt = "dot"
+        if fmt not in SUPPORTED_FORMATS:
+            raise ValueError(f"unsupported diagram format {format!r}; supported: {_supported()}")
+        return fmt
+    suffix = path.suffix.lower()
+    if suffix not in _SUFFIX_FORMATS:
+        shown = repr(suffix) if suffix else "no suffix"
+        raise ValueError(
+            f"cannot tell the diagram format of {str(path)!r} ({shown}); "
+            f"use one of {_supported()} or pass format="
+        )
+    return _SUFFIX_FORMATS[suffix]
+
+
+def _run_dot(text: str, fmt: str) -> bytes:
+    exe = _find_dot()
+    if exe is None:
+        raise RmdslError(DOT_NOT_FOUND)
+    args = [exe, f"-T{fmt}"]
+    if fmt == "png":
+        args.append(f"-Gdpi={_PNG_DPI}")
+    try:
+        done = subprocess.run(args, input=text.encode("utf-8"), capture_output=True, timeout=_DOT_TIMEOUT_S, check=False)
+    except (FileNotFoundError, PermissionError) as exc:
+        raise RmdslError(DOT_NOT_FOUND) from exc
+    except subprocess.TimeoutExpired as exc:
+        raise RmdslError(f"Graphviz 'dot' did not finish within {_DOT_TIMEOUT_S} s") from exc
+    if done.returncode != 0 or not done.stdout:
+        detail = done.stderr.decode("utf-8", "replace").strip() or "no output"
+        raise RmdslError(f"Graphviz 'dot' failed to render {fmt} (exit status {done.returncode}): {detail}")
+    return done.stdout
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Writes ``data`` to a temporary file next to ``path``, then renames it over."""
+    directory = path.parent
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = directory / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            fd = os.open(tmp, flags, 0o666)  # the umask applies, as for a plain open()
+        except FileExistsError:  # pragma: no cover - astronomically unlikely
+            continue
+        break
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def render(machine: "RewardMachine", path: str | os.PathLike[str], *, format: str | None = None, **dot_options: object) -> Path:
+    """Draws ``machine`` into a file.
+
+    Args:
+        machine: The reward machine.
+        path: Where to write; its suffix picks the format unless ``format`` is
+            given: ``.dot``/``.gv`` (DOT text, needs nothing), ``.svg``,
+            ``.png`` or ``.pdf`` (need Graphviz's ``dot`` program).
+        format: ``"dot"``, ``"svg"``, ``"png"`` or ``"pdf"``, overriding the
+            suffix.
+        **dot_options: Passed to :func:`rmdsl.automaton.dot.to_dot`
+            (``title``, ``rankdir``, ``show_state_names``).
+
+    Returns:
+        The path written. The file is replaced atomically: readers see either
+        the old file or the complete new one.
+
+    Raises:
+        ValueError: The format is unknown (the message lists the supported
+            ones), or a ``dot_options`` value is invalid.
+        RmdslError: ``dot`` is needed but not installed, or it failed.
+        OSError: The file cannot be written (e.g. its folder does not exist).
+    """
+    path = Path(path).expanduser()
+    fmt = _resolve_format(path, format)
+    text = to_dot(machine, **dot_options)  # type: ignore[arg-type]
+    data = text.encode("utf-8") if fmt == "dot" else _run_dot(text, fmt)
+    _write_atomic(path, data)
+    return path

@@ -14,6 +14,7 @@ together are found without the author declaring it.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -33,13 +34,15 @@ def point_type(dim: int) -> str:
 Values = Mapping[str, "np.ndarray | float"]
 Evaluator = Callable[[Values], "np.ndarray | float | bool"]
 
+# Plain operators work on Python floats and numpy arrays alike; on the scalar
+# path of a single env they are several times faster than numpy ufuncs.
 _COMPARE = {
-    "<": np.less,
-    "<=": np.less_equal,
-    ">": np.greater,
-    ">=": np.greater_equal,
-    "==": np.equal,
-    "!=": np.not_equal,
+    "<": operator.lt,
+    "<=": operator.le,
+    ">": operator.gt,
+    ">=": operator.ge,
+    "==": operator.eq,
+    "!=": operator.ne,
 }
 _FUNCTIONS = ("dist", "near", "abs", "min", "max")
 
@@ -121,20 +124,21 @@ class _Checker:
             case ast.Unary(op="!", arg=a):
                 t, f = self.compile(a)
                 self.expect(a, BOOL, t, "the operand of '!'")
-                return BOOL, lambda v: np.logical_not(f(v))
+                return BOOL, lambda v: f(v) ^ True  # `not` that also works elementwise
             case ast.Binary(op=op, left=a, right=b) if op in "&|":
                 ta, fa = self.compile(a)
                 tb, fb = self.compile(b)
                 self.expect(a, BOOL, ta, f"the left operand of '{op}'")
                 self.expect(b, BOOL, tb, f"the right operand of '{op}'")
-                ufunc = np.logical_and if op == "&" else np.logical_or
-                return BOOL, lambda v: ufunc(fa(v), fb(v))
+                if op == "&":
+                    return BOOL, lambda v: fa(v) & fb(v)
+                return BOOL, lambda v: fa(v) | fb(v)
             case ast.Binary(op=op, left=a, right=b):
                 ta, fa = self.compile(a)
                 tb, fb = self.compile(b)
                 self.expect(a, NUM, ta, f"the left operand of '{op}'")
                 self.expect(b, NUM, tb, f"the right operand of '{op}'")
-                arith = {"+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide}[op]
+                arith = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}[op]
                 return NUM, lambda v: arith(fa(v), fb(v))
             case ast.Compare(operands=operands, ops=ops):
                 fns = []
@@ -143,11 +147,14 @@ class _Checker:
                     self.expect(o, NUM, t, "an operand of a comparison")
                     fns.append(f)
                 pairs = [(_COMPARE[op], fns[i], fns[i + 1]) for i, op in enumerate(ops)]
+                if len(pairs) == 1:
+                    cmp, fa, fb = pairs[0]
+                    return BOOL, lambda v: cmp(fa(v), fb(v))
 
                 def compare(v: Values):
                     out = True
                     for cmp, fa, fb in pairs:
-                        out = np.logical_and(out, cmp(fa(v), fb(v)))
+                        out = out & cmp(fa(v), fb(v))
                     return out
 
                 return BOOL, compare
@@ -208,17 +215,21 @@ class _Checker:
             pos = self.scope.position
             self.used |= set(pos)
 
-            def distance(v: Values):
+            pairs = tuple(zip(pos, coords))
+
+            def squared(v: Values):
                 total = 0.0
-                for q, c in zip(pos, coords):
-                    total = total + np.square(np.subtract(v[q], c))
-                return np.sqrt(total)
+                for q, c in pairs:
+                    d = v[q] - c
+                    total = total + d * d
+                return total
 
             if func == "dist":
-                return NUM, distance
+                return NUM, lambda v: squared(v) ** 0.5
             t, fr = self.compile(args[1])
             self.expect(args[1], NUM, t, "the radius of near()")
-            return BOOL, lambda v: np.less_equal(distance(v), fr(v))
+            # Compare squared distances: no square root on the hot path.
+            return BOOL, lambda v: squared(v) <= _square_nonneg(fr(v))
         fns = []
         for a in args:
             t, f = self.compile(a)
@@ -226,7 +237,7 @@ class _Checker:
             fns.append(f)
         if func == "abs":
             f0 = fns[0]
-            return NUM, lambda v: np.abs(f0(v))
+            return NUM, lambda v: abs(f0(v))
         reduce = np.minimum if func == "min" else np.maximum
 
         def extreme(v: Values):
@@ -236,6 +247,11 @@ class _Checker:
             return out
 
         return NUM, extreme
+
+
+def _square_nonneg(r):
+    # A negative radius contains nothing; keep `d2 <= r*r` from accepting it.
+    return np.where(np.asarray(r) < 0, -1.0, np.square(r)) if np.ndim(r) else (r * r if r >= 0 else -1.0)
 
 
 def compile_predicate(

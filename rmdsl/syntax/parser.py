@@ -9,13 +9,13 @@ a hang.
 from __future__ import annotations
 
 import functools
-from importlib import resources
 from pathlib import Path
 
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 from lark.visitors import Transformer_NonRecursive
 
 from rmdsl.errors import InputLimitError, SourceError, Span
+from rmdsl.resources import data_path
 from rmdsl.syntax import ast
 
 #: Largest task file accepted (bytes); real task files are a few KiB.
@@ -26,13 +26,7 @@ MAX_DEPTH = 200
 
 def grammar_path(name: str = "rmdsl.lark") -> Path:
     """Locates a grammar file: inside the installed package, else the repo's ``grammar/``."""
-    packaged = resources.files("rmdsl").joinpath("grammar", name)
-    if packaged.is_file():
-        return Path(str(packaged))
-    repo = Path(__file__).resolve().parents[2] / "grammar" / name
-    if repo.is_file():
-        return repo
-    raise FileNotFoundError(f"grammar file {name!r} not found (looked in the package and {repo.parent})")
+    return data_path("grammar", name)
 
 
 @functools.cache

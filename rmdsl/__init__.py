@@ -14,6 +14,7 @@ from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
 from rmdsl.compiler.formula import compile_formula
+from rmdsl.compiler.legacy import load_legacy, to_legacy
 from rmdsl.compiler.task import Task, load_task, parse_and_compile
 from rmdsl.errors import MachineError, RmdslError, SourceError
 
@@ -32,8 +33,30 @@ __all__ = [
     "compile_formula",
     "equivalent",
     "find_difference",
+    "load_legacy",
     "load_task",
+    "make_env",
     "minimize",
     "parse_and_compile",
     "rename_machine",
+    "to_legacy",
 ]
+
+
+def _register_gymnasium_ids() -> None:
+    # `import rmdsl` makes gymnasium.make("rmdsl/HalfCheetah-Task1-v0") work;
+    # without Gymnasium installed the compiler still works on its own.
+    try:
+        import rmdsl.envs.registration  # noqa: F401
+    except ImportError:  # pragma: no cover - Gymnasium is an optional dependency
+        pass
+
+
+_register_gymnasium_ids()
+
+
+def make_env(*args, **kwargs):
+    """Builds a task's reward-machine environment (see :func:`rmdsl.envs.make_env`)."""
+    from rmdsl.envs import make_env as _make_env
+
+    return _make_env(*args, **kwargs)

@@ -73,7 +73,7 @@ class SourceError(RmdslError):
         """The full message: location, the source line with a caret, the hint."""
         lines = [f"{self.location}: error: {self.message}"]
         if self.span is not None and self.text is not None:
-            source_lines = self.text.splitlines()
+            source_lines = self.text.split("\n")  # lark counts lines by \n only
             if 1 <= self.span.line <= len(source_lines):
                 src = source_lines[self.span.line - 1].expandtabs(1)
                 if len(src) > 200:  # keep a caret readable on minified input

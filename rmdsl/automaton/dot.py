@@ -10,8 +10,12 @@ without a legend:
   accepting, red; edges into it are dashed red) or ``end`` (terminal in a
   machine without acceptance information, such as a legacy machine, grey);
 * every edge is labelled ``guard / reward``; parallel edges between the same two
-  states are drawn as one arrow with one line per reward, and edges paying a
-  positive constant reward are drawn in green.
+  states are drawn as one arrow with one line per reward (edges that can never
+  be taken within the domain are left out), and edges paying a positive
+  constant reward are drawn in green;
+* laid out left to right, a state whose self-loop label is much wider than the
+  state is drawn as a wider ellipse (or box), so that Graphviz keeps other
+  edges clear of that label.
 
 Guards are simplified using the machine's domain as don't-cares, so an edge
 label may omit literals that the domain makes redundant.
@@ -21,6 +25,7 @@ Render the text with :func:`rmdsl.render.render` or any Graphviz tool.
 
 from __future__ import annotations
 
+import re
 import textwrap
 from typing import TYPE_CHECKING
 
@@ -52,19 +57,50 @@ _FALL_OFF = "fall-off"
 _GUARD_WIDTH = 32  # wrap long guards at ``|`` beyond this many characters
 _TITLE_WIDTH = 72
 _LONG_STATE_LABEL = 6  # longer state labels get rounded boxes instead of circles
+_EDGE_FONTSIZE = 10
+_NODE_WIDTH = 0.6  # inches; about what a short state label's circle takes
+_LOOP_OVERHANG = 0.06  # inches a self-loop label may stick out on either side of its state
+
+# Helvetica advance widths (1/1000 em) of printable ASCII, from its AFM metrics;
+# used to estimate label widths. Other characters count as 600.
+_HELVETICA = dict(
+    zip(
+        " !\"#$%&'()*+,-./0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`abcdefghijklmnopqrstuvwxyz{|}~",
+        [278, 278, 355, 556, 556, 889, 667, 191, 333, 333, 389, 584, 278, 333, 278, 278]
+        + [556] * 10
+        + [278, 278, 584, 584, 584, 556, 1015]
+        + [667, 667, 722, 722, 667, 611, 778, 722, 278, 500, 667, 556, 833]
+        + [722, 778, 667, 778, 722, 667, 611, 722, 667, 944, 667, 667, 611]
+        + [278, 278, 278, 469, 556, 333]
+        + [556, 556, 500, 556, 556, 278, 556, 556, 222, 222, 500, 222, 833]
+        + [556, 556, 556, 556, 333, 500, 278, 556, 500, 722, 500, 500, 500]
+        + [334, 260, 334, 584],
+    )
+)
+
+
+def _text_width(text: str, fontsize: float) -> float:
+    """Estimated width in inches of ``text`` set in Helvetica at ``fontsize`` points."""
+    return sum(_HELVETICA.get(ch, 600) for ch in text) * fontsize / 1000 / 72
+
+
+_ENTITY = re.compile(r"&(?=#?[A-Za-z0-9]+;)")
 
 
 def escape_string(text: str) -> str:
     """``text`` as the inside of a DOT double-quoted string, shown literally.
 
     Backslashes and quotes are escaped (so Graphviz's ``\\n``/``\\N``-style
-    escapes in the text are not interpreted), line breaks become centred DOT
-    line breaks and other control characters become spaces.
+    escapes in the text are not interpreted), the ``&`` of anything that looks
+    like an HTML entity (``&amp;``) becomes ``&amp;`` (Graphviz decodes entities
+    in plain strings too), line breaks become centred DOT line breaks and
+    other control characters become spaces.
     """
     out: list[str] = []
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     for line in lines:
         line = "".join(" " if ord(ch) < 32 or ord(ch) == 127 else ch for ch in line)
+        line = _ENTITY.sub("&amp;", line)  # Graphviz decodes entities like &amp; even here
         out.append(line.replace("\\", "\\\\").replace('"', '\\"'))
     return "\\n".join(out)
 
@@ -83,6 +119,13 @@ def escape_html(text: str) -> str:
 
 def _quote(text: str) -> str:
     return '"' + escape_string(text) + '"'
+
+
+def _label(lines: list[str]) -> str:
+    """A quoted edge label: one line centred, several lines left-aligned."""
+    if len(lines) == 1:
+        return _quote(lines[0])
+    return '"' + "".join(escape_string(line) + "\\l" for line in lines) + '"'
 
 
 def _attrs(pairs: list[tuple[str, str]]) -> str:
@@ -143,6 +186,7 @@ def to_dot(
     Raises:
         ValueError: ``rankdir`` is not a Graphviz layout direction.
     """
+    rankdir = rankdir.upper() if isinstance(rankdir, str) else rankdir
     if rankdir not in RANKDIRS:
         raise ValueError(f"rankdir must be one of {', '.join(RANKDIRS)}, not {rankdir!r}")
     caption = machine.name if title is None else title
@@ -157,12 +201,14 @@ def to_dot(
         ("fontsize", "14"),
         ("fontcolor", _quote(_INK)),
         ("nodesep", "0.35"),
-        ("ranksep", "0.75"),
+        ("ranksep", "0.5"),
         ("pad", "0.25"),
         ("bgcolor", "white"),
     ]
     if caption:
-        wrapped = "\n".join(textwrap.wrap(caption, _TITLE_WIDTH, break_on_hyphens=False)) or caption
+        wrapped = "\n".join(
+            "\n".join(textwrap.wrap(line, _TITLE_WIDTH, break_on_hyphens=False)) for line in caption.splitlines()
+        )
         graph += [("label", _quote(wrapped)), ("labelloc", "t"), ("labeljust", "c")]
     lines.append(f"  graph {_attrs(graph)};")
     node_shape = ("box", '"rounded,filled"') if boxes else ("circle", "filled")
@@ -190,7 +236,7 @@ def to_dot(
                 ("color", _quote(_EDGE)),
                 ("fontcolor", _quote(_INK)),
                 ("fontname", _quote(_FONT)),
-                ("fontsize", "10"),
+                ("fontsize", str(_EDGE_FONTSIZE)),
                 ("arrowsize", "0.7"),
                 ("penwidth", "1.0"),
             ]
@@ -198,9 +244,36 @@ def to_dot(
         + ";"
     )
 
+    # Edge labels: one arrow per (source, target), one line per distinct reward.
+    grouped: dict[tuple[int, int], dict[Reward, Guard]] = {}
+    for e in machine.edges:
+        by_reward = grouped.setdefault((e.source, e.target), {})
+        by_reward[e.reward] = by_reward.get(e.reward, Guard.false()) | e.guard
+    edge_labels: dict[tuple[int, int], tuple[list[str], bool]] = {}
+    for (s, t), by_reward in sorted(grouped.items()):
+        label_lines: list[str] = []
+        pays = False
+        for reward in sorted(by_reward):
+            if (by_reward[reward] & machine.domain).is_false():
+                continue  # can never be taken
+            formula = by_reward[reward].to_formula(machine.domain, order=machine.propositions)
+            guard_lines = _wrap_guard(formula)
+            tail = f" / {reward}"
+            if len(guard_lines) > 1 and len(guard_lines[-1]) + len(tail) > _GUARD_WIDTH + 8:
+                guard_lines.append("/" + tail[2:])
+            else:
+                guard_lines[-1] += tail
+            # Continuation lines are indented (labels of several lines are left-aligned).
+            label_lines += guard_lines[:1] + ["    " + line for line in guard_lines[1:]]
+            pays = pays or reward.constant > 0
+        if label_lines:
+            edge_labels[(s, t)] = (label_lines, pays)
+    sideways = rankdir in ("LR", "RL")
+
     # Initial marker: a small dot with an arrow into the initial state.
     lines.append(
-        '  __start [shape=point, width=0.09, height=0.09, style=filled, fillcolor="#333333", label="", tooltip="start"];'
+        '  __start [shape=point, width=0.09, height=0.09, style=filled, fillcolor="#333333", '
+        'label="", tooltip="start"];'
     )
     lines.append(f'  __start -> s{machine.initial} [penwidth=1.4, arrowsize=0.8, tooltip="start"];')
 
@@ -208,9 +281,18 @@ def to_dot(
         kind = kinds[u]
         text = escape_html(labels[u])
         attrs: list[tuple[str, str]] = []
-        if kind is not None and kind not in labels[u]:
+        if kind is not None and kind != labels[u]:
             text += f'<BR/><FONT POINT-SIZE="9">{kind}</FONT>'
         attrs.append(("label", f"<{text}>"))
+        loop = edge_labels.get((u, u))
+        if sideways and loop is not None:
+            # Left to right, Graphviz puts a self-loop's label above the state
+            # but reserves no room for its width, so edges leaving nearby states
+            # cut through it. Widening the state to the label reserves that room.
+            # A little overhang is harmless, so short labels leave circles alone.
+            need = max(_text_width(line, _EDGE_FONTSIZE) for line in loop[0]) - 2 * _LOOP_OVERHANG
+            if need > _NODE_WIDTH:
+                attrs += [("shape", "box" if boxes else "ellipse"), ("width", f"{need:.2f}")]
         if kind is not None:
             fill, border, ink = {"success": _SUCCESS, "fail": _FAIL, "end": _END}[kind]
             attrs += [
@@ -226,22 +308,10 @@ def to_dot(
         attrs.append(("tooltip", _quote(labels[u] + (f" ({kind})" if kind else ""))))
         lines.append(f"  s{u} {_attrs(attrs)};")
 
-    # One arrow per (source, target); one label line per distinct reward.
-    grouped: dict[tuple[int, int], dict[Reward, Guard]] = {}
-    for e in machine.edges:
-        by_reward = grouped.setdefault((e.source, e.target), {})
-        by_reward[e.reward] = by_reward.get(e.reward, Guard.false()) | e.guard
-    for (s, t), by_reward in sorted(grouped.items()):
-        label_lines: list[str] = []
-        pays = False
-        for reward in sorted(by_reward):
-            guard = by_reward[reward]
-            formula = guard.to_formula(machine.domain, order=machine.propositions)
-            guard_lines = _wrap_guard(formula)
-            guard_lines[-1] += f" / {reward}"
-            label_lines += guard_lines
-            pays = pays or reward.constant > 0
-        attrs = [("label", _quote("\n".join(label_lines)))]
+    for (s, t), (label_lines, pays) in edge_labels.items():
+        if s == t and not sideways:
+            label_lines = [" " + line for line in label_lines]  # keep clear of the loop's arrowhead
+        attrs = [("label", _label(label_lines))]
         if kinds[t] == "fail" and s != t:
             attrs += [("color", _quote(_FAIL_EDGE)), ("fontcolor", _quote(_FAIL_EDGE)), ("style", "dashed")]
         elif pays:

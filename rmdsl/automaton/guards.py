@@ -122,7 +122,7 @@ class Guard:
         """The propositions the guard depends on."""
         return _MANAGER.support(self.node)
 
-    def witness(self, propositions: Iterable[str] = ()) -> frozenset[str] | None:
+    def witness(self) -> frozenset[str] | None:
         """A set of true propositions satisfying the guard (``None`` if none)."""
         assignment = _MANAGER.pick(self.node)
         if assignment is None:

@@ -77,7 +77,9 @@ def _run_dot(text: str, fmt: str) -> bytes:
     if fmt == "png":
         args.append(f"-Gdpi={_PNG_DPI}")
     try:
-        done = subprocess.run(args, input=text.encode("utf-8"), capture_output=True, timeout=_DOT_TIMEOUT_S, check=False)
+        done = subprocess.run(
+            args, input=text.encode("utf-8"), capture_output=True, timeout=_DOT_TIMEOUT_S, check=False
+        )
     except (FileNotFoundError, PermissionError) as exc:
         raise RmdslError(DOT_NOT_FOUND) from exc
     except subprocess.TimeoutExpired as exc:
@@ -113,7 +115,13 @@ def _write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-def render(machine: "RewardMachine", path: str | os.PathLike[str], *, format: str | None = None, **dot_options: object) -> Path:
+def render(
+    machine: "RewardMachine",
+    path: str | os.PathLike[str],
+    *,
+    format: str | None = None,
+    **dot_options: object,
+) -> Path:
     """Draws ``machine`` into a file.
 
     Args:

@@ -1,0 +1,99 @@
+"""``rmc train``: train an agent on a task (CRM, HRM or a cross-product baseline)."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from rmdsl.errors import RmdslError
+
+
+def register(sub) -> None:
+    """Adds the ``train`` subcommand."""
+    from rmdsl.learners.config import ALGOS, METHODS
+
+    p = sub.add_parser(
+        "train",
+        help="train an agent on a task",
+        description=(
+            "Train with CRM, HRM or the cross-product baseline. Settings come from the study's defaults, "
+            "then --config YAML, then the flags below, then --set key=value (repeatable). "
+            "--resume RUN continues a killed run from its last checkpoint."
+        ),
+    )
+    p.add_argument("task", nargs="?", help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
+    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac)")
+    p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
+    p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
+    p.add_argument("--seed", type=int, help="random seed (default: 0)")
+    p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
+    p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
+    p.add_argument("--out", help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
+    p.add_argument("--config", help="YAML file of settings")
+    p.add_argument("--resume", metavar="RUN", help="continue the run in RUN from its last checkpoint")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config key")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def _parse_steps(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise RmdslError(f"--steps must be a number, e.g. 3e6 (got {text!r})") from None
+    if value < 1 or not value.is_integer():
+        raise RmdslError(f"--steps must be a positive whole number (got {text!r})")
+    return int(value)
+
+
+def default_out(task: str, algo: str, method: str, seed: int, shaping: bool) -> Path:
+    """``runs/<task>-<algo>-<method>[-rs]-<seed>``."""
+    name = Path(task).stem if not task.startswith("rmdsl/") else task.split("/", 1)[1]
+    parent = Path(task).parent.name if not task.startswith("rmdsl/") else ""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{parent}-{name}" if parent else name)
+    return Path("runs") / f"{stem}-{algo}-{method}{'-rs' if shaping else ''}-{seed}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from rmdsl.learners.config import load_yaml, make_config, parse_set
+    from rmdsl.learners.train import train
+
+    layers: list[dict] = []
+    if args.config:
+        layers.append(load_yaml(args.config))
+    flags: dict = {}
+    if args.task:
+        flags["task"] = args.task
+    for key in ("algo", "method", "seed", "shaping", "env_id"):
+        value = getattr(args, key)
+        if value is not None:
+            flags[key] = value
+    if args.steps is not None:
+        flags["total_steps"] = _parse_steps(args.steps)
+    if args.no_progress or not sys.stderr.isatty():
+        flags["progress"] = False
+    layers.append(flags)
+    layers.append(parse_set(args.set))
+    if args.resume:
+        ignored = sorted(set(flags) - {"total_steps", "progress", "task"} | set(parse_set(args.set)))
+        if ignored:
+            print(f"rmc train: --resume uses the run's stored config; ignoring {', '.join(ignored)}", file=sys.stderr)
+        from rmdsl.learners.run_dir import RunDir
+
+        stored = RunDir(args.resume).read_config()
+        config = make_config(stored, {k: flags[k] for k in ("total_steps", "progress") if k in flags})
+        out = Path(args.resume)
+    else:
+        config = make_config(*layers)
+        out = Path(args.out) if args.out else default_out(config.task, config.algo, config.method, config.seed, config.shaping)
+    print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''} on {config.task}, "
+          f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
+    result = train(config, out, resume=bool(args.resume))
+    state = "interrupted; checkpoint saved" if result.interrupted else "done"
+    print(f"rmc train: {state} at step {result.steps} ({result.episodes} episodes); run in {result.run_dir}", file=sys.stderr)
+    if result.interrupted:
+        print(f"  resume with: rmc train --resume {result.run_dir}", file=sys.stderr)
+        return 130
+    return 0

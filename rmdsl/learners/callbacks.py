@@ -1,0 +1,179 @@
+"""Training callbacks: episode logs, progress bar, checkpoints and evaluations."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
+
+
+class EpisodeTracker:
+    """Accumulates machine-level episode statistics from wrapper infos.
+
+    Returns are the *unshaped* machine rewards (``info["rm_reward"]``);
+    completions count steps with a positive constant reward (e.g. the 1000s).
+    """
+
+    def __init__(self, n_envs: int, num_states: int, reward_constant: np.ndarray) -> None:
+        self.const = reward_constant
+        self.num_states = num_states
+        self.ret = np.zeros(n_envs)
+        self.length = np.zeros(n_envs, dtype=np.int64)
+        self.completions = np.zeros(n_envs, dtype=np.int64)
+        self.visits = np.zeros((n_envs, num_states), dtype=np.int64)
+
+    def update(self, infos, dones) -> list[dict]:
+        """Consumes one vectorised step; returns the episodes that ended."""
+        finished = []
+        for i, info in enumerate(infos):
+            if "rm_reward" not in info:
+                continue
+            self.ret[i] += info["rm_reward"]
+            self.length[i] += 1
+            if self.const[info["rm_state"], info["rm_valuation"]] > 0:
+                self.completions[i] += 1
+            self.visits[i, info["rm_next_state"]] += 1
+            if dones[i]:
+                finished.append(
+                    {
+                        "return": float(self.ret[i]),
+                        "length": int(self.length[i]),
+                        "completions": int(self.completions[i]),
+                        "terminated": not info.get("TimeLimit.truncated", False),
+                        "visits": self.visits[i].copy(),
+                    }
+                )
+                self.ret[i] = 0.0
+                self.length[i] = 0
+                self.completions[i] = 0
+                self.visits[i] = 0
+        return finished
+
+
+class TrainingCallback(BaseCallback):
+    """Logs episodes (CSV + TensorBoard), shows progress, checkpoints and evaluates.
+
+    Args:
+        run: The run directory.
+        num_states: Machine states (for the visit-count columns).
+        reward_constant: The machine's constant-reward table (for completions).
+        total_steps: Target number of environment steps (for the progress bar).
+        checkpoint_every: Steps between checkpoints (0: never).
+        eval_every: Steps between evaluations (0: never).
+        evaluate: Called with the model; returns evaluation statistics.
+        progress: Show a progress bar.
+        episodes_done: Episodes logged before (when resuming).
+    """
+
+    def __init__(
+        self,
+        run: RunDir,
+        num_states: int,
+        reward_constant: np.ndarray,
+        total_steps: int,
+        checkpoint_every: int,
+        eval_every: int,
+        evaluate: Callable[[object], dict] | None,
+        progress: bool,
+        episodes_done: int = 0,
+        log_every: int = 1000,
+    ) -> None:
+        super().__init__()
+        self.run = run
+        self.num_states = num_states
+        self.reward_constant = reward_constant
+        self.total_steps = total_steps
+        self.checkpoint_every = checkpoint_every
+        self.eval_every = eval_every
+        self.evaluate = evaluate
+        self.progress = progress
+        self.episodes = episodes_done
+        self.log_every = log_every
+        self.tracker: EpisodeTracker | None = None
+        self.bar = None
+        self.last_return: float | None = None
+        self._t0 = 0.0
+        self._step0 = 0
+        self._next_ckpt = 0
+        self._next_eval = 0
+        self._next_log = 0
+
+    def _on_training_start(self) -> None:
+        n_envs = self.training_env.num_envs
+        self.tracker = EpisodeTracker(n_envs, self.num_states, self.reward_constant)
+        self._t0 = time.perf_counter()
+        self._step0 = self.num_timesteps
+        if self.checkpoint_every:
+            self._next_ckpt = (self.num_timesteps // self.checkpoint_every + 1) * self.checkpoint_every
+        if self.eval_every:
+            self._next_eval = (self.num_timesteps // self.eval_every + 1) * self.eval_every
+        self._next_log = self.num_timesteps + self.log_every
+        if self.progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total_steps, initial=self.num_timesteps, unit="step", dynamic_ncols=True, smoothing=0.05)
+
+    def steps_per_second(self) -> float:
+        dt = time.perf_counter() - self._t0
+        return (self.num_timesteps - self._step0) / dt if dt > 0 else 0.0
+
+    def _on_step(self) -> bool:
+        infos = self.locals.get("infos", [])
+        dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
+        for ep in self.tracker.update(infos, dones):
+            self.episodes += 1
+            self.last_return = ep["return"]
+            row = {
+                "step": self.num_timesteps,
+                "episode": self.episodes,
+                "return": round(ep["return"], 4),
+                "length": ep["length"],
+                "completions": ep["completions"],
+                "terminated": int(ep["terminated"]),
+                "steps_per_s": round(self.steps_per_second(), 2),
+            }
+            for u in range(self.num_states):
+                row[f"visits_u{u}"] = int(ep["visits"][u])
+            self.run.append_row(EPISODES, row)
+            self.logger.record("rm/episode_return", ep["return"])
+            self.logger.record("rm/completions", ep["completions"])
+            for u in range(self.num_states):
+                self.logger.record(f"rm/visits_u{u}", int(ep["visits"][u]))
+        if self.bar is not None:
+            self.bar.n = self.num_timesteps
+            post = {"steps/s": f"{self.steps_per_second():.0f}"}
+            if self.last_return is not None:
+                post["ep_return"] = f"{self.last_return:.1f}"
+            self.bar.set_postfix(post, refresh=False)
+            self.bar.update(0)
+        if self.num_timesteps >= self._next_log:
+            self.logger.record("time/steps_per_s", self.steps_per_second())
+            self._next_log = self.num_timesteps + self.log_every
+        if self.eval_every and self.evaluate is not None and self.num_timesteps >= self._next_eval:
+            self.run_evaluation()
+            self._next_eval += self.eval_every
+        if self.checkpoint_every and self.num_timesteps >= self._next_ckpt:
+            self.checkpoint()
+            self._next_ckpt += self.checkpoint_every
+        return True
+
+    def run_evaluation(self) -> dict:
+        stats = self.evaluate(self.model)
+        row = {"step": self.num_timesteps, **stats}
+        self.run.append_row(EVAL, row)
+        for k, v in stats.items():
+            self.logger.record(f"eval/{k}", v)
+        return stats
+
+    def checkpoint(self) -> None:
+        self.run.save_checkpoint(self.model, self.num_timesteps, {"episodes": self.episodes})
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.n = self.num_timesteps
+            self.bar.refresh()
+            self.bar.close()

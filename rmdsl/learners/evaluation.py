@@ -1,0 +1,68 @@
+"""Evaluating trained runs (the ``rmc eval`` command)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import make_config
+from rmdsl.learners.factory import build_env, load_model
+from rmdsl.learners.run_dir import RunDir
+from rmdsl.learners.train import evaluate
+
+
+def _model_path(run: RunDir) -> Path:
+    final = run.path / "final_model.zip"
+    if final.exists():
+        return final
+    ckpt = run.latest_checkpoint()
+    if ckpt is None:
+        raise RmdslError(f"{run.path} has no final model and no checkpoint")
+    return ckpt / "model.zip"
+
+
+def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
+    """Loads a run's model and evaluates it; optionally records the first episode."""
+    from rmdsl.envs.factory import resolve_task
+
+    run = RunDir(path)
+    config = make_config(run.read_config(), {"progress": False})
+    task = resolve_task(config.task)
+    env = build_env(config, task, shaped=False)
+    model_path = _model_path(run)
+    model = load_model(config, model_path, env, task)
+    report = evaluate(model, env, episodes, seed=seed)
+    report["model"] = str(model_path)
+    env.close()
+    if video:
+        record_video(config, task, model, video, seed)
+    return report
+
+
+def record_video(config, task, model, out: str, seed: int) -> None:
+    """Records one deterministic episode to an MP4 file."""
+    import imageio.v2 as imageio
+
+    from rmdsl.envs.factory import make_env
+    from rmdsl.learners.factory import _env_override
+
+    env = make_env(task, env_id=_env_override(config), max_episode_steps=config.max_episode_steps, render_mode="rgb_array")
+    frames = []
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, _ = env.step(action)
+        frame = env.render()
+        if frame is None:
+            raise RmdslError("the environment returned no frame; it cannot render offscreen here")
+        frames.append(np.asarray(frame))
+        done = terminated or truncated
+    env.close()
+    fps = env.metadata.get("render_fps", 30)
+    try:
+        imageio.mimsave(out, frames, fps=fps)
+    except Exception as exc:  # imageio raises several types when ffmpeg is missing
+        raise RmdslError(f"cannot write {out}: {exc} (pip install imageio-ffmpeg)") from None

@@ -101,6 +101,8 @@ class TrainingCallback(BaseCallback):
         self._next_ckpt = 0
         self._next_eval = 0
         self._next_log = 0
+        #: Set by the Ctrl-C handler; honoured at the next consistent point.
+        self.stop_requested = False
 
     def _on_training_start(self) -> None:
         n_envs = self.training_env.num_envs
@@ -153,13 +155,21 @@ class TrainingCallback(BaseCallback):
         if self.num_timesteps >= self._next_log:
             self.logger.record("time/steps_per_s", self.steps_per_second())
             self._next_log = self.num_timesteps + self.log_every
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # At the end of a rollout every collected transition is in the replay
+        # buffer, so a checkpoint here holds exactly num_timesteps transitions.
         if self.eval_every and self.evaluate is not None and self.num_timesteps >= self._next_eval:
             self.run_evaluation()
-            self._next_eval += self.eval_every
+            while self._next_eval <= self.num_timesteps:
+                self._next_eval += self.eval_every
         if self.checkpoint_every and self.num_timesteps >= self._next_ckpt:
             self.checkpoint()
-            self._next_ckpt += self.checkpoint_every
-        return True
+            while self._next_ckpt <= self.num_timesteps:
+                self._next_ckpt += self.checkpoint_every
+        if self.stop_requested:
+            raise KeyboardInterrupt
 
     def run_evaluation(self) -> dict:
         stats = self.evaluate(self.model)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
+import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,6 +63,26 @@ def _constant_table(env) -> np.ndarray:
     while not hasattr(inner, "tables"):
         inner = inner.env
     return inner.tables.reward_constant
+
+
+@contextlib.contextmanager
+def _graceful_interrupt(callback: TrainingCallback):
+    """First Ctrl-C: stop at the end of the current rollout (a consistent state); second: abort."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        if callback.stop_requested:
+            raise KeyboardInterrupt
+        callback.stop_requested = True
+        print("\nrmc train: stopping after this step to save a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
@@ -125,10 +149,11 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
     )
     remaining = config.total_steps - model.num_timesteps
     interrupted = False
-    try:
-        model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not resume, log_interval=None)
-    except KeyboardInterrupt:
-        interrupted = True
+    with _graceful_interrupt(callback):
+        try:
+            model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not resume, log_interval=None)
+        except KeyboardInterrupt:
+            interrupted = True
     # Final (or interrupted) state: always leave a checkpoint behind.
     run.save_checkpoint(model, model.num_timesteps, {"episodes": callback.episodes})
     if not interrupted:

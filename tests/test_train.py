@@ -1,0 +1,161 @@
+"""Training runs: configuration, run directories, checkpoints, resume, Ctrl-C, rmc train/eval."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rmdsl.cli import main
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import make_config, parse_set
+from rmdsl.learners.run_dir import RunDir
+from tests.conftest import ROOT
+
+FAST = [
+    "--set", "net_arch=[32, 32]",
+    "--set", "learning_starts=100",
+    "--set", "max_episode_steps=100",
+    "--set", "eval_episodes=1",
+    "--set", "buffer_size=5000",
+]
+
+
+def test_unknown_key_suggests_the_closest():
+    with pytest.raises(RmdslError, match="did you mean 'batch_size'"):
+        parse_set(["batchsize=3"])
+    with pytest.raises(RmdslError, match="did you mean 'learning_starts'"):
+        make_config({"task": "x", "learning_start": 5})
+
+
+def test_set_values_are_yaml_scalars_never_code():
+    values = parse_set(["batch_size=256", "learning_starts=5e2", "net_arch=[64, 64]", "shaping=true", "env_id=__import__('os')"])
+    assert values["batch_size"] == 256 and values["learning_starts"] == 500.0
+    assert values["net_arch"] == [64, 64] and values["shaping"] is True
+    assert values["env_id"] == "__import__('os')"  # a plain string
+    cfg = make_config({"task": "t.rm"}, values)
+    assert cfg.learning_starts == 500 and isinstance(cfg.learning_starts, int)
+    with pytest.raises(RmdslError, match="bad value for batch_size"):
+        make_config({"task": "t.rm", "batch_size": "big"})
+    with pytest.raises(RmdslError, match="algo must be one of"):
+        make_config({"task": "t.rm", "algo": "a2c"})
+
+
+def test_defaults_follow_the_study():
+    from rmdsl.learners.factory import default_batch_size
+    from rmdsl.compiler.task import load_task
+
+    cfg = make_config({"task": "tasks/half_cheetah/task3.rm"})
+    assert cfg.total_steps == 3_000_000 and cfg.gamma == 0.99 and cfg.net_arch == [256, 256]
+    task = load_task(ROOT / "tasks/half_cheetah/task3.rm")
+    assert default_batch_size(cfg, task) == 100 * 6
+    assert default_batch_size(make_config({"task": "x", "method": "cross"}), task) == 100
+
+
+def test_train_eval_and_run_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["train", "rmdsl/Point1D-Task1-v0", "--algo", "sac", "--method", "crm", "--steps", "600",
+                 "--seed", "3", "--out", str(out), "--no-progress", *FAST,
+                 "--set", "eval_every=300", "--set", "checkpoint_every=300"])
+    assert code == 0
+    run = RunDir(out)
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["seed"] == 3 and cfg["algo"] == "sac" and cfg["net_arch"] == [32, 32]
+    assert "spec forever(at_b then at_a)" in (out / "task.rm").read_text()
+    versions = yaml.safe_load((out / "versions.yaml").read_text())
+    assert versions["seed"] == 3 and "torch" in versions["versions"]
+    rows = run.read_rows("episodes.csv")
+    assert len(rows) == 6 and [int(r["episode"]) for r in rows] == list(range(1, 7))
+    assert {"return", "completions", "steps_per_s", "visits_u0", "visits_u1"} <= set(rows[0])
+    assert len(run.read_rows("eval.csv")) == 2
+    assert run.latest_checkpoint().name == "step-000000600"
+    assert (out / "final_model.zip").exists() and list((out / "tb").iterdir())
+    capsys.readouterr()
+    assert main(["eval", str(out), "--episodes", "2"]) == 0
+    report = capsys.readouterr().out
+    assert "return:" in report and "completions:" in report
+    # The same --out again is refused rather than overwritten.
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "100", "--out", str(out), "--no-progress"]) == 2
+
+
+def _episodes(out: Path) -> list[dict]:
+    with (out / "episodes.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _start(out: Path, steps: int) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "rmdsl", "train", "rmdsl/Point1D-Task1-v0", "--algo", "sac", "--method", "crm",
+           "--steps", str(steps), "--out", str(out), "--no-progress", *FAST,
+           "--set", "checkpoint_every=400", "--set", "eval_every=0"]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+
+
+def _wait_for_checkpoint(out: Path, proc: subprocess.Popen, at_least: int, timeout: float = 240) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        ckpt = RunDir(out).latest_checkpoint()
+        if ckpt is not None and int(ckpt.name.split("-")[1]) >= at_least:
+            return
+        if proc.poll() is not None:
+            raise AssertionError(proc.stdout.read().decode())
+        time.sleep(0.2)
+    proc.kill()
+    raise AssertionError("no checkpoint in time")
+
+
+def test_killed_run_resumes_without_gaps_or_duplicates(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, 2000)
+    _wait_for_checkpoint(out, proc, 800)
+    time.sleep(1.0)  # let it log past the checkpoint, so those rows must be dropped
+    proc.kill()
+    proc.wait()
+    ckpt = RunDir(out).latest_checkpoint()
+    ckpt_step = int(ckpt.name.split("-")[1])
+    assert ckpt_step < 2000
+    code = main(["train", "--resume", str(out), "--no-progress"])
+    assert code == 0
+    rows = _episodes(out)
+    steps = [int(r["step"]) for r in rows]
+    episodes = [int(r["episode"]) for r in rows]
+    assert episodes == list(range(1, len(episodes) + 1))  # no gaps, no duplicates
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert steps[-1] <= 2000
+    final = RunDir(out).latest_checkpoint()
+    assert final.name == "step-000002000"
+    import pickle
+
+    with open(final / "replay_buffer.pkl", "rb") as f:
+        buf = pickle.load(f)
+    assert buf.pos == 2000 and not buf.full  # every real transition once: none lost, none doubled
+
+
+def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, 100_000)
+    _wait_for_checkpoint(out, proc, 400)
+    proc.send_signal(signal.SIGINT)
+    output = proc.communicate(timeout=120)[0].decode()
+    assert proc.returncode == 130, output
+    assert "Traceback" not in output
+    assert "interrupted; checkpoint saved" in output and "--resume" in output
+    ckpt = RunDir(out).latest_checkpoint()
+    assert int(ckpt.name.split("-")[1]) >= 400 and (ckpt / "replay_buffer.pkl").exists()
+
+
+def test_bad_training_input_is_a_clear_error(tmp_path, capsys):
+    assert main(["train", "rmdsl/Nope-v0", "--steps", "10", "--out", str(tmp_path / "a"), "--no-progress"]) == 2
+    assert "not an rmdsl task id" in capsys.readouterr().err
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "ten", "--out", str(tmp_path / "b")]) == 2
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--set", "gama=0.9", "--out", str(tmp_path / "c")]) == 2
+    assert "did you mean 'gamma'" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path / "missing")]) == 2
+    assert main(["eval", str(tmp_path / "missing")]) == 2

@@ -54,20 +54,32 @@ def _binary(sub, ops):
 
 @functools.cache
 def propositional(depth: int = 2, names=props) -> st.SearchStrategy[ast.Formula]:
-    """Propositional formulas (``! & | -> <->``) of depth at most ``depth``."""
+    """Propositional formulas (``! & | -> <->``) of depth 1..``depth`` (an operator on top)."""
     if depth <= 0:
         return leaves(names)
-    sub = propositional(depth - 1, names)
-    return st.one_of(leaves(names), _unary(sub, (ast.Not,)), _binary(sub, _PROP_BINARY))
+    sub = propositional_any(depth - 1, names)
+    return st.one_of(_unary(sub, (ast.Not,)), _binary(sub, _PROP_BINARY), _binary(sub, _PROP_BINARY))
+
+
+@functools.cache
+def propositional_any(depth: int, names=props) -> st.SearchStrategy[ast.Formula]:
+    """Like :func:`propositional`, but may also be a bare leaf."""
+    return leaves(names) if depth <= 0 else st.one_of(leaves(names), propositional(depth, names))
 
 
 @functools.cache
 def ltl(depth: int = 3, names=props) -> st.SearchStrategy[ast.Formula]:
-    """Plain LTLf formulas (all operators) of depth at most ``depth``."""
+    """Plain LTLf formulas (all operators) of depth 1..``depth`` (an operator on top)."""
     if depth <= 0:
         return leaves(names)
-    sub = ltl(depth - 1, names)
-    return st.one_of(leaves(names), _unary(sub), _binary(sub, _BINARY))
+    sub = ltl_any(depth - 1, names)
+    return st.one_of(_unary(sub), _binary(sub, _BINARY), _binary(sub, _BINARY))
+
+
+@functools.cache
+def ltl_any(depth: int, names=props) -> st.SearchStrategy[ast.Formula]:
+    """Like :func:`ltl`, but may also be a bare leaf."""
+    return leaves(names) if depth <= 0 else st.one_of(leaves(names), ltl(depth, names))
 
 
 def traces(alphabet=ALPHABET, min_size: int = 1, max_size: int = 6, valuations=None):
@@ -79,7 +91,7 @@ def traces(alphabet=ALPHABET, min_size: int = 1, max_size: int = 6, valuations=N
 # ------------------------------------------------------------- sequencing
 def goals():
     """Propositional goals of sequence steps (mostly single propositions)."""
-    return st.one_of(props.map(ast.Prop), props.map(ast.Prop), propositional(1))
+    return st.one_of(props.map(ast.Prop), props.map(ast.Prop), propositional_any(1))
 
 
 @functools.cache
@@ -117,7 +129,7 @@ def sequencing(depth: int = 2) -> st.SearchStrategy[ast.Formula]:
     mixed_leaf = st.one_of(core, leaves())
     mixed = st.one_of(
         _unary(mixed_leaf),
-        _binary(st.one_of(mixed_leaf, ltl(1)), _BINARY),
+        _binary(st.one_of(mixed_leaf, ltl_any(1)), _BINARY),
     )
     return st.one_of(core, core, mixed)
 
@@ -142,7 +154,91 @@ def any_formula(depth: int = 4) -> st.SearchStrategy[ast.Formula]:
         base,
         _unary(sub),
         _binary(sub, _BINARY),
+        _binary(sub, _BINARY),
         st.lists(non_then, min_size=2, max_size=4).map(lambda s: ast.Then(tuple(s))),
         st.lists(sub, min_size=2, max_size=3).map(lambda b: ast.Either(tuple(b))),
         sub.map(ast.Forever),
     )
+
+
+# -------------------------------------------------------- richer formulas
+def _p(name: str) -> ast.Formula:
+    return ast.Prop(name)
+
+
+_PATTERNS = (
+    lambda p, q: ast.Eventually(_p(p)),
+    lambda p, q: ast.Always(_p(p)),
+    lambda p, q: ast.Next(_p(p)),
+    lambda p, q: ast.WeakNext(_p(p)),
+    lambda p, q: ast.Next(ast.Next(_p(p))),
+    lambda p, q: ast.Until(_p(p), _p(q)),
+    lambda p, q: ast.Release(_p(p), _p(q)),
+    lambda p, q: ast.Until(ast.Not(_p(p)), _p(q)),
+    lambda p, q: ast.Eventually(ast.And(_p(p), ast.Next(ast.Eventually(_p(q))))),
+    lambda p, q: ast.Always(ast.Implies(_p(p), ast.Next(_p(q)))),
+    lambda p, q: ast.Always(ast.Implies(_p(p), ast.WeakNext(_p(q)))),
+    lambda p, q: ast.Always(ast.Implies(_p(p), ast.Eventually(_p(q)))),
+    lambda p, q: ast.Eventually(ast.Always(_p(p))),
+    lambda p, q: ast.Always(ast.Eventually(_p(p))),
+    lambda p, q: ast.Always(ast.Not(_p(p))),
+    lambda p, q: ast.Eventually(ast.And(_p(p), ast.Next(_p(q)))),
+)
+
+pattern = st.tuples(st.sampled_from(_PATTERNS), props, props).map(lambda t: t[0](t[1], t[2]))
+
+
+def rich():
+    """Boolean combinations of 2-3 common temporal patterns (bigger automata)."""
+    pair = _binary(pattern, (ast.And, ast.Or, ast.Implies, ast.And))
+    triple = st.tuples(st.sampled_from((ast.And, ast.Or)), pair, pattern).map(lambda t: t[0](t[1], t[2]))
+    return st.one_of(pair, triple, _binary(st.one_of(pattern, ltl_any(1)), (ast.Until, ast.Release)))
+
+
+# ------------------------------------------------- random reward machines
+MACHINE_PROPS = ("a", "b")
+
+
+@st.composite
+def reward_machines(draw, max_states: int = 5, props=MACHINE_PROPS):
+    """Random deterministic, complete reward machines: one edge per valuation."""
+    from rmdsl.automaton.guards import Guard
+    from rmdsl.automaton.machine import Edge, Reward, RewardMachine
+
+    n = draw(st.integers(1, max_states))
+    terminal = draw(st.sets(st.integers(0, n - 1), max_size=max(0, n - 1)))
+    vals = all_valuations(props)
+    edges = []
+    for u in range(n):
+        if u in terminal:
+            continue
+        for v in vals:
+            target = draw(st.integers(0, n - 1))
+            reward = draw(st.sampled_from((0.0, 0.0, 1.0)))
+            edges.append(Edge(u, target, Guard.valuation(v, props), Reward.of(reward)))
+    accepting = draw(st.sets(st.integers(0, n - 1)))
+    return RewardMachine(
+        propositions=props,
+        num_states=n,
+        initial=0,
+        edges=tuple(edges),
+        terminal=frozenset(terminal),
+        accepting=frozenset(accepting),
+    )
+
+
+@st.composite
+def perturbed_machine(draw, m):
+    """``m`` with one edge's target or reward changed (maybe a no-op)."""
+    from rmdsl.automaton.machine import Edge, Reward
+
+    if not m.edges:
+        return m
+    edges = list(m.edges)
+    i = draw(st.integers(0, len(edges) - 1))
+    e = edges[i]
+    if draw(st.booleans()):
+        edges[i] = Edge(e.source, draw(st.integers(0, m.num_states - 1)), e.guard, e.reward)
+    else:
+        edges[i] = Edge(e.source, e.target, e.guard, Reward.of(1.0 - e.reward.constant))
+    return m.with_changes(edges=tuple(edges))

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -72,8 +72,8 @@ def test_compiled_formula_matches_reference(f, extra):
     check_against_reference(f, ALL_SHORT + extra)
 
 
-@settings(max_examples=60, **SETTINGS)
-@given(f=S.ltl(4), extra=st.lists(S.traces(max_size=6), min_size=15, max_size=15))
+@settings(max_examples=100, **SETTINGS)
+@given(f=st.one_of(S.ltl(4), S.rich()), extra=st.lists(S.traces(max_size=6), min_size=20, max_size=20))
 def test_deeper_formulas_match_reference(f, extra):
     check_against_reference(f, extra)
 
@@ -115,7 +115,7 @@ def _traces_agree(m1: RewardMachine, m2: RewardMachine, traces) -> None:
 
 @settings(max_examples=120, **SETTINGS)
 @given(
-    f=st.one_of(S.ltl(3), S.sequencing(2)),
+    f=st.one_of(S.ltl(3), S.sequencing(2), S.rich()),
     domain=st.one_of(st.none(), st.sampled_from(DOMAINS)),
     data=st.data(),
 )
@@ -170,7 +170,7 @@ def blow_up(m: RewardMachine, rnd: random.Random, junk: int = 2) -> RewardMachin
 
 @settings(max_examples=100, **SETTINGS)
 @given(
-    f=st.one_of(S.ltl(3), S.sequencing(2)),
+    f=st.one_of(S.ltl(3), S.sequencing(2), S.rich()),
     domain=st.one_of(st.none(), st.sampled_from(DOMAINS)),
     seed=st.integers(0, 2**32 - 1),
     data=st.data(),
@@ -235,7 +235,7 @@ def _simulate(m: RewardMachine, start: int, trace):
 
 
 @settings(max_examples=80, **SETTINGS)
-@given(f=st.one_of(S.ltl(3), S.sequencing(2)), domain=st.one_of(st.none(), st.none(), st.sampled_from(DOMAINS)))
+@given(f=st.one_of(S.ltl(3), S.sequencing(2), S.rich()), domain=st.one_of(st.none(), st.none(), st.sampled_from(DOMAINS)))
 def test_compiled_machines_are_minimal(f, domain):
     m = compiled(to_text(f), domain)
     vals = [v & frozenset(m.propositions) for v in allowed_valuations(domain)]
@@ -304,7 +304,7 @@ def test_guard_evaluation_and_formula_round_trip(f):
 
 
 @settings(max_examples=300, **SETTINGS)
-@given(f=S.propositional(3), care=S.propositional(2))
+@given(f=S.propositional(3), care=S.propositional_any(2))
 def test_guard_to_formula_with_care_set(f, care):
     g, c = guard_from_ast(f), guard_from_ast(care)
     text = g.to_formula(c)
@@ -313,16 +313,25 @@ def test_guard_to_formula_with_care_set(f, care):
     for v in GUARD_VALS:
         if c.evaluate(v):
             assert h.evaluate(v) == ref.eval_prop(f, v)
-    # Cover cubes are exact on the care set, too.
+    # The cover is exact on the care set, prime and irredundant.
     cover = g.cover(c)
-    as_guard = Guard.any_of(Guard.cube(cube) for cube in cover)
-    assert (as_guard & c) == (g & c)
+    cubes = [Guard.cube(cube) for cube in cover]
+    assert (Guard.any_of(cubes) & c) == (g & c)
+    allowed = g | ~c
+    for cube, node in zip(cover, cubes):
+        assert node.implies(allowed)
+        for p in cube:  # prime: no literal can be dropped
+            bigger = Guard.cube({q: val for q, val in cube.items() if q != p})
+            assert not bigger.implies(allowed), (cover, p)
+    for i in range(len(cubes)):  # irredundant: no cube can be dropped
+        rest = Guard.any_of(cubes[:i] + cubes[i + 1 :])
+        assert not (g & c).implies(rest), (cover, i)
 
 
 @settings(max_examples=200, **SETTINGS)
 @given(
     f=S.propositional(3),
-    h=S.propositional(2),
+    h=S.propositional_any(2),
     order=st.permutations(GUARD_PROPS),
     partial=st.dictionaries(st.sampled_from(GUARD_PROPS), st.booleans()),
     quant=st.sets(st.sampled_from(GUARD_PROPS)),
@@ -406,7 +415,7 @@ def test_raw_bdd_operations(f, h, order, partial, quant, subst_var):
 
 # ------------------------------------------------------------------ (g) tables
 @settings(max_examples=100, **SETTINGS)
-@given(f=st.one_of(S.ltl(3), S.sequencing(2)), domain=st.one_of(st.none(), st.sampled_from(DOMAINS)))
+@given(f=st.one_of(S.ltl(3), S.sequencing(2), S.rich()), domain=st.one_of(st.none(), st.sampled_from(DOMAINS)))
 def test_tables_agree_with_step(f, domain):
     m = compiled(to_text(f), domain)
     t = m.tables
@@ -441,10 +450,40 @@ def test_tables_agree_with_step(f, domain):
     assert list(t.valuation_ids(truth)) == list(vids)
 
 
-@pytest.mark.xfail(strict=True, reason="tables.step's error path indexes vids with a flat index of the broadcast result")
+@settings(max_examples=40, **SETTINGS)
+@given(f=st.one_of(S.ltl(3), S.rich()), domain=st.sampled_from(DOMAINS), seed=st.integers(0, 2**32 - 1))
+def test_tables_ignore_guards_outside_the_domain(f, domain, seed):
+    """Guards may say anything outside the domain; the tables must still mark it impossible."""
+    m = compiled(to_text(f), domain)
+    rnd = random.Random(seed)
+    outside = ~m.domain
+    widened = []
+    done = set()
+    for e in m.edges:
+        if e.source not in done and rnd.random() < 0.8:
+            done.add(e.source)
+            widened.append(Edge(e.source, e.target, e.guard | outside, e.reward))
+        else:
+            widened.append(e)
+    w = m.with_changes(edges=tuple(widened))
+    t = w.tables
+    for vid in range(1 << len(w.propositions)):
+        labels = t.labels_of(vid)
+        assert bool(t.possible[vid]) == w.is_possible(labels)
+        for u in w.states:
+            if t.possible[vid]:
+                assert int(t.next_state[u, vid]) == w.transition(u, labels)[0]
+            else:
+                assert int(t.next_state[u, vid]) == -1
+                with pytest.raises(ValueError):
+                    t.step(np.array([u]), np.array([vid]))
+    assert rmdsl.minimize(w).to_dict() == m.to_dict()
+    assert rmdsl.equivalent(w, m)
+
+
 def test_tables_step_reports_impossible_valuation_under_2d_broadcast():
     m = rmdsl.compile_formula("F a & X b", domain="!(a & b)")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="impossible"):
         m.tables.step(np.array([0, 1]), np.array([[0], [3]]))
 
 
@@ -453,16 +492,45 @@ def _outputs(m: RewardMachine, trace):
     return _simulate(m, m.initial, trace)
 
 
+def _table(m: RewardMachine, vals):
+    """(state, valuation) -> (next state, reward), read off ``transition`` once."""
+    return {(u, x): m.transition(u, x) for u in m.states for x in vals}
+
+
 def _brute_first_difference(m1, m2, vals, max_len: int) -> int | None:
-    """Length of the shortest trace (<= max_len) on which m1, m2 differ, by brute force."""
+    """Length of the shortest trace (<= max_len) on which m1, m2 differ, by brute force
+    over every trace (level by level: the frontier holds one entry per trace, not per state pair)."""
     if (m1.initial in m1.terminal) != (m2.initial in m2.terminal):
         return 0
+    t1, t2 = _table(m1, vals), _table(m2, vals)
+    frontier = [(m1.initial, m2.initial)]
     for n in range(1, max_len + 1):
-        for t in itertools.product(vals, repeat=n):
-            a, b = _outputs(m1, t), _outputs(m2, t)
-            if a != b:
-                return n
+        nxt = []
+        for p, q in frontier:
+            for x in vals:
+                p2, r1 = t1[(p, x)]
+                q2, r2 = t2[(q, x)]
+                if r1 != r2 or (p2 in m1.terminal) != (q2 in m2.terminal):
+                    return n
+                nxt.append((p2, q2))
+        frontier = nxt
     return None
+
+
+def _same_language(m1, m2, vals) -> bool:
+    """Whether m1, m2 accept the same traces (exact, by BFS over state pairs)."""
+    start = (m1.initial, m2.initial)
+    seen, queue = {start}, deque([start])
+    while queue:
+        p, q = queue.popleft()
+        if (p in m1.accepting) != (q in m2.accepting):  # initial states never accept (non-empty traces)
+            return False
+        for x in vals:
+            nxt = (m1.transition(p, x)[0], m2.transition(q, x)[0])
+            if nxt not in seen:
+                seen.add(nxt)
+                queue.append(nxt)
+    return True
 
 
 def _exact_first_difference(m1, m2, vals) -> int | None:
@@ -486,31 +554,84 @@ def _exact_first_difference(m1, m2, vals) -> int | None:
 
 
 def _rewrite(f: ast.Formula, choice: int) -> ast.Formula:
-    """An equivalent formula, by a standard LTLf identity."""
+    """A formula equivalent to ``f``, by a propositional identity."""
     rules = [
         lambda g: ast.Not(ast.Not(g)),
-        lambda g: ast.Until(ast.Const(True), g),  # F g
         lambda g: ast.Or(g, ast.Const(False)),
-        lambda g: ast.Not(ast.Next(ast.Not(g))),  # WX g, if g were under X; here: !X!g
         lambda g: ast.And(g, ast.Or(ast.Prop("a"), ast.Not(ast.Prop("a")))),
+        lambda g: ast.Implies(ast.Const(True), g),
+        lambda g: ast.Iff(g, ast.Const(True)),
     ]
     return rules[choice % len(rules)](f)
 
 
+#: Pairs (lhs(g), rhs(g)) of equivalent LTLf formulas.
+IDENTITIES = [
+    lambda g: (ast.Eventually(g), ast.Until(ast.Const(True), g)),
+    lambda g: (ast.Always(g), ast.Release(ast.Const(False), g)),
+    lambda g: (ast.WeakNext(g), ast.Not(ast.Next(ast.Not(g)))),
+    lambda g: (ast.Eventually(g), ast.Not(ast.Always(ast.Not(g)))),
+    lambda g: (ast.Until(g, ast.Prop("b")), ast.Not(ast.Release(ast.Not(g), ast.Not(ast.Prop("b"))))),
+    lambda g: (ast.Always(ast.Always(g)), ast.Always(g)),
+    lambda g: (ast.Next(ast.Eventually(g)), ast.Eventually(ast.Next(g))),
+    lambda g: (ast.Until(ast.Prop("a"), g), ast.Or(g, ast.And(ast.Prop("a"), ast.Next(ast.Until(ast.Prop("a"), g))))),
+    lambda g: (ast.Release(ast.Prop("a"), g), ast.And(g, ast.Or(ast.Prop("a"), ast.WeakNext(ast.Release(ast.Prop("a"), g))))),
+]
+
+
+def _perturb(f: ast.Formula, k: int, new: str) -> ast.Formula:
+    """``f`` with its ``k``-th proposition occurrence (mod their number) renamed to ``new``."""
+    occurrences = []
+
+    def walk(g):
+        if isinstance(g, ast.Prop):
+            occurrences.append(g)
+        for name in ("arg", "left", "right"):
+            if hasattr(g, name):
+                walk(getattr(g, name))
+
+    walk(f)
+    if not occurrences:
+        return f
+    target = occurrences[k % len(occurrences)]
+    seen = [0]
+
+    def go(g):
+        if isinstance(g, ast.Prop):
+            hit = g is target and seen[0] == 0
+            if g is target:
+                seen[0] += 1
+            return ast.Prop(new) if hit else g
+        if isinstance(g, ast.UNARY):
+            return type(g)(go(g.arg))
+        if isinstance(g, ast.BINARY):
+            return type(g)(go(g.left), go(g.right))
+        return g
+
+    return go(f)
+
+
+perturbed = st.tuples(st.one_of(S.rich(), S.ltl(3)), st.integers(0, 10), S.props).map(
+    lambda t: (t[0], _perturb(t[0], t[1], t[2]))
+)
+
 pairs = st.one_of(
-    st.tuples(S.ltl(2), S.ltl(2)),
+    st.tuples(S.ltl(2), S.ltl_any(2)),
+    st.tuples(S.rich(), S.rich()),
+    perturbed,
+    perturbed,
     st.tuples(S.ltl(2), st.integers(0, 4)).map(lambda t: (t[0], _rewrite(t[0], t[1]))),
-    st.tuples(S.ltl(2), st.integers(0, 4)).map(lambda t: (ast.Eventually(t[0]), _rewrite(ast.Eventually(t[0]), 1))),
+    st.tuples(S.ltl(2), st.integers(0, len(IDENTITIES) - 1)).map(lambda t: IDENTITIES[t[1]](t[0])),
 )
 
 
-@settings(max_examples=120, **SETTINGS)
+@settings(max_examples=200, **SETTINGS)
 @given(pair=pairs)
 def test_equivalence_agrees_with_brute_force(pair):
     f1, f2 = pair
     m1, m2 = compiled(to_text(f1)), compiled(to_text(f2))
     vals = S.all_valuations()
-    brute = _brute_first_difference(m1, m2, vals, 3)
+    brute = _brute_first_difference(m1, m2, vals, 4)
     exact = _exact_first_difference(m1, m2, vals)
     if brute is not None:
         assert exact == brute
@@ -525,23 +646,80 @@ def test_equivalence_agrees_with_brute_force(pair):
             assert (a[-1][0], b[-1][0]) == d.rewards
             assert (a[-1][1], b[-1][1]) == d.terminated
         assert isinstance(d.describe(), str)
-    # Compiled machines of formulas with the same language are equivalent, and
-    # the converse: equivalent compiled machines accept the same short traces.
-    same_language = all(ref.satisfies(f1, t) == ref.satisfies(f2, t) for t in ALL_SHORT)
-    if eq:
-        assert same_language
+    # Formulas with the same language compile to equivalent machines. (Not the
+    # converse: rewards are paid on *becoming* accepting and both verdict sinks
+    # are silent, so e.g. `WX a` and `WX b` are reward-equivalent.)
+    if _same_language(m1, m2, vals):
+        assert eq
+        assert all(ref.satisfies(f1, t) == ref.satisfies(f2, t) for t in ALL_SHORT)
 
 
-@settings(max_examples=60, **SETTINGS)
-@given(f=S.ltl(2), choice=st.integers(0, 4))
-def test_rewritten_formulas_are_equivalent(f, choice):
-    g = _rewrite(f, choice)
-    if choice % 5 == 3:  # !X!f == WX f
-        g = ast.WeakNext(f)
-        h = ast.Not(ast.Next(ast.Not(f)))
-        assert rmdsl.equivalent(compiled(to_text(g)), compiled(to_text(h)))
+def _check_find_difference(m1, m2, vals) -> None:
+    brute = _brute_first_difference(m1, m2, vals, 4)
+    exact = _exact_first_difference(m1, m2, vals)
+    if brute is not None:
+        assert exact == brute
+    elif exact is not None:
+        assert exact > 4
+    d = rmdsl.find_difference(m1, m2)
+    assert rmdsl.equivalent(m1, m2) == (d is None) == (exact is None)
+    if d is None:
         return
-    assert rmdsl.equivalent(compiled(to_text(f)), compiled(to_text(g)))
+    assert len(d.trace) == exact  # shortest
+    a, b = _outputs(m1, d.trace), _outputs(m2, d.trace)
+    if d.trace:
+        assert a[:-1] == b[:-1] and a[-1] != b[-1]
+        assert (a[-1][0], b[-1][0]) == d.rewards
+        assert (a[-1][1], b[-1][1]) == d.terminated
+    else:
+        assert d.terminated == (m1.initial in m1.terminal, m2.initial in m2.terminal)
+
+
+def test_find_difference_is_shortest_with_a_long_detour():
+    """The difference at state 4 is 3 steps away via state 1 and 4 steps via 2, 3."""
+    a = Guard.var("a")
+    R = rmdsl.Reward.of
+
+    def machine(last_reward: float) -> RewardMachine:
+        edges = [
+            Edge(0, 1, a), Edge(0, 2, ~a),
+            Edge(1, 4, Guard.true()),
+            Edge(2, 3, Guard.true()),
+            Edge(3, 4, Guard.true()),
+            Edge(4, 4, a, R(last_reward)), Edge(4, 4, ~a),
+        ]
+        return RewardMachine(propositions=("a",), num_states=5, initial=0, edges=tuple(edges))
+
+    m1, m2 = machine(1.0), machine(0.0)
+    d = rmdsl.find_difference(m1, m2)
+    assert d is not None and len(d.trace) == 3
+    assert "a" in d.trace[0] and "a" in d.trace[2]
+    assert d.rewards == (R(1.0), R(0.0)) and d.terminated == (False, False)
+    _check_find_difference(m1, m2, S.all_valuations(("a",)))
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(data=st.data())
+def test_find_difference_on_random_machines(data):
+    m1 = data.draw(S.reward_machines(), label="m1")
+    m2 = data.draw(st.one_of(S.perturbed_machine(m1), S.reward_machines()), label="m2")
+    vals = S.all_valuations(S.MACHINE_PROPS)
+    _check_find_difference(m1, m2, vals)
+    # Minimisation keeps random machines equivalent, is idempotent, and never grows them.
+    small = rmdsl.minimize(m1)
+    assert small.num_states <= m1.num_states
+    assert rmdsl.equivalent(small, m1)
+    assert rmdsl.minimize(small).to_dict() == small.to_dict()
+    for t in S.all_traces(3, S.MACHINE_PROPS):
+        assert small.accepts(t) == m1.accepts(t)
+
+
+@settings(max_examples=80, **SETTINGS)
+@given(f=S.ltl(2), choice=st.integers(0, 4), identity=st.integers(0, len(IDENTITIES) - 1))
+def test_identities_give_equivalent_machines(f, choice, identity):
+    assert rmdsl.equivalent(compiled(to_text(f)), compiled(to_text(_rewrite(f, choice))))
+    lhs, rhs = IDENTITIES[identity](f)
+    assert rmdsl.equivalent(compiled(to_text(lhs)), compiled(to_text(rhs))), (to_text(lhs), to_text(rhs))
 
 
 @settings(max_examples=40, **SETTINGS)

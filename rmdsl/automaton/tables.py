@@ -139,7 +139,7 @@ class MachineTables:
         vids = np.asarray(vids)
         nxt = self.next_state[states, vids]
         if nxt.size and nxt.min() < 0:
-            bad = int(np.asarray(vids).flat[int(np.argmin(nxt))] if np.ndim(vids) else vids)
+            bad = int(np.broadcast_to(vids, nxt.shape).flat[int(np.argmin(nxt))])
             raise ValueError(
                 f"valuation {sorted(self.labels_of(bad))} is impossible under the machine's domain constraint"
             )

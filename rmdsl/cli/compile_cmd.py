@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from rmdsl.cli.loading import load_machine
 from rmdsl.cli.summary import machine_lines, task_summary
 from rmdsl.errors import RmdslError
+from rmdsl.fileio import write_text_atomic
 
 FORMATS = ("json", "legacy", "dot")
 
@@ -41,19 +40,6 @@ def export_text(machine, fmt: str) -> str:
     return machine.to_dot()
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` via a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
     if args.output and len(args.files) != 1:
         raise RmdslError("-o/--output takes exactly one input file")
@@ -62,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         if args.output:
             out = Path(args.output)
             fmt = args.format or {".txt": "legacy", ".dot": "dot", ".gv": "dot"}.get(out.suffix.lower(), "json")
-            write_atomic(out, export_text(machine, fmt))
+            write_text_atomic(out, export_text(machine, fmt))
             print(f"wrote {out} ({fmt})", file=sys.stderr)
         if i:
             print()

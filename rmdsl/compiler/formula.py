@@ -15,22 +15,6 @@ _PROP_RE = re.compile(r"[a-z_][a-z0-9_]*\Z")
 KEYWORDS = frozenset({"then", "either", "forever", "true", "false", "X", "WX", "F", "G", "U", "R"})
 
 
-def _find_props(f: ast.Formula) -> list[ast.Prop]:
-    out: list[ast.Prop] = []
-    stack = [f]
-    while stack:
-        g = stack.pop()
-        if isinstance(g, ast.Prop):
-            out.append(g)
-        for name in ("arg", "left", "right", "body"):
-            child = getattr(g, name, None)
-            if isinstance(child, ast.Formula):
-                stack.append(child)
-        for name in ("steps", "branches"):
-            stack.extend(getattr(g, name, ()))
-    return out
-
-
 def compile_formula(
     text: str,
     *,
@@ -57,7 +41,7 @@ def compile_formula(
         SourceError: Syntax errors or misnamed propositions, located in ``text``.
     """
     f = parse_formula(text)
-    for p in _find_props(f):
+    for p in ast.prop_nodes(f):
         if not _PROP_RE.match(p.name) or p.name in KEYWORDS:
             raise SourceError(
                 f"{p.name!r} is not a proposition name",

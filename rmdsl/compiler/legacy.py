@@ -82,7 +82,7 @@ from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.raw import FALL_OFF_STATE, Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.errors import InputLimitError, RmdslError, SourceError, Span
-from rmdsl.syntax.parser import MAX_SOURCE_BYTES, _accepted, grammar_path, read_source
+from rmdsl.syntax.parser import MAX_SOURCE_BYTES, accepted_terminals, describe_expected, grammar_path, read_source
 
 __all__ = [
     "LEGACY_REWARDS",
@@ -127,23 +127,11 @@ _FRIENDLY = {
 
 
 def _describe_expected(expected: set[str], start: str) -> str:
-    parser = _lark(start)
-    words: set[str] = set()
-    for name in expected:
-        if name in _FRIENDLY:
-            words.add(_FRIENDLY[name])
-            continue
-        try:
-            pattern = parser.get_terminal(name).pattern
-        except KeyError:
-            words.add(name.lower())
-            continue
-        words.add(f"'{pattern.value}'" if pattern.type == "str" else name.lower())
-    return ", ".join(sorted(words))
+    return describe_expected(_lark(start), expected, _FRIENDLY)
 
 
 def _syntax_error(exc: UnexpectedInput, text: str, filename: str | None) -> SourceError:
-    expected = _accepted(exc)
+    expected = accepted_terminals(exc)
     hint = f"expected {_describe_expected(expected, 'legacy_file')}" if expected else None
     if isinstance(exc, UnexpectedCharacters):
         ch = text[exc.pos_in_stream] if 0 <= exc.pos_in_stream < len(text) else "?"
@@ -265,7 +253,7 @@ class _Reader:
         return body, Guard.any_of(cubes)
 
     def _guard_error(self, exc: UnexpectedInput, body: str, at) -> SourceError:
-        expected = _accepted(exc)
+        expected = accepted_terminals(exc)
         hint = f"expected {_describe_expected(expected - {'$END'}, 'dnf')}" if expected - {"$END"} else None
         if isinstance(exc, UnexpectedCharacters):
             i = exc.pos_in_stream

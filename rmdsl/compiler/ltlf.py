@@ -180,24 +180,7 @@ def nnf(f: ast.Formula, negate: bool = False) -> object:
 
 def propositions_of(f: ast.Formula) -> list[str]:
     """Propositions of ``f`` in order of first appearance."""
-    seen: dict[str, None] = {}
-    stack = [f]
-    while stack:
-        g = stack.pop()
-        if isinstance(g, ast.Prop):
-            seen.setdefault(g.name, None)
-        elif isinstance(g, ast.Then):
-            stack.extend(reversed(g.steps))
-        elif isinstance(g, ast.Either):
-            stack.extend(reversed(g.branches))
-        elif isinstance(g, ast.Forever):
-            stack.append(g.body)
-        elif isinstance(g, ast.UNARY):
-            stack.append(g.arg)  # type: ignore[attr-defined]
-        elif isinstance(g, ast.BINARY):
-            stack.append(g.right)  # type: ignore[attr-defined]
-            stack.append(g.left)  # type: ignore[attr-defined]
-    return list(seen)
+    return list(dict.fromkeys(p.name for p in ast.prop_nodes(f)))
 
 
 # ------------------------------------------------------------ construction

@@ -355,7 +355,7 @@ class _Compiler:
     # -- machines -------------------------------------------------------
     def spec_machine(self, stmt: ast.SpecStmt, order, domain: Guard, rewards, name: str) -> RewardMachine:
         formula = stmt.formula
-        props = _formula_prop_nodes(formula)
+        props = ast.prop_nodes(formula)
         predicates = {p: None for p in order}
         for p in props:
             self.check_prop_ref([p.name], lambda _, p=p: p.span, predicates)
@@ -501,25 +501,8 @@ def _loop_machine(first: RewardMachine | None, loop: RewardMachine, rewards: dic
     )
 
 
-def _formula_prop_nodes(f: ast.Formula) -> list[ast.Prop]:
-    out: list[ast.Prop] = []
-    stack = [f]
-    while stack:
-        g = stack.pop()
-        if isinstance(g, ast.Prop):
-            out.append(g)
-            continue
-        for attr in ("arg", "left", "right", "body"):
-            child = getattr(g, attr, None)
-            if isinstance(child, ast.Formula):
-                stack.append(child)
-        for attr in ("steps", "branches"):
-            stack.extend(getattr(g, attr, ()))
-    return out[::-1]
-
-
 def _formula_props(f: ast.Formula) -> set[str]:
-    return {p.name for p in _formula_prop_nodes(f)}
+    return {p.name for p in ast.prop_nodes(f)}
 
 
 def _expr_names(e: ast.Expr) -> set[str]:

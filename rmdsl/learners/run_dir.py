@@ -33,6 +33,7 @@ from typing import Any
 import yaml
 
 from rmdsl.errors import RmdslError
+from rmdsl.fileio import write_text_atomic
 
 CONFIG = "config.yaml"
 TASK = "task.rm"
@@ -42,21 +43,6 @@ EVAL = "eval.csv"
 CHECKPOINTS = "checkpoints"
 LATEST = "LATEST"
 KEEP_CHECKPOINTS = 2
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Writes a text file via a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def package_versions() -> dict[str, str]:

@@ -8,7 +8,6 @@ run as a subprocess. This is the only module that runs Graphviz.
 from __future__ import annotations
 
 import os
-import secrets
 import shutil
 import subprocess
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from rmdsl.automaton.dot import to_dot
 from rmdsl.errors import RmdslError
+from rmdsl.fileio import write_bytes_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from rmdsl.automaton.machine import RewardMachine
@@ -90,31 +90,6 @@ def _run_dot(text: str, fmt: str) -> bytes:
     return done.stdout
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Writes ``data`` to a temporary file next to ``path``, then renames it over."""
-    directory = path.parent
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
-    while True:
-        tmp = directory / f".{path.name}.{secrets.token_hex(6)}.tmp"
-        try:
-            fd = os.open(tmp, flags, 0o666)  # the umask applies, as for a plain open()
-        except FileExistsError:  # pragma: no cover - astronomically unlikely
-            continue
-        break
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def render(
     machine: "RewardMachine",
     path: str | os.PathLike[str],
@@ -148,5 +123,5 @@ def render(
     fmt = _resolve_format(path, format)
     text = to_dot(machine, **dot_options)  # type: ignore[arg-type]
     data = text.encode("utf-8") if fmt == "dot" else _run_dot(text, fmt)
-    _write_atomic(path, data)
+    write_bytes_atomic(path, data)
     return path

@@ -150,6 +150,34 @@ UNARY = (Not, Next, WeakNext, Eventually, Always)
 BINARY = (And, Or, Implies, Iff, Until, Release)
 
 
+def children(f: Formula) -> tuple[Formula, ...]:
+    """The direct subformulas of ``f``, left to right."""
+    if isinstance(f, UNARY):
+        return (f.arg,)  # type: ignore[attr-defined]
+    if isinstance(f, BINARY):
+        return (f.left, f.right)  # type: ignore[attr-defined]
+    if isinstance(f, Then):
+        return f.steps
+    if isinstance(f, Either):
+        return f.branches
+    if isinstance(f, Forever):
+        return (f.body,)
+    return ()
+
+
+def prop_nodes(f: Formula) -> list[Prop]:
+    """Every proposition occurrence in ``f``, in source order (iteratively, so deep formulas are fine)."""
+    out: list[Prop] = []
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if isinstance(g, Prop):
+            out.append(g)
+        else:
+            stack.extend(reversed(children(g)))
+    return out
+
+
 # --------------------------------------------------------------- expressions
 @dataclass(frozen=True)
 class Expr:

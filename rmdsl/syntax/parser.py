@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 from lark.visitors import Transformer_NonRecursive
 
 from rmdsl.errors import InputLimitError, SourceError, Span
@@ -313,33 +313,46 @@ _STATEMENT_KEYWORDS = {
 }
 
 
-def _describe_expected(expected: set[str]) -> str:
-    parser = _lark()
+def describe_expected(
+    parser: Lark, expected: set[str], friendly: dict[str, str] | None = None, keywords: set[str] | None = None
+) -> str:
+    """Readable list of the terminals a parser state accepts.
+
+    Args:
+        parser: The lark parser (to look up the literal text of terminals).
+        expected: Terminal names.
+        friendly: Terminal name -> description for pattern terminals.
+        keywords: Statement keywords to summarise as "a statement" when many.
+    """
+    friendly = _FRIENDLY_TERMINALS if friendly is None else friendly
     words: set[str] = set()
     for name in expected:
-        if name in _FRIENDLY_TERMINALS:
-            words.add(_FRIENDLY_TERMINALS[name])
+        if name in friendly:
+            words.add(friendly[name])
             continue
         try:
             pattern = parser.get_terminal(name).pattern
         except KeyError:
             words.add(name.lower())
             continue
-        if pattern.type == "str":
-            words.add(f"'{pattern.value}'")
-        else:
-            words.add(name.lower())
-    keywords = {w for w in words if w.strip("'") in _STATEMENT_KEYWORDS}
-    if len(keywords) > 3:
-        words -= keywords
-        words.add("a statement (task, env, point, prop, spec, reward, machine, ...)")
+        words.add(f"'{pattern.value}'" if pattern.type == "str" else name.lower())
+    if keywords:
+        found = {w for w in words if w.strip("'") in keywords}
+        if len(found) > 3:
+            words -= found
+            words.add("a statement (task, env, point, prop, spec, reward, machine, ...)")
     ordered = sorted(words)
     if len(ordered) > 12:
         ordered = ordered[:12] + ["..."]
     return ", ".join(ordered)
 
 
-def _accepted(exc: UnexpectedInput) -> set[str]:
+def _describe_expected(expected: set[str]) -> str:
+    return describe_expected(_lark(), expected, _FRIENDLY_TERMINALS, _STATEMENT_KEYWORDS)
+
+
+def accepted_terminals(exc: UnexpectedInput) -> set[str]:
+    """The terminals the failing parser state accepts."""
     # The interactive parser knows exactly which terminals the state accepts;
     # lark's own `expected` can be a superset after state merging.
     parser = getattr(exc, "interactive_parser", None)
@@ -359,7 +372,7 @@ def _to_source_error(exc: UnexpectedInput, text: str, filename: str | None) -> S
             text=text,
             filename=filename,
             span=Span(exc.line, exc.column),
-            hint=f"expected {_describe_expected(_accepted(exc))}" if _accepted(exc) else None,
+            hint=f"expected {_describe_expected(accepted_terminals(exc))}" if accepted_terminals(exc) else None,
         )
     if isinstance(exc, UnexpectedToken) and exc.token.type != "$END":
         tok = exc.token
@@ -368,9 +381,9 @@ def _to_source_error(exc: UnexpectedInput, text: str, filename: str | None) -> S
             text=text,
             filename=filename,
             span=Span(tok.line, tok.column, tok.end_line, tok.end_column),
-            hint=f"expected {_describe_expected(_accepted(exc))}",
+            hint=f"expected {_describe_expected(accepted_terminals(exc))}",
         )
-    expected = _accepted(exc) - {"$END"}
+    expected = accepted_terminals(exc) - {"$END"}
     lines = text.splitlines() or [""]
     last_line = len(lines)
     return SourceError(

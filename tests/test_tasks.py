@@ -138,3 +138,26 @@ def test_task_files_are_clean():
     for rel in EXPECTED_SIZES:
         task = rmdsl.load_task(TASKS / rel, strict=False)
         assert task.findings == ()
+
+
+def test_machines_survive_pickling_into_a_fresh_process(tmp_path):
+    """Guards are BDD nodes of this process; pickles must carry the functions themselves."""
+    import pickle
+    import subprocess
+    import sys
+
+    task = rmdsl.load_task(TASKS / "ant/task3.rm")
+    path = tmp_path / "m.pkl"
+    path.write_bytes(pickle.dumps(task.machine))
+    code = (
+        "import pickle, rmdsl, sys\n"
+        "m2 = pickle.loads(open(sys.argv[1], 'rb').read())\n"
+        "m = rmdsl.load_task(sys.argv[2]).machine\n"
+        "assert rmdsl.equivalent(m, m2), 'not equivalent'\n"
+        "assert m.to_dict() == m2.to_dict()\n"
+        "print('ok')\n"
+    )
+    # Compile something else first so the fresh process's BDD node ids differ.
+    code = "import rmdsl; rmdsl.compile_formula('G(x -> F y) & F z')\n" + code
+    out = subprocess.run([sys.executable, "-c", code, str(path), str(TASKS / "ant/task3.rm")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -97,6 +97,11 @@ class Guard:
     def __hash__(self) -> int:
         return hash(("Guard", self.node))
 
+    def __reduce__(self):
+        # Node ids are only meaningful in this process's manager; pickle the
+        # function itself (an exact cover) so guards survive spawn/forkserver.
+        return (_guard_from_cover, (self.cover(),))
+
     def __bool__(self) -> bool:
         raise TypeError("a Guard has no truth value; use is_false()/is_true() or evaluate()")
 
@@ -168,6 +173,10 @@ class Guard:
 
     def __repr__(self) -> str:
         return f"Guard({self.to_formula()!r})"
+
+
+def _guard_from_cover(cubes: list[dict[str, bool]]) -> Guard:
+    return Guard.any_of(Guard.cube(c) for c in cubes)
 
 
 def sop_cover(on: int, care: int) -> list[dict[str, bool]]:

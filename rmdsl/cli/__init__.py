@@ -19,18 +19,18 @@ EXIT_OK, EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL = 0, 1, 2, 3
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    from rmdsl.cli import check_cmd, compile_cmd, render_cmd
+    from rmdsl.cli import check_cmd, compile_cmd, env_cmd, eval_cmd, render_cmd, train_cmd
 
     parser = argparse.ArgumentParser(
         prog="rmc",
-        description="Compile LTL-like task files into reward machines, check them and draw them.",
+        description="Compile LTL-like task files into reward machines, check and draw them, and train agents that exploit them.",
     )
     from rmdsl import __version__
 
     parser.add_argument("--version", action="version", version=f"rmc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (compile_cmd, check_cmd, render_cmd):
+    for module in (compile_cmd, check_cmd, render_cmd, env_cmd, train_cmd, eval_cmd):
         module.register(sub)
     return parser
 

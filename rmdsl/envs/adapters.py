@@ -49,20 +49,7 @@ class EnvAdapter:
         Raises:
             RmdslError: Naming the missing quantity or term and what is available.
         """
-        if self.spec is None:
-            return
-        missing = sorted(set(needed) - set(self.spec.quantities))
-        if missing:
-            raise RmdslError(
-                f"environment {self.env_id} does not provide quantit{'y' if len(missing) == 1 else 'ies'} "
-                f"{', '.join(missing)}; available: {', '.join(sorted(self.spec.quantities))}"
-            )
-        missing_terms = sorted(set(terms) - set(self.spec.reward_terms))
-        if missing_terms:
-            raise RmdslError(
-                f"environment {self.env_id} does not provide reward term(s) {', '.join(missing_terms)}; "
-                f"available: {', '.join(sorted(self.spec.reward_terms))}"
-            )
+        check_quantities(self.env_id, needed, terms)
 
     def complete_info(self, info: dict, keys: Mapping[str, str]) -> dict:
         """Fills quantities that ``info`` lacks (at reset) from the simulator state."""
@@ -115,3 +102,45 @@ class EnvAdapter:
         else:  # pragma: no cover - make_env refuses this case first
             raise RmdslError(f"cannot set the start position of {self.env_id}")
         return base._get_obs(), dict(base._get_reset_info())
+
+
+def check_quantities(env_id: str, needed: set[str] | frozenset[str], terms: tuple[str, ...]) -> None:
+    """Fails early when a task needs a quantity or reward term ``env_id`` lacks.
+
+    Unknown environments pass: their names are checked when info is read.
+
+    Raises:
+        RmdslError: Naming the missing quantity or term and what is available.
+    """
+    spec = env_quantities(env_id)
+    if spec is None:
+        return
+    missing = sorted(set(needed) - set(spec.quantities))
+    if missing:
+        raise RmdslError(
+            f"environment {env_id} does not provide quantit{'y' if len(missing) == 1 else 'ies'} "
+            f"{', '.join(missing)}; available: {', '.join(sorted(spec.quantities))}"
+        )
+    missing_terms = sorted(set(terms) - set(spec.reward_terms))
+    if missing_terms:
+        raise RmdslError(
+            f"environment {env_id} does not provide reward term(s) {', '.join(missing_terms)}; "
+            f"available: {', '.join(sorted(spec.reward_terms))}"
+        )
+
+
+def task_quantity_keys(task, env_id: str) -> dict[str, str]:
+    """Quantity -> ``info`` key for the quantities ``task`` reads, on ``env_id``.
+
+    Known environments map names to their ``info`` keys (``x`` ->
+    ``x_position``); on unknown ones a quantity is its own key.
+
+    Raises:
+        RmdslError: ``env_id`` lacks a quantity or reward term the task needs.
+    """
+    spec = env_quantities(env_id)
+    keys = dict(spec.quantities) if spec else {}
+    for q in task.quantities:
+        keys.setdefault(q, q)
+    check_quantities(env_id, task.quantities, task.machine.reward_terms)
+    return {q: keys[q] for q in task.quantities}

@@ -13,14 +13,60 @@ from rmdsl.errors import RmdslError
 
 def resolve_task(task: str | Path | Task) -> Task:
     """A compiled task from a task, a task-file path or a registered rmdsl id."""
+    return resolve(task)[0]
+
+
+def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
+    """The compiled task and, for a registered id, the environment it runs on.
+
+    Raises:
+        RmdslError: ``task`` looks like an rmdsl id but is not a registered one.
+        SourceError: Problems in the task file.
+    """
     if isinstance(task, Task):
-        return task
+        return task, None
     text = str(task)
     if text.startswith("rmdsl/") and not Path(text).exists():
-        from rmdsl.envs.registration import task_for_id
+        from rmdsl.envs.registration import env_override_for_id, task_for_id
 
-        return task_for_id(text)
-    return load_task(text)
+        try:
+            return task_for_id(text), env_override_for_id(text)
+        except KeyError as exc:
+            raise RmdslError(exc.args[0]) from None
+    return load_task(text), None
+
+
+def make_base_env(
+    target: str,
+    max_episode_steps: int,
+    kwargs: dict,
+) -> gym.Env:
+    """``gymnasium.make(target)`` with a time limit, its errors as :class:`RmdslError`."""
+    if target.startswith("rmdsl/"):
+        import rmdsl.envs.registration  # noqa: F401 - registers the base ids
+    try:
+        return gym.make(target, max_episode_steps=max_episode_steps, **kwargs)
+    except gym.error.Error as exc:
+        raise RmdslError(f"cannot make environment {target!r}: {exc}") from None
+    except TypeError as exc:
+        raise RmdslError(f"bad keyword arguments for {target!r}: {exc}") from None
+
+
+def env_settings(
+    task: Task,
+    override: str | None,
+    env_id: str | None,
+    env_kwargs: dict | None,
+    max_episode_steps: int | None,
+    render_mode: str | None = None,
+) -> tuple[str, int, dict]:
+    """The environment id, time limit and ``gymnasium.make`` keyword arguments of a task."""
+    target = env_id or override or task.env_id
+    kwargs = dict(task.env_kwargs)
+    kwargs.update(env_kwargs or {})
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return target, max_episode_steps or task.max_episode_steps, kwargs
 
 
 def make_env(
@@ -39,7 +85,8 @@ def make_env(
         task: A task file path, a compiled :class:`Task`, or a registered id
             such as ``"rmdsl/HalfCheetah-Task1-v0"``.
         env_id: Override the task's environment binding (e.g. run a cheetah
-            task on ``"rmdsl/PointMass1D-v0"``).
+            task on ``"rmdsl/PointMass1D-v0"``). A registered id brings its
+            own binding (``rmdsl/Point1D-Task1-v0`` runs on the point mass).
         env_kwargs: Extra or overriding keyword arguments for ``gymnasium.make``.
         max_episode_steps: Override the task's time limit.
         obs_mode: ``"flat"`` or ``"dict"`` observations.
@@ -50,21 +97,9 @@ def make_env(
         RmdslError: The environment lacks a quantity the task needs (the
             message names it and what is available), or cannot be made.
     """
-    t = resolve_task(task)
-    target = env_id or t.env_id
-    kwargs = dict(t.env_kwargs)
-    kwargs.update(env_kwargs or {})
-    if render_mode is not None:
-        kwargs["render_mode"] = render_mode
-    steps = max_episode_steps or t.max_episode_steps
-    if target.startswith("rmdsl/"):
-        import rmdsl.envs.registration  # noqa: F401 - registers the base ids
-    try:
-        env = gym.make(target, max_episode_steps=steps, **kwargs)
-    except gym.error.Error as exc:
-        raise RmdslError(f"cannot make environment {target!r}: {exc}") from None
-    except TypeError as exc:
-        raise RmdslError(f"bad keyword arguments for {target!r}: {exc}") from None
+    t, override = resolve(task)
+    target, steps, kwargs = env_settings(t, override, env_id, env_kwargs, max_episode_steps, render_mode)
+    env = make_base_env(target, steps, kwargs)
     try:
         return RewardMachineEnv(env, t, env_id=target, obs_mode=obs_mode, apply_start=apply_start)
     except Exception:

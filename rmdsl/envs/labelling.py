@@ -4,16 +4,35 @@ A :class:`Labeller` turns environment quantities (read from ``info``, or from
 the simulator where ``info`` lacks them, as at reset) into the set of true
 propositions, packed as a valuation id (bit ``i`` = proposition ``i`` of the
 machine). It has a scalar path for one env and a batched path for vector envs.
+
+The scalar path of the single-env wrapper runs once per environment step, so
+:meth:`Labeller.info_valuation` evaluates the common predicate shapes
+(``quantity <op> constant`` and ``near(P, r)`` with a constant radius) straight
+from ``info``, with the same arithmetic as the compiled predicates; other
+predicates go through their compiled closures.
 """
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from rmdsl.compiler.predicates import _COMPARE, _square_nonneg
 from rmdsl.compiler.task import Task
 from rmdsl.errors import RmdslError
+from rmdsl.syntax import ast
+
+# a <op> b  ==  b <mirror(op)> a, also for NaN (every comparison is then False, != True).
+_MIRROR = {
+    operator.lt: operator.gt,
+    operator.le: operator.ge,
+    operator.gt: operator.lt,
+    operator.ge: operator.le,
+    operator.eq: operator.eq,
+    operator.ne: operator.ne,
+}
 
 
 class Labeller:
@@ -35,6 +54,20 @@ class Labeller:
         # its arguments, which costs more than the predicate itself.
         self._fns = tuple((1 << i, task.predicates[p]._fn) for i, p in enumerate(self.propositions))
         self._weights = 1 << np.arange(len(self.propositions), dtype=np.int64)
+        # The fast scalar path: (bit, info key, op, constant), (bit, ((key, coord), ...), r*r), closures.
+        compares, discs, others = [], [], []
+        key_of = dict(self.keys)
+        for bit, p in ((1 << i, p) for i, p in enumerate(self.propositions)):
+            shape = _simple_shape(task, task.predicates[p], key_of)
+            if shape is None:
+                others.append((bit, task.predicates[p]._fn))
+            elif shape[0] == "compare":
+                compares.append((bit, *shape[1:]))
+            else:
+                discs.append((bit, *shape[1:]))
+        self._compares = tuple(compares)
+        self._discs = tuple(discs)
+        self._others = tuple(others)
 
     def values(self, info: Mapping[str, object]) -> dict[str, float]:
         """The quantities from one env's ``info`` (raises ``KeyError`` when one is missing)."""
@@ -46,6 +79,32 @@ class Labeller:
         for bit, fn in self._fns:
             if fn(values):
                 vid |= bit
+        return vid
+
+    def info_valuation(self, info: Mapping[str, object], compares: bool = True) -> int:
+        """The valuation id straight from one env's ``info`` (``KeyError`` when a quantity is missing).
+
+        Equal to ``valuation_id(values(info))``, only faster. ``compares=False``
+        leaves out the ``quantity <op> constant`` predicates (for callers that
+        evaluate those themselves).
+        """
+        vid = 0
+        if compares:
+            for bit, key, op, c in self._compares:
+                if op(info[key], c):
+                    vid |= bit
+        for bit, axes, r2 in self._discs:
+            total = 0.0
+            for key, c in axes:
+                d = info[key] - c
+                total = total + d * d
+            if total <= r2:
+                vid |= bit
+        if self._others:
+            values = {q: info[k] for q, k in self.keys}
+            for bit, fn in self._others:
+                if fn(values):
+                    vid |= bit
         return vid
 
     def labels(self, vid: int) -> tuple[str, ...]:
@@ -63,3 +122,46 @@ class Labeller:
     def batch_values(self, infos: Sequence[Mapping[str, object]]) -> dict[str, np.ndarray]:
         """Stacks the quantities of many ``info`` dicts."""
         return {q: np.fromiter((info[k] for info in infos), dtype=np.float64, count=len(infos)) for q, k in self.keys}
+
+
+def _constant(task: Task, node: ast.Expr) -> float | None:
+    """The value of a numeric literal or a 1D point name (as the predicate compiler reads them)."""
+    if isinstance(node, ast.Number):
+        return node.value
+    if isinstance(node, ast.Name) and node.name in task.points and len(task.points[node.name]) == 1:
+        return task.points[node.name][0]
+    return None
+
+
+def _quantity(task: Task, pred, node: ast.Expr) -> str | None:
+    """The quantity a name stands for (points and propositions take precedence, as in the compiler)."""
+    name = node.name if isinstance(node, ast.Name) else None
+    if name is not None and name not in task.points and name not in task.predicates and name in pred.quantities:
+        return name
+    return None
+
+
+def _simple_shape(task: Task, pred, key_of: Mapping[str, str]):
+    """``("compare", key, op, c)`` or ``("disc", axes, r2)`` for the shapes the fast path knows, else ``None``."""
+    e = pred.expr
+    if isinstance(e, ast.Compare) and len(e.ops) == 1:
+        a, b = e.operands
+        op = _COMPARE[e.ops[0]]
+        qa, cb = _quantity(task, pred, a), _constant(task, b)
+        if qa is not None and cb is not None:
+            return ("compare", key_of[qa], op, cb)
+        ca, qb = _constant(task, a), _quantity(task, pred, b)
+        if ca is not None and qb is not None:
+            return ("compare", key_of[qb], _MIRROR[op], ca)
+        return None
+    if isinstance(e, ast.Call) and e.func == "near" and len(e.args) == 2:
+        point, radius = e.args
+        position = task.env_info.position if task.env_info else ("x", "y")
+        if not isinstance(point, ast.Name) or point.name not in task.points:
+            return None
+        coords = task.points[point.name]
+        r = _constant(task, radius)
+        if r is None or len(coords) != len(position) or any(q not in key_of for q in position):
+            return None
+        return ("disc", tuple((key_of[q], c) for q, c in zip(position, coords)), _square_nonneg(r))
+    return None

@@ -15,6 +15,9 @@ from rmdsl.compiler.task import Task, load_task
 from rmdsl.resources import data_path
 
 POINT_MASS_IDS = {"rmdsl/PointMass1D-v0": 1, "rmdsl/PointMass2D-v0": 2}
+#: The toy domain moves 0.25 per step at full speed: the benchmark tasks'
+#: points (2 apart) are then a few steps apart, which keeps learner tests short.
+POINT_MASS_KWARGS = {"max_speed": 2.5, "dt": 0.1, "bounds": 12.0}
 
 #: Registered id -> (task file under tasks/, environment override or None).
 TASK_IDS: dict[str, tuple[str, str | None]] = {}
@@ -64,7 +67,7 @@ def register_envs() -> None:
     registry = gym.envs.registry
     for env_id, dim in POINT_MASS_IDS.items():
         if env_id not in registry:
-            gym.register(env_id, entry_point="rmdsl.envs.point_mass:PointMassEnv", kwargs={"dim": dim})
+            gym.register(env_id, entry_point="rmdsl.envs.point_mass:PointMassEnv", kwargs={"dim": dim, **POINT_MASS_KWARGS})
     for env_id in TASK_IDS:
         if env_id not in registry:
             gym.register(

@@ -10,6 +10,13 @@ Termination and truncation are kept apart, since off-policy bootstrapping
 depends on it: ``terminated`` when the machine reaches a terminal state or the
 environment itself terminates (e.g. the Ant's unhealthy end), ``truncated``
 only from the time limit.
+
+Actions go to the environment unchanged: MuJoCo clamps controls to their
+ranges (and replaces a control vector with NaN or inf by zeros, with a
+warning), the point mass clips them and raises ``ValueError`` on non-finite
+ones. Either way the machine moves on the labels of the state the
+environment actually reached; an exception from the environment's ``step``
+leaves the machine where it was.
 """
 
 from __future__ import annotations
@@ -20,14 +27,15 @@ import gymnasium as gym
 import numpy as np
 
 from rmdsl.compiler.task import Task
-from rmdsl.envs.adapters import EnvAdapter
+from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
 from rmdsl.envs.labelling import Labeller
+from rmdsl.envs.start import check_placeable, reset_to_start
 from rmdsl.errors import RmdslError
 
 OBS_MODES = ("flat", "dict")
 
 
-class RewardMachineEnv(gym.Wrapper):
+class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Wraps an environment with a task's reward machine.
 
     Args:
@@ -45,6 +53,9 @@ class RewardMachineEnv(gym.Wrapper):
     ``rm_env_next_obs`` (observations without the one-hot part),
     ``rm_env_terminated`` (the environment's own termination), ``rm_reward``
     and ``env_reward`` — enough to recompute the step for any machine state.
+    ``info`` after :meth:`reset` holds ``rm_state``, ``rm_labels`` and
+    ``rm_valuation`` of the start state (the labels at reset are reported but
+    not consumed).
     """
 
     def __init__(
@@ -55,6 +66,10 @@ class RewardMachineEnv(gym.Wrapper):
         obs_mode: str = "flat",
         apply_start: bool = True,
     ) -> None:
+        # Recorded so that ``env.spec.make()`` (and Gymnasium's checker) can rebuild it.
+        gym.utils.RecordConstructorArgs.__init__(
+            self, task=task, env_id=env_id, obs_mode=obs_mode, apply_start=apply_start
+        )
         super().__init__(env)
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
@@ -65,17 +80,11 @@ class RewardMachineEnv(gym.Wrapper):
         self.tables = self.machine.tables
         self.obs_mode = obs_mode
         self.adapter = EnvAdapter(env, env_id or task.env_id)
-        keys = self.adapter.quantity_keys or {q: q for q in task.quantities}
-        for q in task.quantities:
-            keys.setdefault(q, q)
-        self.adapter.check_quantities(task.quantities, self.machine.reward_terms)
-        self.quantity_keys = {q: keys[q] for q in task.quantities}
+        self.quantity_keys = task_quantity_keys(task, self.adapter.env_id)
         self.labeller = Labeller(task, self.quantity_keys)
         self.apply_start = apply_start and bool(task.start)
-        if self.apply_start and not self.adapter.can_place():
-            raise RmdslError(
-                f"the task sets a start distribution but rmdsl cannot place the robot in {self.adapter.env_id}"
-            )
+        self._start = tuple(task.start) if self.apply_start else ()
+        check_placeable(self.adapter, self._start)
         n = self.machine.num_states
         self.num_states = n
         self._eye = np.eye(n, dtype=env.observation_space.dtype)
@@ -91,37 +100,56 @@ class RewardMachineEnv(gym.Wrapper):
             self.observation_space = gym.spaces.Dict(
                 {"env": base, "machine": gym.spaces.Box(0.0, 1.0, shape=(n,), dtype=base.dtype)}
             )
-        # The fast path steps one (state, valuation) with flat tables.
+        self._flat = obs_mode == "flat"
+        self._onehots = [self._eye[u].copy() for u in range(n)]
+        # The hot path looks (state, valuation) up in a memo of plain Python
+        # values built lazily from the tables (cheaper than numpy indexing).
         self._next = self.tables.next_state
         self._const = self.tables.reward_constant
         self._coef = self.tables.reward_coef
+        self._width = self._next.shape[1]
+        self._steps: dict[int, tuple] = {}
+        self._terminal = frozenset(self.machine.terminal)
+        self._compares = self.labeller._compares
+        self._more_labels = bool(self.labeller._discs or self.labeller._others)
+        self._one_term = len(self._terms) == 1
+        self._term0 = self._terms[0] if self._terms else None
         self.state = self.machine.initial
         self._env_obs: np.ndarray | None = None
 
     # -- helpers ------------------------------------------------------------
     def observation(self, env_obs: np.ndarray, state: int) -> Any:
         """The wrapped observation for an env observation and a machine state."""
-        if self.obs_mode == "flat":
-            return np.concatenate((env_obs, self._eye[state]))
+        if self._flat:
+            return np.concatenate((env_obs, self._onehots[state]))
         return {"env": env_obs, "machine": self._eye[state].copy()}
 
     def split_observation(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Splits flat observations (``[..., d + n]``) into env part and one-hot part."""
         return obs[..., : -self.num_states], obs[..., -self.num_states :]
 
-    def _start_position(self) -> dict[str, float]:
-        rng = self.env.unwrapped.np_random
-        out = {}
-        for s in self.task.start:
-            out[s.quantity] = float(s.low if s.distribution == "fixed" else rng.uniform(s.low, s.high))
-        return out
+    def _transition(self, u: int, vid: int) -> tuple:
+        """``(next state, constant reward, term coefficients, terminal, labels, one-hot)`` of a step."""
+        u2 = int(self._next[u, vid])
+        if u2 < 0:
+            raise RmdslError(
+                f"labels {self.labeller.labels(vid)} violate the task's domain constraints "
+                f"({[c.description for c in self.task.constraints]}); the machine state is left at {u}"
+            )
+        entry = (
+            u2,
+            float(self._const[u, vid]),
+            tuple(float(c) for c in self._coef[:, u, vid]),
+            u2 in self._terminal,
+            self.labeller.labels(vid) if vid else (),
+            self._onehots[u2],
+        )
+        self._steps[u * self._width + vid] = entry
+        return entry
 
     # -- gym API ------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        if self.apply_start:
-            obs, info = self.adapter.place(self._start_position())
-        self.adapter.complete_info(info, self.quantity_keys)
+        obs, info = reset_to_start(self.env, self.adapter, self._start, self.quantity_keys, seed=seed, options=options)
         self.state = self.machine.initial
         vid = self.labeller.valuation_id(self.labeller.values(info))
         info["rm_state"] = self.state
@@ -135,33 +163,43 @@ class RewardMachineEnv(gym.Wrapper):
             raise RmdslError("call reset() before step()")
         obs, env_reward, env_terminated, truncated, info = self.env.step(action)
         u = self.state
+        vid = 0
         try:
-            values = {q: info[k] for q, k in self.quantity_keys.items()}
+            # The labeller's fast path, inlined: `quantity <op> constant` predicates.
+            for bit, key, op, c in self._compares:
+                if op(info[key], c):
+                    vid |= bit
+            if self._more_labels:
+                vid |= self.labeller.info_valuation(info, compares=False)
         except KeyError:
             self.adapter.complete_info(info, self.quantity_keys)
-            values = {q: info[k] for q, k in self.quantity_keys.items()}
-        vid = self.labeller.valuation_id(values)
-        u2 = int(self._next[u, vid])
-        if u2 < 0:
-            raise RmdslError(
-                f"labels {self.labeller.labels(vid)} violate the task's domain constraints "
-                f"({[c.description for c in self.task.constraints]}); the machine state is left at {u}"
-            )
-        reward = float(self._const[u, vid])
-        terms = [float(info[t]) for t in self._terms]
-        for i, value in enumerate(terms):
-            reward += self._coef[i, u, vid] * value
+            vid = self.labeller.info_valuation(info)
+        u2, reward, coefs, machine_done, labels, onehot = (
+            self._steps.get(u * self._width + vid) or self._transition(u, vid)
+        )
+        if self._one_term:
+            value = float(info[self._term0])
+            terms = [value]
+            reward += coefs[0] * value
+        else:
+            terms = [float(info[t]) for t in self._terms]
+            for c, value in zip(coefs, terms):
+                reward += c * value
         self.state = u2
-        machine_done = u2 in self.machine.terminal
+        env_terminated = bool(env_terminated)
         info["rm_state"] = u
         info["rm_next_state"] = u2
-        info["rm_labels"] = self.labeller.labels(vid) if vid else ()
+        info["rm_labels"] = labels
         info["rm_valuation"] = vid
         info["rm_terms"] = terms
         info["rm_env_obs"] = self._env_obs
         info["rm_env_next_obs"] = obs
-        info["rm_env_terminated"] = bool(env_terminated)
+        info["rm_env_terminated"] = env_terminated
         info["rm_reward"] = reward
         info["env_reward"] = float(env_reward)
         self._env_obs = obs
-        return self.observation(obs, u2), reward, bool(env_terminated or machine_done), bool(truncated), info
+        if self._flat:
+            out = np.concatenate((obs, onehot))
+        else:
+            out = {"env": obs, "machine": onehot.copy()}
+        return out, reward, env_terminated or machine_done, bool(truncated), info

@@ -1,0 +1,106 @@
+"""Start states: the task's start distribution, applied at every reset.
+
+:func:`reset_to_start` is the one place a reset happens for a task: the
+environment resets (with the seed), then the start position is drawn from the
+environment's own ``np_random`` and the robot is placed there, and the reset
+``info`` is completed with the quantities the task reads. The single-env
+wrapper (:class:`~rmdsl.envs.wrapper.RewardMachineEnv`) calls it directly;
+vector envs whose machine runs batched (:class:`~rmdsl.envs.vec.RewardMachineVecEnv`)
+wrap each bare sub-environment with :class:`StartStateWrapper`. Both draw the
+same numbers in the same order, so they give the same episodes for a seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from rmdsl.compiler.task import StartSpec, Task
+from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
+from rmdsl.errors import RmdslError
+
+
+def draw_start(start: Sequence[StartSpec], rng: np.random.Generator) -> dict[str, float]:
+    """A start position (quantity -> value) drawn from ``start`` with ``rng``."""
+    out = {}
+    for s in start:
+        out[s.quantity] = float(s.low if s.distribution == "fixed" else rng.uniform(s.low, s.high))
+    return out
+
+
+def check_placeable(adapter: EnvAdapter, start: Sequence[StartSpec]) -> None:
+    """Fails when ``start`` is set but rmdsl cannot place the robot in the environment.
+
+    Raises:
+        RmdslError: The environment is neither the point mass nor a MuJoCo env.
+    """
+    if start and not adapter.can_place():
+        raise RmdslError(
+            f"the task sets a start distribution but rmdsl cannot place the robot in {adapter.env_id}"
+        )
+
+
+def reset_to_start(
+    env: gym.Env,
+    adapter: EnvAdapter,
+    start: Sequence[StartSpec],
+    quantity_keys: Mapping[str, str],
+    *,
+    seed: int | None = None,
+    options: dict | None = None,
+) -> tuple[np.ndarray, dict]:
+    """Resets ``env``, places the robot at a start drawn from ``start`` and completes ``info``.
+
+    Returns:
+        The observation and the reset ``info`` (holding every key of ``quantity_keys``).
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    if start:
+        obs, info = adapter.place(draw_start(start, env.unwrapped.np_random))
+    adapter.complete_info(info, quantity_keys)
+    return obs, info
+
+
+class StartStateWrapper(gym.Wrapper):
+    """Applies a task's start distribution at every reset of a bare environment.
+
+    Used under a vector env whose machine runs batched, where the machine
+    wrapper cannot reach the simulators of the sub-environments (they may live
+    in other processes). Besides placing the robot it makes ``info`` hold what
+    the batched machine reads: the task's quantities (filled from the
+    simulator where ``info`` lacks them, as at reset) and ``env_reward``, the
+    environment's reward at full precision (SB3 vector envs keep rewards as
+    float32).
+
+    Args:
+        env: The bare environment (a ``TimeLimit`` inside is fine).
+        task: The compiled task (its start distribution and quantities).
+        env_id: The id ``env`` was made from (default: the task's).
+        apply_start: ``False`` keeps the environment's own start state.
+
+    Raises:
+        RmdslError: The environment lacks a quantity the task needs, or the
+            task sets a start the environment cannot be placed at.
+    """
+
+    def __init__(self, env: gym.Env, task: Task, env_id: str | None = None, apply_start: bool = True) -> None:
+        super().__init__(env)
+        self.adapter = EnvAdapter(env, env_id or task.env_id)
+        self.quantity_keys = task_quantity_keys(task, self.adapter.env_id)
+        self.start: tuple[StartSpec, ...] = tuple(task.start) if apply_start else ()
+        check_placeable(self.adapter, self.start)
+        # Known environments always report their quantities in step info.
+        self._complete_steps = self.adapter.spec is None
+        self._info_keys = tuple(self.quantity_keys.values())
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        return reset_to_start(self.env, self.adapter, self.start, self.quantity_keys, seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self._complete_steps and any(k not in info for k in self._info_keys):
+            self.adapter.complete_info(info, self.quantity_keys)
+        info["env_reward"] = float(reward)
+        return obs, reward, terminated, truncated, info

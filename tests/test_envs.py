@@ -646,3 +646,22 @@ def test_rmc_env_bad_input_exits_2(capsys, argv, message):
     assert rmdsl.cli.main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_discrete_point_mass_for_dqn():
+    import gymnasium as gym
+
+    from rmdsl.envs import make_env
+
+    env = make_env("tasks/half_cheetah/task1.rm", env_id="rmdsl/PointMass1DDiscrete-v0")
+    assert isinstance(env.action_space, gym.spaces.Discrete) and env.action_space.n == 3
+    obs, info = env.reset(seed=0)
+    x0 = info["x_position"]
+    obs, r, term, trunc, info = env.step(2)  # right at full speed
+    assert info["x_position"] == pytest.approx(x0 + 0.25)
+    obs, r, term, trunc, info = env.step(1)  # stay: no control cost
+    assert info["reward_ctrl"] == 0.0 and r == 0.0
+    with pytest.raises(ValueError):
+        env.step(3)
+    two = make_env("tasks/ant/task1.rm", env_id="rmdsl/PointMass2DDiscrete-v0")
+    assert two.action_space.n == 9

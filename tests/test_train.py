@@ -159,3 +159,35 @@ def test_bad_training_input_is_a_clear_error(tmp_path, capsys):
     assert "did you mean 'gamma'" in capsys.readouterr().err
     assert main(["train", "--resume", str(tmp_path / "missing")]) == 2
     assert main(["eval", str(tmp_path / "missing")]) == 2
+
+
+@pytest.mark.parametrize("algo,method", [("dqn", "crm"), ("td3", "crm"), ("ddpg", "cross"), ("ppo", "cross")])
+def test_other_algorithms_train(tmp_path, algo, method):
+    env_id = ["--env-id", "rmdsl/PointMass1DDiscrete-v0"] if algo == "dqn" else []
+    extra = ["--set", "n_steps=64", "--set", "batch_size=32"] if algo == "ppo" else []
+    out = tmp_path / "run"
+    code = main(["train", "rmdsl/Point1D-Task1-v0", "--algo", algo, "--method", method, "--steps", "300",
+                 "--out", str(out), "--no-progress", *env_id, *FAST, *extra, "--set", "eval_every=0"])
+    assert code == 0
+    assert RunDir(out).latest_checkpoint() is not None and (out / "final_model.zip").exists()
+    assert main(["eval", str(out), "--episodes", "1"]) == 0
+
+
+def test_shaping_runs_and_logs_unshaped_returns(tmp_path):
+    out = tmp_path / "run"
+    code = main(["train", "rmdsl/Point1D-Task1-v0", "--algo", "sac", "--method", "cross", "--shaping", "--steps", "300",
+                 "--out", str(out), "--no-progress", *FAST, "--set", "eval_every=0"])
+    assert code == 0
+    rows = RunDir(out).read_rows("episodes.csv")
+    # Unshaped machine returns: the control penalty only, no 1000s yet, never the shaping terms.
+    assert rows and all(-100 <= float(r["return"]) <= 0 or int(r["completions"]) > 0 for r in rows)
+
+
+def test_eval_records_a_video(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "200", "--out", str(out), "--no-progress", *FAST,
+                 "--set", "eval_every=0"]) == 0
+    video = tmp_path / "toy.mp4"
+    assert main(["eval", str(out), "--episodes", "1", "--video", str(video)]) == 0
+    data = video.read_bytes()
+    assert len(data) > 1000 and b"ftyp" in data[:64]  # an MP4 container

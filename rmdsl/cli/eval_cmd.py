@@ -25,8 +25,8 @@ def register(sub) -> None:
 
 
 def _prepare_offscreen() -> None:
-    # MuJoCo picks its GL backend when first imported: EGL needs a GPU driver,
-    # OSMesa renders in software.
+    # MuJoCo picks its GL backend when first imported: EGL (GPU driver, or
+    # Mesa's software EGL) or OSMesa. Choose one that exists before that.
     if "MUJOCO_GL" in os.environ:
         return
     import ctypes.util
@@ -37,11 +37,6 @@ def _prepare_offscreen() -> None:
             if backend == "osmesa":
                 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
             return
-    raise RmdslError(
-        "video needs MuJoCo's offscreen renderer, and neither EGL nor OSMesa was found. "
-        "Install one (Debian/Ubuntu: apt-get install libosmesa6 for software rendering, or an EGL-capable "
-        "GPU driver with libegl1), or set MUJOCO_GL=egl|osmesa yourself."
-    )
 
 
 def run(args: argparse.Namespace) -> int:

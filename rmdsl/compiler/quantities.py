@@ -60,6 +60,8 @@ KNOWN_ENVS: dict[str, EnvQuantities] = {
     "Ant-v5": _ANT_LIKE,
     "rmdsl/PointMass1D-v0": _CHEETAH_LIKE,
     "rmdsl/PointMass2D-v0": _POINT_2D,
+    "rmdsl/PointMass1DDiscrete-v0": _CHEETAH_LIKE,
+    "rmdsl/PointMass2DDiscrete-v0": _POINT_2D,
 }
 
 

@@ -15,6 +15,8 @@ from rmdsl.compiler.task import Task, load_task
 from rmdsl.resources import data_path
 
 POINT_MASS_IDS = {"rmdsl/PointMass1D-v0": 1, "rmdsl/PointMass2D-v0": 2}
+#: The same with actions in {-1, 0, +1} per axis (for DQN).
+DISCRETE_POINT_MASS_IDS = {"rmdsl/PointMass1DDiscrete-v0": 1, "rmdsl/PointMass2DDiscrete-v0": 2}
 #: The toy domain moves 0.25 per step at full speed: the benchmark tasks'
 #: points (2 apart) are then a few steps apart, which keeps learner tests short.
 POINT_MASS_KWARGS = {"max_speed": 2.5, "dt": 0.1, "bounds": 12.0}
@@ -68,6 +70,11 @@ def register_envs() -> None:
     for env_id, dim in POINT_MASS_IDS.items():
         if env_id not in registry:
             gym.register(env_id, entry_point="rmdsl.envs.point_mass:PointMassEnv", kwargs={"dim": dim, **POINT_MASS_KWARGS})
+    for env_id, dim in DISCRETE_POINT_MASS_IDS.items():
+        if env_id not in registry:
+            gym.register(
+                env_id, entry_point="rmdsl.envs.discrete:make_discrete_point_mass", kwargs={"dim": dim, **POINT_MASS_KWARGS}
+            )
     for env_id in TASK_IDS:
         if env_id not in registry:
             gym.register(

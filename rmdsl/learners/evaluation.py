@@ -13,6 +13,13 @@ from rmdsl.learners.run_dir import RunDir
 from rmdsl.learners.train import evaluate
 
 
+OFFSCREEN_HINT = (
+    "MuJoCo videos need an offscreen renderer: EGL (an EGL-capable GPU driver, or Mesa's libegl1 with "
+    "libgl1-mesa-dri) or OSMesa (apt-get install libosmesa6); rmc eval picks whichever is installed, "
+    "or set MUJOCO_GL=egl|osmesa yourself."
+)
+
+
 def _model_path(run: RunDir) -> Path:
     final = run.path / "final_model.zip"
     if final.exists():
@@ -52,15 +59,21 @@ def record_video(config, task, model, out: str, seed: int) -> None:
     frames = []
     obs, _ = env.reset(seed=seed)
     done = False
-    while not done:
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, _ = env.step(action)
-        frame = env.render()
-        if frame is None:
-            raise RmdslError("the environment returned no frame; it cannot render offscreen here")
-        frames.append(np.asarray(frame))
-        done = terminated or truncated
-    env.close()
+    try:
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(action)
+            frame = env.render()
+            if frame is None:
+                raise RmdslError("the environment returned no frame")
+            frames.append(np.asarray(frame))
+            done = terminated or truncated
+    except RmdslError:
+        raise
+    except Exception as exc:  # GL errors differ by backend
+        raise RmdslError(f"offscreen rendering failed ({type(exc).__name__}: {exc}). {OFFSCREEN_HINT}") from None
+    finally:
+        env.close()
     fps = env.metadata.get("render_fps", 30)
     try:
         imageio.mimsave(out, frames, fps=fps)

@@ -1,5 +1,5 @@
 # One-command entry points (see README.md):
-#   make demo   set up everything, then compile, check and draw the tasks
+#   make demo   set up everything, check, compile and draw the tasks, then a short toy training run
 #   make test   set up everything, then run the test suite
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -40,6 +40,9 @@ demo: setup
 	  d=$$(basename $$(dirname $$f)); n=$$(basename $$f .rm); \
 	  $(VENV)/bin/rmc render $$f -o out/$${d}_$${n}.png || exit 1; done
 	@echo "diagrams in out/"
+	rm -rf out/toy-sac-crm
+	$(VENV)/bin/rmc train --config examples/toy_sac_crm.yaml --out out/toy-sac-crm
+	$(VENV)/bin/rmc eval out/toy-sac-crm --episodes 3
 
 test: setup
 	$(PY) -m pytest
@@ -47,6 +50,8 @@ test: setup
 bench: setup
 	$(PY) benchmarks/compile_speed.py
 	$(PY) benchmarks/machine_steps.py
+	$(PY) benchmarks/env_overhead.py
+	$(PY) benchmarks/learner_speed.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

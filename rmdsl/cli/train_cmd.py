@@ -24,7 +24,7 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("task", nargs="?", help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
-    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac)")
+    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm)")
     p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
     p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
     p.add_argument("--seed", type=int, help="random seed (default: 0)")

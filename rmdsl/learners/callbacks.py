@@ -154,6 +154,8 @@ class TrainingCallback(BaseCallback):
             self.bar.update(0)
         if self.num_timesteps >= self._next_log:
             self.logger.record("time/steps_per_s", self.steps_per_second())
+            # SB3 dumps only with log_interval; write TensorBoard here instead.
+            self.logger.dump(self.num_timesteps)
             self._next_log = self.num_timesteps + self.log_every
         return True
 

@@ -34,7 +34,7 @@ class TrainConfig:
 
     task: str = ""
     env_id: str | None = None
-    algo: str = "sac"
+    algo: str | None = None  # sac, or ddpg for HRM (the study's option learner)
     method: str = "crm"
     shaping: bool = False
     rs_gamma: float = 0.9
@@ -58,10 +58,9 @@ class TrainConfig:
     ent_coef: float = 0.0
     crm_max_counterfactuals: int | None = None
     # HRM
-    hrm_option_algo: str = "ddpg"
     hrm_self_loops: bool = False
     hrm_r_min: float = 0.0
-    hrm_r_max: float = 1.0
+    hrm_r_max: float = 1000.0  # the scale of the task rewards; much smaller values destabilise the shared critic
     hrm_controller_lr: float = 1e-4
     hrm_controller_batch_size: int = 32
     hrm_controller_exploration: float = 0.1
@@ -86,12 +85,12 @@ class TrainConfig:
         Raises:
             RmdslError: A value is out of range or of the wrong kind.
         """
+        if self.algo is None:
+            self.algo = "ddpg" if self.method == "hrm" else "sac"
         if self.algo not in ALGOS:
             raise RmdslError(f"algo must be one of {', '.join(ALGOS)}, not {self.algo!r}")
         if self.method not in METHODS:
             raise RmdslError(f"method must be one of {', '.join(METHODS)}, not {self.method!r}")
-        if self.method == "hrm" and self.hrm_option_algo not in ("ddpg", "sac", "td3"):
-            raise RmdslError("hrm_option_algo must be ddpg, sac or td3")
         if self.method == "hrm" and self.algo not in ("ddpg", "sac", "td3"):
             raise RmdslError("HRM's option policies are learned with ddpg, sac or td3 (--algo)")
         if not self.task:

@@ -441,8 +441,8 @@ LEARN = {
 LEARN_STEPS = 4000
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1, 2])
+# Two seeds run in CI (about 30 s each on 2 cores); the third with -m slow.
+@pytest.mark.parametrize("seed", [0, 1, pytest.param(2, marks=pytest.mark.slow)])
 def test_hrm_solves_point_task5(seed):
     from rmdsl.learners.train import evaluate
 

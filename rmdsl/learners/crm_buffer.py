@@ -22,16 +22,14 @@ environment's own termination (``info["rm_env_terminated"]``) do.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from rmdsl.automaton.tables import MachineTables
+from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
 
 
 class CounterfactualMachine:
@@ -78,7 +76,7 @@ class CounterfactualMachine:
         return u2, r, done
 
 
-class CRMReplayBuffer(ReplayBuffer):
+class CRMReplayBuffer(ExpandingReplayBuffer):
     """Replay buffer that expands each real transition to every machine state.
 
     Observations must be flat ``Box`` observations whose last ``num_states``
@@ -113,102 +111,23 @@ class CRMReplayBuffer(ReplayBuffer):
     ) -> None:
         if machine is None:
             raise ValueError("CRMReplayBuffer needs replay_buffer_kwargs={'machine': CounterfactualMachine(...)}")
-        if optimize_memory_usage:
-            raise ValueError("CRMReplayBuffer does not support optimize_memory_usage")
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError("CRMReplayBuffer needs flat Box observations (obs_mode='flat')")
-        # Skip ReplayBuffer.__init__: it would allocate full observation arrays.
-        super(ReplayBuffer, self).__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
-        self.buffer_size = max(buffer_size // n_envs, 1)
-        self.optimize_memory_usage = False
-        self.handle_timeout_termination = handle_timeout_termination
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            onehot_width=machine.num_states,
+            num_choices=len(machine.states),
+            num_terms=machine.num_terms,
+            valid_after=machine.reachable_after,
+            prune=prune,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
         self.machine = machine
-        self.prune = prune
-        n = machine.num_states
-        self.env_dim = observation_space.shape[0] - n
-        if self.env_dim <= 0:
-            raise ValueError("observation has no room for the one-hot machine state")
-        dtype = observation_space.dtype
-        shape = (self.buffer_size, self.n_envs)
-        self.env_obs = np.zeros((*shape, self.env_dim), dtype=dtype)
-        self.next_env_obs = np.zeros((*shape, self.env_dim), dtype=dtype)
-        self.actions = np.zeros((*shape, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype))
-        self.valuations = np.zeros(shape, dtype=np.int32)
-        self.prev_valuations = np.full(shape, -1, dtype=np.int32)
-        self.terms = np.zeros((*shape, machine.num_terms), dtype=np.float32)
-        self.env_terminated = np.zeros(shape, dtype=bool)
-        self._prev_vid = np.full(self.n_envs, -1, dtype=np.int32)
-        self._eye = np.eye(n, dtype=dtype)
 
-    # -- storage ------------------------------------------------------------
-    @property
-    def nbytes(self) -> int:
-        """Bytes held by the stored transitions."""
-        arrays = (self.env_obs, self.next_env_obs, self.actions, self.valuations, self.prev_valuations, self.terms, self.env_terminated)
-        return sum(a.nbytes for a in arrays)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        d = self.env_dim
-        self.env_obs[self.pos] = np.asarray(obs)[:, :d]
-        self.next_env_obs[self.pos] = np.asarray(next_obs)[:, :d]
-        self.actions[self.pos] = np.asarray(action).reshape((self.n_envs, self.action_dim))
-        vids = np.fromiter((info["rm_valuation"] for info in infos), dtype=np.int32, count=self.n_envs)
-        self.valuations[self.pos] = vids
-        self.prev_valuations[self.pos] = self._prev_vid
-        if self.machine.num_terms:
-            self.terms[self.pos] = np.asarray([info["rm_terms"] for info in infos], dtype=np.float32)
-        self.env_terminated[self.pos] = [bool(info.get("rm_env_terminated", False)) for info in infos]
-        # The next step of an env continues its episode unless this one ended it.
-        self._prev_vid = np.where(np.asarray(done, dtype=bool), -1, vids).astype(np.int32)
-        self.pos += 1
-        if self.pos == self.buffer_size:
-            self.full = True
-            self.pos = 0
-
-    def reset(self) -> None:
-        super().reset()
-        self.reset_episode_links()
-
-    def reset_episode_links(self) -> None:
-        """Marks the next stored step of every env as an episode start (after a resume)."""
-        self._prev_vid = np.full(self.n_envs, -1, dtype=np.int32)
-
-    # -- sampling -----------------------------------------------------------
-    def _pairs(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Draws ``batch_size`` (time, env, ū-index) triples uniformly from the expansion."""
-        upper = self.buffer_size if self.full else self.pos
-        k = len(self.machine.states)
-        if not self.prune:
-            t = np.random.randint(0, upper, size=batch_size)
-            e = np.random.randint(0, self.n_envs, size=batch_size)
-            j = np.random.randint(0, k, size=batch_size)
-            return t, e, j
-        # Rejection sampling keeps the draw uniform over the valid pairs.
-        ts, es, js = [], [], []
-        need = batch_size
-        while need > 0:
-            m = max(2 * need, 64)
-            t = np.random.randint(0, upper, size=m)
-            e = np.random.randint(0, self.n_envs, size=m)
-            j = np.random.randint(0, k, size=m)
-            prev = self.prev_valuations[t, e]
-            ok = (prev < 0) | self.machine.reachable_after[np.maximum(prev, 0), j]
-            ts.append(t[ok][:need])
-            es.append(e[ok][:need])
-            js.append(j[ok][:need])
-            need -= len(ts[-1])
-        return np.concatenate(ts), np.concatenate(es), np.concatenate(js)
-
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        t, e, j = self._pairs(batch_size)
+    def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         return self._expand(t, e, self.machine.states[j], env)
 
     def _expand(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
@@ -217,17 +136,4 @@ class CRMReplayBuffer(ReplayBuffer):
         u2, r, done = self.machine.step(u, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e])
         obs = np.concatenate((self.env_obs[t, e], self._eye[u]), axis=1)
         next_obs = np.concatenate((self.next_env_obs[t, e], self._eye[u2]), axis=1)
-        data = (
-            self._normalize_obs(obs, env),
-            self.actions[t, e],
-            self._normalize_obs(next_obs, env),
-            done.astype(np.float32).reshape(-1, 1),
-            self._normalize_reward(r.astype(np.float32).reshape(-1, 1), env),
-        )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
-
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        # SB3's base sample() calls this with time indices; expand them uniformly.
-        e = np.random.randint(0, self.n_envs, size=len(batch_inds))
-        j = np.random.randint(0, len(self.machine.states), size=len(batch_inds))
-        return self._expand(batch_inds, e, self.machine.states[j], env)
+        return self._samples(obs, self.actions[t, e], next_obs, done, r, env)

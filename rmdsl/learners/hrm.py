@@ -77,7 +77,6 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DDPG, SAC, TD3
-from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
@@ -89,6 +88,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from rmdsl.automaton.tables import MachineTables
 from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
+from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
 
 OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3}
 _ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
@@ -214,7 +214,7 @@ class OptionMachine:
         return r, done
 
 
-class OptionReplayBuffer(ReplayBuffer):
+class OptionReplayBuffer(ExpandingReplayBuffer):
     """Replay buffer of real steps, expanded at sample time to every relevant option.
 
     Stores per real step the env observation, next env observation, action,
@@ -256,118 +256,24 @@ class OptionReplayBuffer(ReplayBuffer):
     ) -> None:
         if machine is None:
             raise ValueError("OptionReplayBuffer needs replay_buffer_kwargs={'machine': OptionMachine(...)}")
-        if optimize_memory_usage:
-            raise ValueError("OptionReplayBuffer does not support optimize_memory_usage")
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError("OptionReplayBuffer needs a flat Box option observation space")
-        # Skip ReplayBuffer.__init__: it would allocate full observation arrays.
-        super(ReplayBuffer, self).__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
-        self.buffer_size = max(buffer_size // n_envs, 1)
-        self.optimize_memory_usage = False
-        self.handle_timeout_termination = handle_timeout_termination
-        self.machine = machine
-        self.prune = prune
-        k = machine.num_options
-        self.env_dim = observation_space.shape[0] - k
-        if self.env_dim <= 0:
-            raise ValueError("option observation has no room for the one-hot option")
-        dtype = observation_space.dtype
-        shape = (self.buffer_size, self.n_envs)
-        self.env_obs = np.zeros((*shape, self.env_dim), dtype=dtype)
-        self.next_env_obs = np.zeros((*shape, self.env_dim), dtype=dtype)
-        self.actions = np.zeros((*shape, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype))
-        self.valuations = np.zeros(shape, dtype=np.int32)
-        self.prev_valuations = np.full(shape, -1, dtype=np.int32)
-        self.terms = np.zeros((*shape, machine.num_terms), dtype=np.float32)
-        self.env_terminated = np.zeros(shape, dtype=bool)
-        self._prev_vid = np.full(self.n_envs, -1, dtype=np.int32)
-        self._eye = np.eye(k, dtype=dtype)
-
-    # -- storage ------------------------------------------------------------
-    @property
-    def nbytes(self) -> int:
-        """Bytes held by the stored transitions."""
-        arrays = (
-            self.env_obs,
-            self.next_env_obs,
-            self.actions,
-            self.valuations,
-            self.prev_valuations,
-            self.terms,
-            self.env_terminated,
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            onehot_width=machine.num_options,
+            num_choices=machine.num_options,
+            num_terms=machine.num_terms,
+            valid_after=machine.valid_after,
+            prune=prune,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
         )
-        return sum(a.nbytes for a in arrays)
+        self.machine = machine
 
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        d = self.env_dim
-        self.env_obs[self.pos] = np.asarray(obs).reshape(self.n_envs, -1)[:, :d]
-        self.next_env_obs[self.pos] = np.asarray(next_obs).reshape(self.n_envs, -1)[:, :d]
-        self.actions[self.pos] = np.asarray(action).reshape((self.n_envs, self.action_dim))
-        vids = np.fromiter((info["rm_valuation"] for info in infos), dtype=np.int32, count=self.n_envs)
-        self.valuations[self.pos] = vids
-        self.prev_valuations[self.pos] = self._prev_vid
-        if self.machine.num_terms:
-            self.terms[self.pos] = np.asarray([info["rm_terms"] for info in infos], dtype=np.float32)
-        self.env_terminated[self.pos] = [bool(info.get("rm_env_terminated", False)) for info in infos]
-        # The next step of an env continues its episode unless this one ended it.
-        self._prev_vid = np.where(np.asarray(done, dtype=bool).reshape(self.n_envs), -1, vids).astype(np.int32)
-        self.pos += 1
-        if self.pos == self.buffer_size:
-            self.full = True
-            self.pos = 0
-
-    def reset(self) -> None:
-        super().reset()
-        self.reset_episode_links()
-
-    def reset_episode_links(self) -> None:
-        """Marks the next stored step of every env as an episode start (after a resume)."""
-        self._prev_vid = np.full(self.n_envs, -1, dtype=np.int32)
-
-    # -- sampling -----------------------------------------------------------
-    def valid_pairs_mask(self, t: np.ndarray, e: np.ndarray, o: np.ndarray) -> np.ndarray:
-        """Whether option ``o`` is relevant to stored step ``(t, e)`` (pruning)."""
-        prev = self.prev_valuations[t, e]
-        if not self.prune:
-            return np.ones(len(t), dtype=bool)
-        return (prev < 0) | self.machine.valid_after[np.maximum(prev, 0), o]
-
-    def _pairs(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Draws ``batch_size`` (time, env, option) triples uniformly from the valid expansion."""
-        upper = self.buffer_size if self.full else self.pos
-        if upper == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
-        k = self.machine.num_options
-        # Rejection sampling keeps the draw uniform over the valid pairs.
-        ts, es, os_ = [], [], []
-        need = batch_size
-        for _ in range(10_000):
-            if need <= 0:
-                break
-            m = max(2 * need, 64)
-            t = np.random.randint(0, upper, size=m)
-            e = np.random.randint(0, self.n_envs, size=m)
-            o = np.random.randint(0, k, size=m)
-            ok = self.valid_pairs_mask(t, e, o)
-            ts.append(t[ok][:need])
-            es.append(e[ok][:need])
-            os_.append(o[ok][:need])
-            need -= len(ts[-1])
-        if need > 0:
-            raise RuntimeError("no stored transition is relevant to any option")
-        return np.concatenate(ts), np.concatenate(es), np.concatenate(os_)
-
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        t, e, o = self._pairs(batch_size)
-        return self._expand(t, e, o, env)
+    def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        return self._expand(t, e, j, env)
 
     def _expand(
         self, t: np.ndarray, e: np.ndarray, o: np.ndarray, env: VecNormalize | None = None
@@ -378,25 +284,7 @@ class OptionReplayBuffer(ReplayBuffer):
         onehot = self._eye[o]
         obs = np.concatenate((self.env_obs[t, e], onehot), axis=1)
         next_obs = np.concatenate((self.next_env_obs[t, e], onehot), axis=1)
-        data = (
-            self._normalize_obs(obs, env),
-            self.actions[t, e],
-            self._normalize_obs(next_obs, env),
-            done.astype(np.float32).reshape(-1, 1),
-            self._normalize_reward(r.astype(np.float32).reshape(-1, 1), env),
-        )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
-
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        # SB3's base sample() calls this with time indices; give each a relevant option.
-        e = np.random.randint(0, self.n_envs, size=len(batch_inds))
-        o = np.random.randint(0, self.machine.num_options, size=len(batch_inds))
-        for _ in range(1000):
-            bad = ~self.valid_pairs_mask(batch_inds, e, o)
-            if not bad.any():
-                break
-            o[bad] = np.random.randint(0, self.machine.num_options, size=int(bad.sum()))
-        return self._expand(batch_inds, e, o, env)
+        return self._samples(obs, self.actions[t, e], next_obs, done, r, env)
 
 
 # -- controller ------------------------------------------------------------------

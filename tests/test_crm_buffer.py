@@ -152,3 +152,16 @@ def test_buffer_rejects_bad_setup():
         CRMReplayBuffer(10, spaces.Box(-1, 1, (5,)), spaces.Box(-1, 1, (1,)), machine=cm, optimize_memory_usage=True)
     with pytest.raises(ValueError, match="machine"):
         CRMReplayBuffer(10, spaces.Box(-1, 1, (5,)), spaces.Box(-1, 1, (1,)))
+
+
+def test_shaping_potentials_from_value_iteration():
+    """Φ = -V by default (the original code), V from value iteration on constant rewards."""
+    task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
+    tables = task.machine.tables
+    phi = potentials(tables, 0.9)
+    # Five goals in a row, 1000 on the last: V(u_k) = 0.9**(4-k) * 1000, terminal 0.
+    live = [u for u in task.machine.states if u not in task.machine.terminal]
+    values = sorted(-phi[u] for u in live)
+    np.testing.assert_allclose(values, [1000 * 0.9**k for k in range(4, -1, -1)], rtol=1e-6)
+    assert all(phi[u] == 0 for u in task.machine.terminal)
+    np.testing.assert_allclose(potentials(tables, 0.9, sign=1), -phi)

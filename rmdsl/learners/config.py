@@ -38,6 +38,7 @@ class TrainConfig:
     method: str = "crm"
     shaping: bool = False
     rs_gamma: float = 0.9
+    rs_sign: int = -1  # potential = rs_sign * V; -1 is the original code's choice (see learners/shaping.py)
     total_steps: int = 3_000_000
     seed: int = 0
     gamma: float = 0.99
@@ -103,6 +104,8 @@ class TrainConfig:
                 raise RmdslError(f"{name} must not be negative")
         if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.rs_gamma <= 1.0:
             raise RmdslError("gamma and rs_gamma must be in (0, 1]")
+        if self.rs_sign not in (-1, 1):
+            raise RmdslError("rs_sign must be -1 (the original code's potentials) or 1")
         if self.batch_size is not None and self.batch_size < 1:
             raise RmdslError("batch_size must be at least 1")
         if self.activation not in ("relu", "tanh"):

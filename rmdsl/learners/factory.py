@@ -60,7 +60,7 @@ def build_env(config: TrainConfig, task: Task, shaped: bool) -> gym.Env:
         raise RmdslError(f"dqn needs a discrete action space; {env.adapter.env_id} has {env.action_space}")
     env = Monitor(env)  # records the unshaped machine return
     if shaped and config.shaping and config.method != "crm":
-        env = ShapedRewardEnv(env, potentials(task.machine.tables, config.rs_gamma), config.gamma)
+        env = ShapedRewardEnv(env, potentials(task.machine.tables, config.rs_gamma, config.rs_sign), config.gamma)
     return env
 
 
@@ -70,7 +70,12 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
         return config.batch_size
     n = task.machine.non_terminal_count
     if config.method == "crm":
-        return 100 * n if config.algo != "ppo" else 64 * n
+        if config.algo == "ppo":
+            # 64 per column of the augmented rollout (the real one plus one copy
+            # per machine state), so minibatches divide it evenly.
+            copies = n if config.crm_max_counterfactuals is None else min(n, config.crm_max_counterfactuals)
+            return 64 * (1 + copies)
+        return 100 * n
     if config.method == "hrm":
         from rmdsl.learners.hrm import option_edges
 
@@ -114,7 +119,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
             kwargs["exploration_fraction"] = config.exploration_fraction
             kwargs["target_update_interval"] = config.target_update_interval
         if config.method == "crm":
-            phi = potentials(task.machine.tables, config.rs_gamma) if config.shaping else None
+            phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
             kwargs["replay_buffer_class"] = CRMReplayBuffer
             kwargs["replay_buffer_kwargs"] = {
                 "machine": CounterfactualMachine(task.machine.tables, phi, config.gamma),
@@ -126,7 +131,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
         if config.method == "crm":
             from rmdsl.learners.crm_ppo import CRMPPO
 
-            phi = potentials(task.machine.tables, config.rs_gamma) if config.shaping else None
+            phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
             model = CRMPPO(
                 "MlpPolicy",
                 env,

@@ -571,7 +571,7 @@ class HRM:
         if config.shaping:
             from rmdsl.learners.shaping import potentials
 
-            phi = potentials(self.machine.tables, config.rs_gamma)
+            phi = potentials(self.machine.tables, config.rs_gamma, config.rs_sign)
         self.option_machine = OptionMachine(
             self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, phi, config.gamma
         )

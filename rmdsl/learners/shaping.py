@@ -5,7 +5,7 @@ Potentials come from value iteration over the machine with discount
 such as the control penalty count as 0, because they are not known before the
 step (exactly as the original code treats non-constant reward functions).
 Terminal states have value 0. The potential is ``Φ(u) = -V(u)`` (the original
-code's sign) and the shaped reward is ``r + γΦ(u') − Φ(u)``, with ``u'`` taken
+code's sign; ``rs_sign=1`` flips it) and the shaped reward is ``r + γΦ(u') − Φ(u)``, with ``u'`` taken
 as terminal (``Φ = 0``) when the environment itself terminated. Shaping is
 potential-based, so optimal policies are unchanged; logged returns are always
 the unshaped machine rewards.
@@ -43,9 +43,17 @@ def value_iteration(tables: MachineTables, gamma: float, tol: float = 1e-7, max_
     return values
 
 
-def potentials(tables: MachineTables, rs_gamma: float) -> np.ndarray:
-    """Shaping potentials ``Φ = -V`` (``Φ`` of terminal states is 0)."""
-    return -value_iteration(tables, rs_gamma)
+def potentials(tables: MachineTables, rs_gamma: float, sign: int = -1) -> np.ndarray:
+    """Shaping potentials ``Φ = sign · V`` (``Φ`` of terminal states is 0).
+
+    ``sign=-1`` is the original code's choice. With ``rs_gamma < gamma`` it
+    makes the shaping term negative on transitions towards the goal and
+    positive on self-loops; ``sign=+1`` (``Φ = V``, Ng et al.'s ideal
+    potential) rewards progress instead. Both leave optimal policies unchanged.
+    """
+    if sign not in (-1, 1):
+        raise ValueError("sign must be -1 or +1")
+    return sign * value_iteration(tables, rs_gamma)
 
 
 class ShapedRewardEnv(gym.Wrapper):

@@ -48,6 +48,7 @@ test: setup
 	$(PY) -m pytest
 
 bench: setup
+	$(PY) -m pip install -q -e ".[bench]"
 	$(PY) benchmarks/compile_speed.py
 	$(PY) benchmarks/machine_steps.py
 	$(PY) benchmarks/env_overhead.py

@@ -282,7 +282,6 @@ def test_first_match_reproduces_original():
 def test_original_dnf_quirks_are_refused_or_matched():
     assert _original_dnf("a&b|!c", "ab") and not _original_dnf("a&b|!c", "ac")
     text = "0\n[]\n(0,0,'!!a|False&b|True&c',ConstantRewardFunction(1))\n(0,0,'!a',ConstantRewardFunction(2))\n"
-    m = to_machine(parse_legacy(text), legacy_semantics=True)
     every = [frozenset(s) for s in ([], ["a"], ["b"], ["c"], ["a", "b"], ["b", "c"])]
     _assert_same_as_original(text, [[x] for x in every])
 

@@ -26,14 +26,27 @@ def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
     if isinstance(task, Task):
         return task, None
     text = str(task)
-    if text.startswith("rmdsl/") and not Path(text).exists():
-        from rmdsl.envs.registration import env_override_for_id, task_for_id
+    if _is_registered_name(text):
+        from rmdsl.envs.registration import task_for_id
 
         try:
-            return task_for_id(text), env_override_for_id(text)
+            return task_for_id(text), registered_env_override(text)
         except KeyError as exc:
             raise RmdslError(exc.args[0]) from None
     return load_task(text), None
+
+
+def _is_registered_name(text: str) -> bool:
+    return text.startswith("rmdsl/") and not Path(text).exists()
+
+
+def registered_env_override(task: str) -> str | None:
+    """The environment a registered task id runs on, when it overrides its task file's (else ``None``)."""
+    if not _is_registered_name(task):
+        return None
+    from rmdsl.envs.registration import TASK_IDS, env_override_for_id
+
+    return env_override_for_id(task) if task in TASK_IDS else None
 
 
 def make_base_env(

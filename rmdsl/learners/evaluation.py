@@ -53,9 +53,9 @@ def record_video(config, task, model, out: str, seed: int) -> None:
     import imageio.v2 as imageio
 
     from rmdsl.envs.factory import make_env
-    from rmdsl.learners.factory import _env_override
+    from rmdsl.learners.factory import env_override
 
-    env = make_env(task, env_id=_env_override(config), max_episode_steps=config.max_episode_steps, render_mode="rgb_array")
+    env = make_env(task, env_id=env_override(config), max_episode_steps=config.max_episode_steps, render_mode="rgb_array")
     frames = []
     obs, _ = env.reset(seed=seed)
     done = False

@@ -22,7 +22,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 
 from rmdsl.compiler.task import Task
-from rmdsl.envs.factory import make_env, resolve_task
+from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
 from rmdsl.errors import RmdslError
 from rmdsl.learners.config import OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
@@ -42,20 +42,14 @@ class Setup:
     batch_size: int
 
 
-def _env_override(config: TrainConfig) -> str | None:
-    if config.env_id:
-        return config.env_id
-    if config.task.startswith("rmdsl/"):
-        from rmdsl.envs.registration import TASK_IDS, env_override_for_id
-
-        if config.task in TASK_IDS:
-            return env_override_for_id(config.task)
-    return None
+def env_override(config: TrainConfig) -> str | None:
+    """The environment the run uses instead of its task file's binding, if any."""
+    return config.env_id or registered_env_override(config.task)
 
 
 def build_env(config: TrainConfig, task: Task, shaped: bool) -> gym.Env:
     """The training (``shaped=True`` applies shaping) or evaluation environment."""
-    env = make_env(task, env_id=_env_override(config), max_episode_steps=config.max_episode_steps)
+    env = make_env(task, env_id=env_override(config), max_episode_steps=config.max_episode_steps)
     if config.algo == "dqn" and not isinstance(env.action_space, gym.spaces.Discrete):
         raise RmdslError(f"dqn needs a discrete action space; {env.adapter.env_id} has {env.action_space}")
     env = Monitor(env)  # records the unshaped machine return

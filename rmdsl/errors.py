@@ -102,3 +102,12 @@ class MachineError(RmdslError):
 
 class InputLimitError(RmdslError):
     """Input too large or too complex to process safely."""
+
+
+class OutputError(RmdslError):
+    """An output path that cannot or must not be written (the message names it).
+
+    Raised for targets that writing would destroy (a folder, a block device)
+    and for failed writes (a full disk, a FIFO nobody reads, a missing
+    permission), so a command never reports success having written nothing.
+    """

@@ -1,39 +1,154 @@
-"""Atomic file writes: readers see the old file or the new one, never half of one."""
+"""Safe output writes: a path given for output never destroys what it points at.
+
+Semantics of :func:`write_bytes`, by what the output path is:
+
+* **missing, or a regular file** — written *atomically*: the data goes to a
+  temporary file in the same folder, is flushed to disk, then renamed over the
+  target, so readers see the old file or the complete new one, never half of
+  one. An existing file keeps its permission bits (a plain rename would reset
+  them to the umask's).
+* **a symbolic link** (or a chain of them) — followed: its final target is
+  written as above and the link itself stays a link. A dangling link creates
+  its target, as ``open(path, "w")`` would.
+* **a character device or a FIFO** (``/dev/null``, ``/dev/stdout`` on a
+  terminal or pipe, a named pipe) — written *in place*, never replaced. A FIFO
+  with no reader is refused at once instead of blocking forever.
+* **anything else** (a folder, a block device, a socket) — refused.
+
+Every failure — a refused target, a full disk (``ENOSPC``, ``/dev/full``), a
+missing folder, a read-only file system — raises :class:`OutputError`
+naming the path, so the CLI exits non-zero with a message and never reports
+success having written nothing. The original code wrote with ``open(p, "w")``
+(not atomic); the first version of this module renamed over *any* target,
+which replaced device nodes and symlinks with regular files.
+"""
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
+import stat
 from pathlib import Path
 
+from rmdsl.errors import OutputError
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Writes ``data`` to a temporary file next to ``path``, then renames it over."""
-    directory = path.parent
+__all__ = ["OutputError", "write_bytes", "write_bytes_atomic", "write_text", "write_text_atomic"]
+
+
+def _describe(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def _fail(path: Path, exc: OSError, what: str = "cannot write") -> OutputError:
+    reason = exc.strerror or str(exc)
+    return OutputError(f"{what} {path}: {reason}")
+
+
+def _write_in_place(path: Path, data: bytes, is_fifo: bool) -> None:
+    """Writes to a character device or FIFO through the path, without replacing it."""
+    flags = os.O_WRONLY | getattr(os, "O_BINARY", 0)
+    if is_fifo:
+        flags |= os.O_NONBLOCK  # open fails with ENXIO instead of waiting for a reader
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        if exc.errno == errno.ENXIO:
+            raise OutputError(f"cannot write {path}: it is a FIFO and no process is reading it") from exc
+        raise _fail(path, exc) from exc
+    try:
+        if is_fifo:
+            os.set_blocking(fd, True)  # a reader is there; let large writes wait for it
+        view = memoryview(data)
+        while view:
+            n = os.write(fd, view)
+            view = view[n:]
+    except OSError as exc:
+        raise _fail(path, exc) from exc
+    finally:
+        os.close(fd)
+
+
+def _replace_atomically(target: Path, data: bytes, mode: int | None) -> None:
+    """Writes ``data`` next to ``target`` and renames it over (``target`` is no symlink)."""
+    directory = target.parent
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     while True:
-        tmp = directory / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        tmp = directory / f".{target.name}.{secrets.token_hex(6)}.tmp"
         try:
             fd = os.open(tmp, flags, 0o666)  # the umask applies, as for a plain open()
         except FileExistsError:  # pragma: no cover - astronomically unlikely
             continue
+        except OSError as exc:
+            raise _fail(target, exc) from exc
         break
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
+        if mode is not None:
+            os.chmod(tmp, stat.S_IMODE(mode))
+        os.replace(tmp, target)
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise _fail(target, exc) from exc
         raise
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Writes UTF-8 text atomically (see :func:`write_bytes_atomic`), creating parent folders."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(p, text.encode("utf-8"))
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Writes ``data`` to ``path`` by the rules of this module's docstring.
+
+    Missing parent folders of a new regular file are created.
+
+    Args:
+        path: The output path, as the user gave it.
+        data: The whole content.
+
+    Returns:
+        The path that was written (a symlink's final target for regular files).
+
+    Raises:
+        OutputError: The target is not writable by these rules, or the write failed.
+    """
+    path = Path(path)
+    try:
+        st = os.stat(path)  # follows symlinks: the type of what would be written
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:  # e.g. a symlink loop, a permission problem on the way
+        raise _fail(path, exc) from exc
+    if st is not None and (stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
+        _write_in_place(path, data, is_fifo=stat.S_ISFIFO(st.st_mode))
+        return path
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise OutputError(f"cannot write {path}: it is {_describe(st.st_mode)}")
+    # Regular or missing: resolve symlinks so the rename lands on the target, not the link.
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    if st is None:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _fail(target, exc, "cannot create the folder of") from exc
+    _replace_atomically(target, data, st.st_mode if st is not None else None)
+    return target
+
+
+def write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Writes UTF-8 text by the rules of :func:`write_bytes`."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+# The names the first version exported; regular files are still written atomically.
+write_bytes_atomic = write_bytes
+write_text_atomic = write_text

@@ -9,7 +9,7 @@ from pathlib import Path
 from rmdsl.cli.loading import load_machine
 from rmdsl.cli.summary import machine_lines, task_summary
 from rmdsl.errors import RmdslError
-from rmdsl.fileio import write_text_atomic
+from rmdsl.fileio import write_text
 
 FORMATS = ("json", "legacy", "dot")
 
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         if args.output:
             out = Path(args.output)
             fmt = args.format or {".txt": "legacy", ".dot": "dot", ".gv": "dot"}.get(out.suffix.lower(), "json")
-            write_text_atomic(out, export_text(machine, fmt))
+            write_text(out, export_text(machine, fmt))
             print(f"wrote {out} ({fmt})", file=sys.stderr)
         if i:
             print()

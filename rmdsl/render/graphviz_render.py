@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from rmdsl.automaton.dot import to_dot
 from rmdsl.errors import RmdslError
-from rmdsl.fileio import write_bytes_atomic
+from rmdsl.fileio import write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover
     from rmdsl.automaton.machine import RewardMachine
@@ -110,18 +110,19 @@ def render(
             (``title``, ``rankdir``, ``show_state_names``).
 
     Returns:
-        The path written. The file is replaced atomically: readers see either
-        the old file or the complete new one.
+        The path written. A regular file is replaced atomically (readers see
+        either the old file or the complete new one); a symlink is followed and
+        a character device or FIFO written in place (see :mod:`rmdsl.fileio`).
 
     Raises:
         ValueError: The format is unknown (the message lists the supported
             ones), or a ``dot_options`` value is invalid.
         RmdslError: ``dot`` is needed but not installed, or it failed.
-        OSError: The file cannot be written (e.g. its folder does not exist).
+        OutputError: The target must not be written (a folder, a block device) or
+            the write failed (e.g. the disk is full).
     """
     path = Path(path).expanduser()
     fmt = _resolve_format(path, format)
     text = to_dot(machine, **dot_options)  # type: ignore[arg-type]
     data = text.encode("utf-8") if fmt == "dot" else _run_dot(text, fmt)
-    write_bytes_atomic(path, data)
-    return path
+    return write_bytes(path, data)

@@ -117,6 +117,29 @@ class Task:
         """The set of true propositions for one set of quantity values."""
         return frozenset(n for n, p in self.predicates.items() if p.evaluate(values))
 
+    # A task is the meaning of its source text: two compilations of one text are
+    # equal, and pickling sends the text (the compiled predicates are closures,
+    # which pickle cannot carry) and compiles it again on the other side.
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Task):
+            return NotImplemented
+        if self is other:
+            return True
+        return bool(self.source) and (self.source, self._strict) == (other.source, other._strict)
+
+    def __hash__(self) -> int:
+        return hash(self.source) if self.source else id(self)
+
+    @property
+    def _strict(self) -> bool:
+        # Only a lenient compile (``strict=False``) lets error findings through.
+        return not any(f.severity == "error" for f in self.findings)
+
+    def __reduce__(self):
+        if not self.source:
+            raise TypeError("a Task built without its source text cannot be pickled")
+        return (parse_and_compile, (self.source, self.filename, self._strict))
+
 
 class _Compiler:
     def __init__(self, tree: ast.TaskFile, strict: bool = True) -> None:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id, load_shipped, shipped_task
 from rmdsl.compiler.task import Task, load_task
 from rmdsl.envs.wrapper import RewardMachineEnv
 from rmdsl.errors import RmdslError
@@ -26,27 +27,16 @@ def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
     if isinstance(task, Task):
         return task, None
     text = str(task)
-    if _is_registered_name(text):
-        from rmdsl.envs.registration import task_for_id
-
-        try:
-            return task_for_id(text), registered_env_override(text)
-        except KeyError as exc:
-            raise RmdslError(exc.args[0]) from None
+    if is_task_id(text):
+        return load_shipped(text), shipped_task(text).env_id
     return load_task(text), None
-
-
-def _is_registered_name(text: str) -> bool:
-    return text.startswith("rmdsl/") and not Path(text).exists()
 
 
 def registered_env_override(task: str) -> str | None:
     """The environment a registered task id runs on, when it overrides its task file's (else ``None``)."""
-    if not _is_registered_name(task):
+    if not is_task_id(task) or task not in SHIPPED_TASKS:
         return None
-    from rmdsl.envs.registration import TASK_IDS, env_override_for_id
-
-    return env_override_for_id(task) if task in TASK_IDS else None
+    return SHIPPED_TASKS[task].env_id
 
 
 def make_base_env(
@@ -113,8 +103,11 @@ def make_env(
     t, override = resolve(task)
     target, steps, kwargs = env_settings(t, override, env_id, env_kwargs, max_episode_steps, render_mode)
     env = make_base_env(target, steps, kwargs)
+    # A name is passed on so the wrapper's spec records it (a path absolutely, so
+    # `spec.make()` works from another folder).
+    given = t if isinstance(task, Task) else str(task) if is_task_id(str(task)) else str(Path(task).resolve())
     try:
-        return RewardMachineEnv(env, t, env_id=target, obs_mode=obs_mode, apply_start=apply_start)
+        return RewardMachineEnv(env, given, env_id=target, obs_mode=obs_mode, apply_start=apply_start)
     except Exception:
         env.close()
         raise

@@ -2,17 +2,23 @@
 
 ``import rmdsl`` registers them, so ``gymnasium.make("rmdsl/HalfCheetah-Task1-v0")``
 works. The task ids build their environments from the task files shipped with
-rmdsl; the point-mass ids run the same task files on the toy domain.
+rmdsl (the table :data:`rmdsl.compiler.shipped.SHIPPED_TASKS`); the point-mass
+ids run the same task files on the toy domain.
+
+Every id is registered with an importable string entry point and plain,
+JSON-serialisable keyword arguments (the task id itself), so Gymnasium can
+rebuild an environment from its spec: ``env.spec.make()``, ``pickle`` of the
+spec, ``env.spec.to_json()`` and ``gymnasium.utils.env_checker.check_env``
+all work.
 """
 
 from __future__ import annotations
 
-import functools
-
 import gymnasium as gym
 
-from rmdsl.compiler.task import Task, load_task
-from rmdsl.resources import data_path
+from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped, shipped_task
+from rmdsl.compiler.task import Task
+from rmdsl.errors import RmdslError
 
 POINT_MASS_IDS = {"rmdsl/PointMass1D-v0": 1, "rmdsl/PointMass2D-v0": 2}
 #: The same with actions in {-1, 0, +1} per axis (for DQN).
@@ -22,20 +28,7 @@ DISCRETE_POINT_MASS_IDS = {"rmdsl/PointMass1DDiscrete-v0": 1, "rmdsl/PointMass2D
 POINT_MASS_KWARGS = {"max_speed": 2.5, "dt": 0.1, "bounds": 12.0}
 
 #: Registered id -> (task file under tasks/, environment override or None).
-TASK_IDS: dict[str, tuple[str, str | None]] = {}
-for _i in range(1, 6):
-    TASK_IDS[f"rmdsl/HalfCheetah-Task{_i}-v0"] = (f"half_cheetah/task{_i}.rm", None)
-for _i in range(1, 4):
-    TASK_IDS[f"rmdsl/Ant-Task{_i}-v0"] = (f"ant/task{_i}.rm", None)
-for _i in range(1, 6):
-    TASK_IDS[f"rmdsl/Point1D-Task{_i}-v0"] = (f"half_cheetah/task{_i}.rm", "rmdsl/PointMass1D-v0")
-for _i in range(1, 4):
-    TASK_IDS[f"rmdsl/Point2D-Task{_i}-v0"] = (f"ant/task{_i}.rm", "rmdsl/PointMass2D-v0")
-
-
-@functools.cache
-def _load(rel: str) -> Task:
-    return load_task(data_path("tasks", rel))
+TASK_IDS: dict[str, tuple[str, str | None]] = {k: (v.task_file, v.env_id) for k, v in SHIPPED_TASKS.items()}
 
 
 def task_for_id(env_id: str) -> Task:
@@ -44,24 +37,28 @@ def task_for_id(env_id: str) -> Task:
     Raises:
         KeyError: Not a registered rmdsl task id (lists the known ones).
     """
-    if env_id not in TASK_IDS:
-        raise KeyError(f"{env_id!r} is not an rmdsl task id; known: {', '.join(TASK_IDS)}")
-    return _load(TASK_IDS[env_id][0])
+    try:
+        return load_shipped(env_id)
+    except RmdslError as exc:
+        raise KeyError(str(exc)) from None
 
 
 def env_override_for_id(env_id: str) -> str | None:
     """The environment a registered task id runs on, when it overrides the task file's."""
-    return TASK_IDS[env_id][1]
+    return shipped_task(env_id).env_id
 
 
-def make_registered(task_id: str, **kwargs):
-    """Entry point of the task ids (called by ``gymnasium.make``)."""
+def make_registered(task_id: str, obs_mode: str = "flat", **kwargs):
+    """Entry point of the task ids (called by ``gymnasium.make``).
+
+    Args:
+        task_id: The registered id (the spec's only registered keyword).
+        obs_mode: ``"flat"`` or ``"dict"`` observations.
+        **kwargs: Keyword arguments of the base environment.
+    """
     from rmdsl.envs.factory import make_env
 
-    obs_mode = kwargs.pop("obs_mode", "flat")
-    return make_env(
-        task_for_id(task_id), env_id=env_override_for_id(task_id), env_kwargs=kwargs, obs_mode=obs_mode
-    )
+    return make_env(task_id, env_kwargs=kwargs, obs_mode=obs_mode)
 
 
 def register_envs() -> None:
@@ -75,14 +72,10 @@ def register_envs() -> None:
             gym.register(
                 env_id, entry_point="rmdsl.envs.discrete:make_discrete_point_mass", kwargs={"dim": dim, **POINT_MASS_KWARGS}
             )
-    for env_id in TASK_IDS:
+    for env_id in SHIPPED_TASKS:
         if env_id not in registry:
-            gym.register(
-                env_id,
-                entry_point=functools.partial(make_registered, env_id),
-                # make_env applies the task's time limit inside the machine wrapper.
-                disable_env_checker=False,
-            )
+            # make_env applies the task's time limit inside the machine wrapper.
+            gym.register(env_id, entry_point="rmdsl.envs.registration:make_registered", kwargs={"task_id": env_id})
 
 
 register_envs()

@@ -40,7 +40,10 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Args:
         env: The environment (usually with a ``TimeLimit``).
-        task: The compiled task.
+        task: The compiled task, or a registered id / task-file path naming
+            it. A name is what the wrapper records in its Gymnasium spec, so
+            ``env.spec.to_json()`` works; a :class:`Task` is recorded as it is
+            (picklable, compared by its source, but not JSON).
         env_id: The id ``env`` was made from (to look up its quantities).
         obs_mode: ``"flat"`` (one ``Box``) or ``"dict"`` (``{"env", "machine"}``).
         apply_start: Draw the start position from the task's start
@@ -61,7 +64,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        task: Task,
+        task: Task | str,
         env_id: str | None = None,
         obs_mode: str = "flat",
         apply_start: bool = True,
@@ -71,6 +74,10 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self, task=task, env_id=env_id, obs_mode=obs_mode, apply_start=apply_start
         )
         super().__init__(env)
+        if not isinstance(task, Task):
+            from rmdsl.envs.factory import resolve_task
+
+            task = resolve_task(task)
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
         if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:

@@ -1,0 +1,73 @@
+"""The tasks shipped with rmdsl, by the names users give them (``rmdsl/...`` ids).
+
+This table is the one owner of "which task file and which environment does a
+registered id stand for". It is plain data and needs neither Gymnasium nor
+torch, so ``rmc compile rmdsl/Ant-Task3-v0`` works on the core install; the
+environment layer registers the same ids with Gymnasium from it.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+from rmdsl.compiler.task import Task, load_task
+from rmdsl.errors import RmdslError
+from rmdsl.resources import data_path
+
+__all__ = ["SHIPPED_TASKS", "ShippedTask", "is_task_id", "load_shipped", "shipped_task"]
+
+
+@dataclass(frozen=True)
+class ShippedTask:
+    """A registered task id.
+
+    Attributes:
+        task_file: The task file, relative to the shipped ``tasks/`` folder.
+        env_id: The environment the id runs on when it is not the task file's
+            own (the point-mass ids run the benchmark tasks on the toy domain).
+    """
+
+    task_file: str
+    env_id: str | None = None
+
+
+#: Registered id -> shipped task, in the order of ``TASKS.md``.
+SHIPPED_TASKS: dict[str, ShippedTask] = {
+    **{f"rmdsl/HalfCheetah-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm") for i in range(1, 6)},
+    **{f"rmdsl/Ant-Task{i}-v0": ShippedTask(f"ant/task{i}.rm") for i in range(1, 4)},
+    **{f"rmdsl/Point1D-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm", "rmdsl/PointMass1D-v0") for i in range(1, 6)},
+    **{f"rmdsl/Point2D-Task{i}-v0": ShippedTask(f"ant/task{i}.rm", "rmdsl/PointMass2D-v0") for i in range(1, 4)},
+}
+
+
+def is_task_id(text: str) -> bool:
+    """Whether ``text`` names an rmdsl id rather than a file (``rmdsl/...``, no such file)."""
+    return text.startswith("rmdsl/") and not Path(text).exists()
+
+
+def shipped_task(task_id: str) -> ShippedTask:
+    """The entry of a registered id.
+
+    Raises:
+        RmdslError: Not a registered task id (the message lists the known ones).
+    """
+    try:
+        return SHIPPED_TASKS[task_id]
+    except KeyError:
+        raise RmdslError(f"{task_id!r} is not an rmdsl task id; known: {', '.join(SHIPPED_TASKS)}") from None
+
+
+@functools.cache
+def _load(task_file: str) -> Task:
+    return load_task(data_path("tasks", task_file))
+
+
+def load_shipped(task_id: str) -> Task:
+    """The compiled task behind a registered id (compiled once per process).
+
+    Raises:
+        RmdslError: Not a registered task id.
+    """
+    return _load(shipped_task(task_id).task_file)

@@ -16,7 +16,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "rmdsl"
 
 # Layer of each subpackage (lower may not import higher).
-LAYERS = {"errors": 0, "resources": 0, "syntax": 1, "automaton": 1, "compiler": 2, "render": 3, "envs": 3, "learners": 4, "cli": 5}
+LAYERS = {"errors": 0, "resources": 0, "extras": 0, "fileio": 0, "syntax": 1, "automaton": 1, "compiler": 2, "render": 3, "envs": 3, "learners": 4, "cli": 5}
 HEAVY = {"torch", "stable_baselines3", "mujoco", "gymnasium"}
 HEAVY_ALLOWED = {"envs", "learners", "cli"}
 

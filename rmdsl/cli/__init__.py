@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from rmdsl.errors import RmdslError, SourceError
+from rmdsl.extras import missing_extra
 
 EXIT_OK, EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -40,7 +41,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.run(args) or 0)
+        code = int(args.run(args) or 0)
+        sys.stdout.flush()  # a full disk behind `> file` must fail here, not silently at exit
+        return code
     except RmdslError as exc:
         # SourceErrors render as `file:line:col: error: ...` with a caret.
         print(exc.render() if isinstance(exc, SourceError) else f"rmc: error: {exc}", file=sys.stderr)
@@ -49,13 +52,40 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("rmc: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. `rmc compile ... | head`
+        _silence_stdout()
         return EXIT_OK
+    except ModuleNotFoundError as exc:
+        message = missing_extra(exc)
+        if message is None:
+            return _internal_error(exc)
+        print(f"rmc {args.command}: error: {message}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as exc:  # the file system or a stream failed us (ENOSPC, EIO, ...)
+        # Without a file name it came from writing standard output (a full disk behind `>`).
+        where = exc.filename if exc.filename else "cannot write the output"
+        print(f"rmc: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        _silence_stdout()
+        return EXIT_ERROR
     except Exception as exc:  # a bug in rmdsl, not a user mistake
-        if os.environ.get("RMDSL_DEBUG"):
-            raise
-        print(f"rmc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        print("  this is a bug in rmdsl; rerun with RMDSL_DEBUG=1 for the traceback and report it", file=sys.stderr)
-        return EXIT_INTERNAL
+        return _internal_error(exc)
+
+
+def _internal_error(exc: BaseException) -> int:
+    if os.environ.get("RMDSL_DEBUG"):
+        raise exc
+    print(f"rmc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+    print("  this is a bug in rmdsl; rerun with RMDSL_DEBUG=1 for the traceback and report it", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+def _silence_stdout() -> None:
+    # The interpreter flushes stdout once more at exit; with the stream broken
+    # that would print "Exception ignored ..." after our message.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,7 @@ import sys
 
 from rmdsl.automaton.equivalence import find_difference
 from rmdsl.automaton.raw import Finding
-from rmdsl.cli.loading import is_legacy, load_machine, parse_rename
+from rmdsl.cli.loading import is_legacy, load_cli_task, load_machine, parse_rename
 from rmdsl.errors import RmdslError, SourceError
 
 
@@ -43,9 +43,7 @@ def findings_for(path: str) -> list[Finding]:
         from rmdsl.compiler.legacy import lint_legacy
 
         return list(lint_legacy(path))
-    from rmdsl.compiler.task import load_task
-
-    task = load_task(path, strict=False)
+    task = load_cli_task(path, strict=False)
     return list(task.findings)
 
 

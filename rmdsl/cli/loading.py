@@ -1,10 +1,16 @@
-"""Loading the machines the CLI works on: task files or legacy files."""
+"""Loading the machines the CLI works on: task files, registered ids or legacy files.
+
+Nothing here needs the ``rl`` extra: a registered id (``rmdsl/Ant-Task3-v0``)
+is looked up in the compiler's table of shipped tasks, not in Gymnasium's
+registry.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from rmdsl.automaton.machine import RewardMachine
+from rmdsl.compiler.shipped import is_task_id, load_shipped
 from rmdsl.compiler.task import Task, load_task
 
 LEGACY_SUFFIXES = (".txt",)
@@ -15,13 +21,26 @@ def is_legacy(path: str) -> bool:
     return Path(path).suffix.lower() in LEGACY_SUFFIXES
 
 
+def load_cli_task(path: str, strict: bool = True) -> Task:
+    """The task of a task file or a registered id.
+
+    Args:
+        path: A task file, or a registered id such as ``rmdsl/Ant-Task3-v0``.
+        strict: See :func:`rmdsl.compiler.task.compile_task` (ids are
+            always compiled strictly: shipped tasks have no such problems).
+    """
+    if is_task_id(path):
+        return load_shipped(path)
+    return load_task(path, strict)
+
+
 def load_machine(path: str) -> tuple[RewardMachine, Task | None]:
-    """The machine of a task file or a legacy file (and the task, if any)."""
+    """The machine of a task file, registered id or legacy file (and the task, if any)."""
     if is_legacy(path):
         from rmdsl.compiler.legacy import load_legacy
 
         return load_legacy(path), None
-    task = load_task(path)
+    task = load_cli_task(path)
     return task.machine, task
 
 

@@ -1,12 +1,32 @@
 """The learner layer: CRM, HRM, cross-product baselines and reward shaping over SB3.
 
-Imports torch and stable-baselines3; nothing below this layer does.
+Imports torch and stable-baselines3; nothing below this layer does. The names
+below are imported on first use, so ``rmdsl.learners.config`` (the settings
+and their validation, which the CLI needs to build its parser) imports
+without the ``rl`` extra.
 """
 
-from rmdsl.learners.config import TrainConfig, make_config
-from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
-from rmdsl.learners.crm_ppo import CRMPPO
-from rmdsl.learners.hrm import HRM
-from rmdsl.learners.train import TrainResult, evaluate, train
+from __future__ import annotations
 
-__all__ = ["CRMPPO", "CRMReplayBuffer", "HRM", "CounterfactualMachine", "TrainConfig", "TrainResult", "evaluate", "make_config", "train"]
+import importlib
+
+#: Public name -> module that defines it.
+_EXPORTS = {
+    "TrainConfig": "rmdsl.learners.config",
+    "make_config": "rmdsl.learners.config",
+    "CounterfactualMachine": "rmdsl.learners.crm_buffer",
+    "CRMReplayBuffer": "rmdsl.learners.crm_buffer",
+    "CRMPPO": "rmdsl.learners.crm_ppo",
+    "HRM": "rmdsl.learners.hrm",
+    "TrainResult": "rmdsl.learners.train",
+    "evaluate": "rmdsl.learners.train",
+    "train": "rmdsl.learners.train",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'rmdsl.learners' has no attribute {name!r}")

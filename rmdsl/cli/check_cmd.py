@@ -54,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
     for path in args.files:
         try:
             findings = findings_for(path)
-        except SourceError as exc:
-            print(exc.render(), file=sys.stderr)
+        except RmdslError as exc:  # one bad file (or unknown id) does not stop the others
+            print(exc.render() if isinstance(exc, SourceError) else f"{path}: error: {exc}", file=sys.stderr)
             status = 2
             continue
         for f in findings:

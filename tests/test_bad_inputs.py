@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -27,6 +28,23 @@ CASES = {
     "misplaced_forever.rm": ("forever(...)", 5),
     "binary_garbage.rm": ("not a text file", None),
     "png_bytes.rm": ("not a text file", None),
+    # Language edges: reserved words at their definition, repeated names.
+    "operator_as_prop.rm": ("'F' is an operator of the task language", 4),
+    "operator_as_prop_unused.rm": ("'WX' is an operator of the task language", 4),
+    "duplicate_exclusive.rm": ("'at_a' is listed twice in 'exclusive'", 7),
+    "bom_then_error.rm": ("undefined proposition 'at_c'", 4),
+    # Statements the task's form would silently ignore.
+    "cycle_reward_without_forever.rm": ("'reward cycle' is paid only by specs ending in forever", 5),
+    "complete_reward_with_forever.rm": ("'reward complete' is never paid", 6),
+    "spec_reward_in_machine.rm": ("does nothing in a task with a machine block", 10),
+    "initial_terminal.rm": ("the initial state u0 is terminal", 6),
+    # Numbers out of range, at the literal or the statement.
+    "infinite_reward.rm": ("number 1e309 is too large", 5),
+    "overflowing_reward.rm": ("the reward's constant is not a finite number", 5),
+    "infinite_point.rm": ("number 2e400 is too large", 3),
+    "huge_max_steps.rm": ("max_steps must be a whole number from 1 to 1_000_000_000", 3),
+    "huge_env_int.rm": ("too large for an env argument", 3),
+    "wide_start.rm": ("too wide", 3),
 }
 
 
@@ -92,3 +110,51 @@ def test_console_script_exit_code():
     assert proc.returncode == 2
     assert "undefined_prop.rm:5:16: error: undefined proposition 'at_c'" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_byte_order_mark_is_accepted(tmp_path, capsys):
+    f = tmp_path / "bom.rm"
+    f.write_bytes(b"\xef\xbb\xbf" + (ROOT / "tasks" / "half_cheetah" / "task1.rm").read_bytes())
+    assert main(["compile", "--summary", str(f)]) == 0
+    # The error columns of line 1 count from after the mark.
+    f.write_bytes(b"\xef\xbb\xbftask 1x\n")
+    assert main(["compile", str(f)]) == 2
+    assert "bom.rm:1:6:" in capsys.readouterr().err
+
+
+def test_fifo_and_devices_are_refused_without_reading(tmp_path, capsys):
+    # A FIFO nobody writes to would block a plain open() forever, /dev/zero
+    # would never end: both are refused up front (see read_source).
+    fifo = tmp_path / "task.rm"
+    os.mkfifo(fifo)
+    assert main(["compile", str(fifo)]) == 2
+    assert "is a FIFO" in capsys.readouterr().err
+    assert main(["compile", "/dev/zero"]) == 2
+    assert "is a character device" in capsys.readouterr().err
+    assert main(["compile", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+
+
+def test_read_is_bounded_whatever_the_reported_size(tmp_path, monkeypatch):
+    # /proc files report size 0: the limit must hold on what is read.
+    from rmdsl.errors import InputLimitError
+    from rmdsl.syntax import parser
+
+    f = tmp_path / "grown.rm"
+    f.write_text("# " + "x" * 200 + "\n")
+    monkeypatch.setattr(parser, "MAX_SOURCE_BYTES", 100)
+    real_fstat = os.fstat
+    monkeypatch.setattr(parser.os, "fstat", lambda fd: os.stat_result(real_fstat(fd)[:6] + (0,) + real_fstat(fd)[7:]))
+    with pytest.raises(InputLimitError, match="limit"):
+        parser.read_source(f)
+
+
+def test_accepts_refuses_strings_as_label_sets():
+    import rmdsl
+
+    m = rmdsl.compile_formula("F(a & b)")
+    with pytest.raises(TypeError, match="set of proposition names"):
+        m.accepts(["ab"])
+    with pytest.raises(TypeError, match="sequence of label sets"):
+        m.accepts("ab")
+    assert m.accepts([{"a", "b"}])

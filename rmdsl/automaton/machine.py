@@ -227,7 +227,7 @@ class RewardMachine:
 
     def is_possible(self, labels: Iterable[str]) -> bool:
         """Whether the valuation ``labels`` is in the domain."""
-        return self.domain.evaluate(frozenset(labels) & frozenset(self.propositions))
+        return self.domain.evaluate(label_set(labels) & frozenset(self.propositions))
 
     # -- stepping ---------------------------------------------------------
     def transition(self, u: int, labels: Iterable[str]) -> tuple[int, Reward]:
@@ -238,10 +238,12 @@ class RewardMachine:
 
         Raises:
             ValueError: ``u`` is not a state, or ``labels`` is outside the domain.
+            TypeError: ``labels`` is a string or holds something other than
+                proposition names (see :func:`label_set`).
         """
         if not 0 <= u < self.num_states:
             raise ValueError(f"{u!r} is not a state of this machine (0..{self.num_states - 1})")
-        true = frozenset(labels) & frozenset(self.propositions)
+        true = label_set(labels) & frozenset(self.propositions)
         if not self.domain.evaluate(true):
             raise ValueError(
                 f"valuation {_show(true)} is impossible under this machine's domain constraint "
@@ -272,7 +274,16 @@ class RewardMachine:
         """Whether the finite, non-empty ``trace`` ends in an accepting state.
 
         For machines compiled from LTLf formulas this is LTLf satisfaction.
+
+        Raises:
+            TypeError: ``trace`` is a string, or a step is not a set of
+                proposition names (e.g. the string ``"ab"``).
         """
+        if isinstance(trace, (str, bytes)):
+            raise TypeError(
+                f"a trace is a sequence of label sets, not the string {trace!r}; "
+                "e.g. [{'a'}, set(), {'a', 'b'}]"
+            )
         if len(trace) == 0:
             raise ValueError("LTLf traces are non-empty: accepts() needs at least one step")
         return self.run(trace)[-1] in self.accepting
@@ -346,6 +357,31 @@ class RewardMachine:
             f"RewardMachine(name={self.name!r}, states={self.num_states}, "
             f"terminal={sorted(self.terminal)}, propositions={list(self.propositions)})"
         )
+
+
+def label_set(labels: Iterable[str]) -> frozenset[str]:
+    """One valuation: the set of true proposition names.
+
+    A string is refused rather than read as a set of letters: ``"ab"`` would
+    otherwise silently mean ``{"a", "b"}``, and a proposition ``"ab"`` false.
+
+    Raises:
+        TypeError: ``labels`` is a string or bytes, not iterable, or holds
+            something other than strings.
+    """
+    if isinstance(labels, (str, bytes)):
+        raise TypeError(
+            f"labels must be a set of proposition names, not the string {labels!r}: "
+            f"pass {{{labels!r}}} for the one proposition, or a set of names"
+        )
+    try:
+        out = frozenset(labels)
+    except TypeError:
+        raise TypeError(f"labels must be a set of proposition names, not {type(labels).__name__} {labels!r}") from None
+    for name in out:
+        if not isinstance(name, str):
+            raise TypeError(f"labels must be proposition names (strings), got {type(name).__name__} {name!r}")
+    return out
 
 
 def _show(labels: Iterable[str] | None) -> str:

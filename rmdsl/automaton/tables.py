@@ -100,7 +100,9 @@ class MachineTables:
 
     def valuation_id(self, labels: Iterable[str]) -> int:
         """The id of one label set (propositions not in the machine are ignored)."""
-        true = set(labels)
+        from rmdsl.automaton.machine import label_set
+
+        true = label_set(labels)
         return sum(1 << i for i, p in enumerate(self.propositions) if p in true)
 
     def valuation_ids(self, truth: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ block. The spec's meaning as a reward machine:
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,16 +26,25 @@ from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
-from rmdsl.compiler.formula import KEYWORDS
 from rmdsl.compiler.guards import guard_from_ast
 from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value, disjoint, region_of
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.errors import MachineError, SourceError, Span
 from rmdsl.syntax import ast, parse_task_file, read_source
+from rmdsl.syntax.parser import RESERVED_NAMES, _reserved_name_error
 
 DEFAULT_MAX_STEPS = 1000
+#: Largest time limit accepted (``max_steps``).
+MAX_STEPS = 10**9
 START_DISTRIBUTIONS = {"uniform": 2, "fixed": 1}
+#: Which ``reward`` kinds each form of task pays; any other is an error, since
+#: it would be silently ignored.
+REWARD_KINDS = {
+    "spec": ("complete", "step", "fail"),
+    "forever": ("cycle", "step", "fail"),
+    "machine": ("step",),
+}
 
 
 @dataclass(frozen=True)
@@ -186,9 +196,11 @@ class _Compiler:
             kwargs[arg.name] = arg.value
         max_steps = DEFAULT_MAX_STEPS
         if max_stmt is not None:
-            if max_stmt.steps != int(max_stmt.steps) or max_stmt.steps < 1:
-                raise self.error(max_stmt.span, "max_steps must be a positive whole number")
-            max_steps = int(max_stmt.steps)
+            steps = max_stmt.steps
+            if not (1 <= steps <= MAX_STEPS) or steps != int(steps):
+                got = f", not {_fmt_number(steps)}" if math.isfinite(steps) else ""
+                raise self.error(max_stmt.span, f"max_steps must be a whole number from 1 to {MAX_STEPS:_}{got}")
+            max_steps = int(steps)
 
         position = env_info.position if env_info else ("x", "y")
         quantities = frozenset(env_info.quantities) if env_info else None
@@ -198,11 +210,14 @@ class _Compiler:
         start = self.start(points, position, env_info)
         constraints = self.constraints(predicates, scope)
         domain = Guard.all_of(c.guard for c in constraints)
-        rewards = self.rewards(env_info)
+        rewards = self.rewards(env_info, _task_form(spec_stmt))
         order = tuple(predicates)
         raw_machine = None
         if spec_stmt is not None:
-            machine = self.spec_machine(spec_stmt, order, domain, rewards, task_stmt.name)
+            try:
+                machine = self.spec_machine(spec_stmt, order, domain, rewards, task_stmt.name)
+            except MachineError as exc:  # e.g. a spec decided before its first step
+                raise self.error(spec_stmt.span, str(exc)) from None
             used = _formula_props(spec_stmt.formula)
         else:
             raw_machine = self.explicit_machine(machine_stmt, order, domain, rewards, task_stmt.name)
@@ -268,8 +283,8 @@ class _Compiler:
             taken = {p: "point" for p in points} | {p: "proposition" for p in predicates}
             taken |= {q: "quantity" for q in (quantities or ())}
             self.check_new_name(s.name, s.span, taken)
-            if s.name in KEYWORDS:
-                raise self.error(s.span, f"{s.name!r} is a keyword of the formula language and cannot name a proposition")
+            if s.name in RESERVED_NAMES:
+                raise _reserved_name_error(s.name, s.span, self.text, self.filename)
             scope = Scope(points, quantities, position, predicates)
             predicates[s.name] = compile_predicate(s.name, s.predicate, scope, text=self.text, filename=self.filename)
         if not predicates:
@@ -306,6 +321,9 @@ class _Compiler:
             low, high = (values[0], values[0]) if len(values) == 1 else (values[0], values[1])
             if low > high:
                 raise self.error(s.span, f"empty start range: {low} > {high}")
+            if not math.isfinite(high - low):
+                # A draw low + (high - low) * u would be inf or nan.
+                raise self.error(s.span, f"start range {low}..{high} is too wide: its width is not a finite number")
             out.append(StartSpec(s.quantity, s.distribution, low, high))
         return tuple(out)
 
@@ -329,6 +347,12 @@ class _Compiler:
                 spans = dict(s.names)
                 names = [n for n, _ in s.names]
                 self.check_prop_ref(names, spans.get, predicates)
+                seen: set[str] = set()
+                for n, span in s.names:
+                    if n in seen:
+                        # at_most_one(a, a) would be !a: the proposition could never hold.
+                        raise self.error(span, f"{n!r} is listed twice in 'exclusive'")
+                    seen.add(n)
                 out.append(Constraint("declared", f"exclusive {', '.join(names)}", Guard.at_most_one(names)))
             elif isinstance(s, ast.AssumeStmt):
                 g = guard_from_ast(s.formula, self.guard_checker(predicates), text=self.text, filename=self.filename)
@@ -350,12 +374,15 @@ class _Compiler:
             raise self.error(None, "the domain constraints exclude every valuation")
         return tuple(out)
 
-    def rewards(self, env_info) -> dict[str, Reward]:
+    def rewards(self, env_info, form: str) -> dict[str, Reward]:
         rewards: dict[str, Reward] = {}
+        allowed = REWARD_KINDS[form]
         for s in self.tree.statements:
             if isinstance(s, ast.RewardStmt):
                 if s.kind in rewards:
                     raise self.error(s.span, f"duplicate 'reward {s.kind}' statement")
+                if s.kind not in allowed:
+                    raise self.error(s.span, *_unused_reward(s.kind, form))
                 rewards[s.kind] = self.reward(s.reward, env_info)
         step = rewards.get("step", Reward())
         rewards.setdefault("step", step)
@@ -365,6 +392,14 @@ class _Compiler:
         return rewards
 
     def reward(self, r: ast.RewardExpr, env_info) -> Reward:
+        # Literals are finite (the parser checks); their sum may still overflow.
+        if not math.isfinite(r.constant):
+            raise self.error(r.span, "the reward's constant is not a finite number")
+        coefficients: dict[str, float] = {}
+        for name, k, span in r.terms:
+            coefficients[name] = coefficients.get(name, 0.0) + k
+            if not math.isfinite(coefficients[name]):
+                raise self.error(span, f"the coefficient of {name!r} is not a finite number")
         for name, _, span in r.terms:
             if env_info is not None and name not in env_info.reward_terms:
                 close = difflib.get_close_matches(name, list(env_info.reward_terms), n=1)
@@ -409,6 +444,11 @@ class _Compiler:
             raise self.error(stmt.span, "a machine block needs exactly one 'initial' state" + (f" (found {len(initial)})" if initial else ""))
         terminal: set[str] = set()
         for t in (i for i in stmt.items if isinstance(i, ast.MachineTerminal)):
+            if initial[0].state in t.states:
+                raise self.error(
+                    t.span,
+                    f"the initial state {initial[0].state} is terminal: the machine would end before its first step",
+                )
             terminal |= set(t.states)
         states: dict[str, None] = {initial[0].state: None}
         edges_ast = [i for i in stmt.items if isinstance(i, ast.MachineEdge)]
@@ -522,6 +562,39 @@ def _loop_machine(first: RewardMachine | None, loop: RewardMachine, rewards: dic
         terminal=frozenset({bad}),
         domain=loop.domain,
     )
+
+
+def _task_form(spec: ast.SpecStmt | None) -> str:
+    """``spec``, ``forever`` (a spec ending in ``forever(...)``) or ``machine``."""
+    if spec is None:
+        return "machine"
+    f = spec.formula
+    if isinstance(f, ast.Forever) or (isinstance(f, ast.Then) and isinstance(f.steps[-1], ast.Forever)):
+        return "forever"
+    return "spec"
+
+
+def _unused_reward(kind: str, form: str) -> tuple[str, str]:
+    """The message and hint for a ``reward`` kind that the task's form never pays."""
+    if form == "machine":
+        return (
+            f"'reward {kind}' does nothing in a task with a machine block: edges carry their own rewards",
+            "write `reward R` on the edges; `reward step` sets the default of edges without one",
+        )
+    if kind == "cycle":
+        return (
+            "'reward cycle' is paid only by specs ending in forever(...); this spec has none",
+            "use `reward complete` for the reward on satisfying the spec",
+        )
+    return (
+        "'reward complete' is never paid: a spec ending in forever(...) never completes",
+        "use `reward cycle` for the reward on each completed cycle",
+    )
+
+
+def _fmt_number(x: float) -> str:
+    text = repr(x)
+    return text if len(text) <= 24 else f"{text[:20]}..."
 
 
 def _formula_props(f: ast.Formula) -> set[str]:

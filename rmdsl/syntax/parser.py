@@ -3,12 +3,24 @@
 Parse errors become :class:`~rmdsl.errors.SourceError` with the position and
 a readable list of what was expected. Input that is too large, not text, or
 nested too deeply is refused with a clear message rather than a traceback or
-a hang.
+a hang:
+
+* files are read with a bounded read (at most :data:`MAX_SOURCE_BYTES` + 1
+  bytes, whatever the file claims its size is), and only regular files are
+  read: FIFOs, pipes, sockets and devices are refused before any read, so
+  ``/dev/zero`` cannot fill memory and a FIFO nobody writes to cannot hang;
+* a UTF-8 byte-order mark at the start of the text is dropped;
+* number literals must be finite doubles (``1e309`` is an error at the
+  literal), integer env arguments must fit in 64 bits.
 """
 
 from __future__ import annotations
 
+import codecs
 import functools
+import math
+import os
+import stat
 from pathlib import Path
 
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
@@ -22,6 +34,33 @@ from rmdsl.syntax import ast
 MAX_SOURCE_BYTES = 1 << 20
 #: Deepest nesting of formulas and expressions accepted.
 MAX_DEPTH = 200
+#: Largest magnitude of an integer env argument (it may reach C code as int64).
+MAX_ENV_INT = 2**63 - 1
+#: Words a proposition cannot be named: the formula language's operators and
+#: constants, and ``else`` of machine edges. After ``prop`` the contextual
+#: lexer reads them as names, but in a formula they are operators again.
+RESERVED_NAMES = frozenset({"then", "either", "forever", "true", "false", "X", "WX", "F", "G", "U", "R", "else"})
+
+
+class _LiteralError(Exception):
+    """A bad literal found while building the AST (located; the text is added later)."""
+
+    def __init__(self, message: str, token: Token, hint: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.span = _span_of(token)
+        self.hint = hint
+
+
+def _float(token: Token) -> float:
+    """The value of a NUMBER token, refusing literals beyond the double range."""
+    value = float(token)
+    if not math.isfinite(value):
+        shown = str(token) if len(token) <= 24 else f"{str(token)[:20]}... ({len(token)} characters)"
+        raise _LiteralError(
+            f"number {shown} is too large: numbers must be finite (at most about 1.8e308)", token
+        )
+    return value
 
 
 def grammar_path(name: str = "rmdsl.lark") -> Path:
@@ -147,7 +186,7 @@ class _ToAst(Transformer_NonRecursive):
 
     # ---- expressions
     def e_number(self, span, c):
-        return ast.Number(float(c[0]), span=_span_of(c[0]))
+        return ast.Number(_float(c[0]), span=_span_of(c[0]))
 
     def e_true(self, span, c):
         return ast.BoolLit(True, span=span)
@@ -191,13 +230,13 @@ class _ToAst(Transformer_NonRecursive):
 
     # ---- rewards
     def reward_constant(self, span, c):
-        return (float(c[0]), ())
+        return (_float(c[0]), ())
 
     def reward_named(self, span, c):
         return (0.0, ((str(c[0]), 1.0, _span_of(c[0])),))
 
     def reward_scaled(self, span, c):
-        return (0.0, ((str(c[1]), float(c[0]), _span_of(c[1])),))
+        return (0.0, ((str(c[1]), _float(c[0]), _span_of(c[1])),))
 
     def reward_negated(self, span, c):
         const, terms = c[0]
@@ -235,7 +274,16 @@ class _ToAst(Transformer_NonRecursive):
 
     def number_value(self, span, c):
         text = str(c[0])
-        return int(text) if text.isdigit() else float(text)
+        if not text.isdigit():
+            return _float(c[0])
+        value = int(text)
+        if value > MAX_ENV_INT:
+            raise _LiteralError(
+                f"integer {text if len(text) <= 24 else text[:20] + '...'} is too large for an env argument",
+                c[0],
+                f"integers must be at most 2**63 - 1 = {MAX_ENV_INT}",
+            )
+        return value
 
     def negative_number_value(self, span, c):
         return -self.number_value(span, c)
@@ -256,7 +304,7 @@ class _ToAst(Transformer_NonRecursive):
         return [v for v in c if v is not None] if c != [None] else []
 
     def max_steps_stmt(self, span, c):
-        return ast.MaxStepsStmt(float(c[0]), span=span)
+        return ast.MaxStepsStmt(float(c[0]), span=span)  # the compiler checks the range
 
     def start_dist(self, span, c):
         args = tuple(a for a in c[2:] if a is not None)
@@ -412,6 +460,50 @@ def _check_depth(tree: Tree, text: str, filename: str | None) -> None:
         stack.extend((ch, depth + 1) for ch in node.children if isinstance(ch, Tree))
 
 
+def _strip_bom(text: str) -> str:
+    # Editors on Windows like to start UTF-8 files with a byte-order mark; it
+    # carries no meaning in UTF-8, so it is dropped rather than refused.
+    return text[1:] if text.startswith("\ufeff") else text
+
+
+def _reserved_definition(text: str, filename: str | None, end: int) -> SourceError | None:
+    """A ``prop`` statement before offset ``end`` that defines a reserved word, as an error.
+
+    A proposition named ``F`` parses at its definition but makes every formula
+    that uses it a syntax error further down; the definition is the mistake to
+    report, so a failed parse looks for one first.
+    """
+    tokens = _lark().lex(text)
+    window: list[Token] = []
+    try:
+        for tok in tokens:
+            if tok.start_pos is not None and tok.start_pos >= end:
+                break
+            window = (window + [tok])[-3:]
+            if (
+                len(window) == 3
+                and window[0].type == "PROP"
+                and window[1].type != "NAME"
+                and str(window[1]) in RESERVED_NAMES
+                and window[2].type == "EQUAL"
+            ):
+                return _reserved_name_error(str(window[1]), _span_of(window[1]), text, filename)
+    except UnexpectedInput:  # the text cannot even be lexed this far: report the parse error
+        return None
+    return None
+
+
+def _reserved_name_error(name: str, span: Span | None, text: str | None, filename: str | None) -> SourceError:
+    what = "an operator" if name in {"X", "WX", "F", "G", "U", "R", "then"} else "a keyword"
+    return SourceError(
+        f"{name!r} is {what} of the task language and cannot name a proposition",
+        text=text,
+        filename=filename,
+        span=span,
+        hint="choose another name, e.g. in lowercase",
+    )
+
+
 def _parse(text: str, start: str, filename: str | None):
     if len(text) > MAX_SOURCE_BYTES:
         raise InputLimitError(
@@ -423,18 +515,33 @@ def _parse(text: str, start: str, filename: str | None):
     try:
         tree = _lark(start).parse(text)
     except UnexpectedInput as exc:
-        raise _to_source_error(exc, text, filename) from None
+        error = _to_source_error(exc, text, filename)
+        if start == "task_file":
+            pos = getattr(exc, "pos_in_stream", None)
+            token = getattr(exc, "token", None)
+            if token is not None and getattr(token, "start_pos", None) is not None:
+                pos = token.start_pos
+            error = _reserved_definition(text, filename, len(text) if pos is None else pos) or error
+        raise error from None
     _check_depth(tree, text, filename)
-    return _ToAst().transform(tree)
+    try:
+        return _ToAst().transform(tree)
+    except _LiteralError as exc:
+        raise SourceError(exc.message, text=text, filename=filename, span=exc.span, hint=exc.hint) from None
 
 
 def decode_source(data: bytes, filename: str | None = None) -> str:
-    """Decodes the bytes of a source file, refusing binary or oversized input."""
+    """Decodes the bytes of a source file, refusing binary or oversized input.
+
+    A UTF-8 byte-order mark at the start is dropped.
+    """
     if len(data) > MAX_SOURCE_BYTES:
         raise InputLimitError(
-            f"{filename or '<input>'}: file is {len(data) / 1e6:.1f} MB; "
-            f"the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
+            f"{filename or '<input>'}: file is larger than {MAX_SOURCE_BYTES // 1024} KiB, "
+            f"the limit for task files"
         )
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8) :]
     if b"\x00" in data:
         raise SourceError("file contains NUL bytes: this is not a text file", filename=filename)
     try:
@@ -449,37 +556,79 @@ def decode_source(data: bytes, filename: str | None = None) -> str:
         ) from None
 
 
+_NOT_REGULAR = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe) or pipe"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
 def read_source(path: str | Path) -> str:
-    """Reads a source file as text, with the checks of :func:`decode_source`."""
-    p = Path(path)
+    """Reads a source file as text, with the checks of :func:`decode_source`.
+
+    Only regular files are read (symlinks are followed). Anything else is
+    refused before reading: a FIFO or pipe could block forever waiting for a
+    writer, a device such as ``/dev/zero`` never ends. The read is bounded: at
+    most one byte more than :data:`MAX_SOURCE_BYTES` is read, whatever size the
+    file reports (files in ``/proc`` report 0, files may grow meanwhile).
+
+    Raises:
+        SourceError: The file cannot be opened, is not a regular file, or is
+            not UTF-8 text.
+        InputLimitError: The file is larger than :data:`MAX_SOURCE_BYTES`.
+    """
+    name = str(path)
+    # O_NONBLOCK: opening a FIFO for reading must not wait for a writer (it is
+    # refused right after); on regular files the flag changes nothing.
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
-        size = p.stat().st_size
+        fd = os.open(name, flags)
     except OSError as exc:
-        raise SourceError(f"cannot read file: {exc.strerror}", filename=str(path)) from None
-    if p.is_dir():
-        raise SourceError("is a directory, not a task file", filename=str(path))
-    if size > MAX_SOURCE_BYTES:
-        raise InputLimitError(
-            f"{path}: file is {size / 1e6:.1f} MB; the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
-        )
+        raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
     try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise SourceError(f"cannot read file: {exc.strerror}", filename=str(path)) from None
-    return decode_source(data, str(path))
+        info = os.fstat(fd)
+    except OSError as exc:  # pragma: no cover - fstat of an open descriptor does not fail
+        os.close(fd)
+        raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        what = next((w for test, w in _NOT_REGULAR if test(info.st_mode)), "an unknown kind of file")
+        hint = None if what == "a directory" else "task files must be regular files; save the text to a file first"
+        raise SourceError(f"is {what}, not a task file", filename=name, hint=hint)
+    with os.fdopen(fd, "rb", buffering=0) as f:
+        size = info.st_size
+        if size > MAX_SOURCE_BYTES:
+            raise InputLimitError(
+                f"{name}: file is {size / 1e6:.1f} MB; the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
+            )
+        chunks: list[bytes] = []
+        left = MAX_SOURCE_BYTES + 1
+        try:
+            while left > 0:
+                chunk = f.read(min(left, 1 << 16))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                left -= len(chunk)
+        except OSError as exc:
+            raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
+    return decode_source(b"".join(chunks), name)
 
 
 def parse_task_file(text: str, filename: str | None = None) -> ast.TaskFile:
     """Parses the text of a task file."""
+    text = _strip_bom(text)
     statements = _parse(text, "task_file", filename)
     return ast.TaskFile(statements, text=text, filename=filename)
 
 
 def parse_formula(text: str, filename: str | None = None) -> ast.Formula:
     """Parses a temporal formula (LTLf with the sequencing forms)."""
-    return _parse(text, "formula", filename)
+    return _parse(_strip_bom(text), "formula", filename)
 
 
 def parse_guard(text: str, filename: str | None = None) -> ast.Formula:
     """Parses a propositional formula (no ``then``/``either``/``forever`` at top level)."""
-    return _parse(text, "guard_only", filename)
+    return _parse(_strip_bom(text), "guard_only", filename)

@@ -3,11 +3,34 @@
 A configuration is a flat mapping of known keys. Values given on the command
 line (``--set key=value``) are parsed as YAML scalars (``safe_load``), never
 ``eval``-ed; unknown keys are errors that suggest the closest valid key.
+
+Every key has a :class:`Rule` in :data:`RULES`: its type, its range (with
+finiteness for real numbers) or its choices. All layers (the defaults, YAML
+files, the CLI flags, ``--set``, a run directory's stored ``config.yaml``) go
+through the same coercion, so a value means the same wherever it is written:
+
+* integer keys take integers, reals with an integral value (``3e6``, ``2.0``)
+  and numeric text (YAML 1.1 reads ``3e6`` as a string); a non-integral value
+  (``2.7``) is refused, never rounded;
+* real keys take integers and reals, and must be finite (``.nan``, ``1e309``
+  are refused) and within their range;
+* Boolean keys take only Booleans (``true``/``false``), not ``1`` or ``"yes"``
+  strings;
+* text keys take text (on the command line the text as typed, so
+  ``--set env_id=123`` is the string ``"123"``).
+
+A value outside its range is an :class:`~rmdsl.errors.RmdslError` naming the
+key, the valid range and the value given. Rules that need the task or the
+environment (the batch size against the replay buffer, the memory a run
+needs, whether a CUDA device exists) are checked in
+:mod:`rmdsl.learners.factory` when the run is built.
 """
 
 from __future__ import annotations
 
 import difflib
+import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -20,6 +43,21 @@ from rmdsl.errors import RmdslError
 ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn")
 METHODS = ("crm", "hrm", "cross")
 OFF_POLICY = ("sac", "td3", "ddpg", "dqn")
+ACTIVATIONS = ("relu", "tanh")
+
+#: The largest step count any key takes (total steps, time limits, intervals).
+#: Far beyond any real run; it keeps a 400-digit number from reaching the learners.
+MAX_STEPS = 10**12
+#: Seeds: numpy's legacy seeding (which SB3 uses) takes ``[0, 2**32 - 1]``; the
+#: learners add offsets (per sub-env, per evaluation episode), hence the headroom.
+MAX_SEED = 2**31 - 1
+#: The widest hidden layer and the deepest network ``net_arch`` may ask for.
+MAX_LAYER_WIDTH = 65_536
+MAX_LAYERS = 64
+#: Largest config file read (a config is a few dozen lines).
+MAX_CONFIG_BYTES = 1 << 20
+
+_DEVICE = re.compile(r"(cpu|cuda|cuda:\d{1,4}|mps|auto)")
 
 
 @dataclass
@@ -30,6 +68,7 @@ class TrainConfig:
     non-terminal machine states) and for HRM (n = options), 100 for the
     cross-product baselines and 64 for PPO; ``learning_starts`` and the
     remaining algorithm settings fall back to stable-baselines3's defaults.
+    The valid values of each key are in :data:`RULES`.
     """
 
     task: str = ""
@@ -69,7 +108,6 @@ class TrainConfig:
     exploration_fraction: float = 0.1
     target_update_interval: int = 1000
     # running
-    n_envs: int = 1
     device: str = "cpu"
     torch_threads: int = 1
     checkpoint_every: int = 50_000
@@ -81,37 +119,29 @@ class TrainConfig:
 
     # -- validation --------------------------------------------------------
     def validate(self) -> "TrainConfig":
-        """Checks values; returns ``self``.
+        """Checks every value against its rule and the rules between keys; returns ``self``.
+
+        Fills in ``algo`` when it is derived (``ddpg`` for HRM, else ``sac``).
 
         Raises:
-            RmdslError: A value is out of range or of the wrong kind.
+            RmdslError: A value is out of range or of the wrong kind (naming
+                the key, the valid range and the value), or two values do not
+                go together.
         """
+        for f in fields(self):
+            setattr(self, f.name, coerce(f.name, getattr(self, f.name)))
         if self.algo is None:
             self.algo = "ddpg" if self.method == "hrm" else "sac"
-        if self.algo not in ALGOS:
-            raise RmdslError(f"algo must be one of {', '.join(ALGOS)}, not {self.algo!r}")
-        if self.method not in METHODS:
-            raise RmdslError(f"method must be one of {', '.join(METHODS)}, not {self.method!r}")
         if self.method == "hrm" and self.algo not in ("ddpg", "sac", "td3"):
-            raise RmdslError("HRM's option policies are learned with ddpg, sac or td3 (--algo)")
+            raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3 (--algo), not {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
-        for name in ("total_steps", "buffer_size", "train_freq", "n_steps", "n_epochs", "n_envs", "eval_episodes", "log_every"):
-            if int(getattr(self, name)) < 1:
-                raise RmdslError(f"{name} must be at least 1")
-        for name in ("checkpoint_every", "eval_every", "gradient_steps", "torch_threads"):
-            if int(getattr(self, name)) < 0:
-                raise RmdslError(f"{name} must not be negative")
-        if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.rs_gamma <= 1.0:
-            raise RmdslError("gamma and rs_gamma must be in (0, 1]")
-        if self.rs_sign not in (-1, 1):
-            raise RmdslError("rs_sign must be -1 (the original code's potentials) or 1")
-        if self.batch_size is not None and self.batch_size < 1:
-            raise RmdslError("batch_size must be at least 1")
-        if self.activation not in ("relu", "tanh"):
-            raise RmdslError("activation must be relu or tanh")
-        if not self.net_arch or any(int(w) < 1 for w in self.net_arch):
-            raise RmdslError("net_arch must be a non-empty list of layer widths")
+        if self.algo == "ppo":
+            # SB3's PPO normalises advantages over each minibatch and the rollout.
+            if self.n_steps < 2:
+                raise RmdslError(f"n_steps must be at least 2 for ppo (advantages are normalised over the rollout), got {self.n_steps}")
+            if self.batch_size is not None and self.batch_size < 2:
+                raise RmdslError(f"batch_size must be at least 2 for ppo (advantages are normalised per minibatch), got {self.batch_size}")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -123,105 +153,378 @@ class TrainConfig:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
+# -- rules -------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rule:
+    """What one config key accepts.
+
+    Attributes:
+        kind: ``"int"``, ``"float"``, ``"bool"``, ``"str"`` or ``"int_list"``
+            (a non-empty list of integers, each checked against the range).
+        optional: ``None`` (YAML ``null``) is accepted and means "derived".
+        low: The smallest valid value (``None``: unbounded).
+        high: The largest valid value (``None``: unbounded).
+        low_open: ``low`` itself is not valid (e.g. a learning rate > 0).
+        choices: The valid values, for text and small integer sets.
+        pattern: A regular expression the whole text must match.
+        shown: How to name the valid values when ``pattern`` is used.
+        max_len: For lists: the most items.
+        why: A short reason shown with an out-of-range error.
+    """
+
+    kind: str
+    optional: bool = False
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple | None = None
+    pattern: re.Pattern | None = None
+    shown: str = ""
+    max_len: int | None = None
+    why: str = ""
+
+    def describe(self) -> str:
+        """The valid values in words, e.g. ``an integer in [1, 1e12]``."""
+        if self.choices is not None:
+            text = "one of " + ", ".join(str(c) for c in self.choices)
+        elif self.pattern is not None:
+            text = self.shown
+        elif self.kind == "bool":
+            text = "true or false"
+        elif self.kind == "str":
+            text = "a string"
+        else:
+            noun = {"int": "an integer", "float": "a finite number", "int_list": "a list of integers"}[self.kind]
+            text = noun + _range_words(self)
+            if self.kind == "int_list" and self.max_len is not None:
+                text = f"a non-empty list of at most {self.max_len} integers, each{_range_words(self)}"
+        return text + (" or null" if self.optional else "")
+
+
+def _fmt_bound(x: float) -> str:
+    if isinstance(x, float) and x.is_integer():
+        x = int(x)
+    if isinstance(x, int) and x >= 10**6 and str(x).rstrip("0") == "1":
+        return f"1e{len(str(x)) - 1}"  # 1e12 reads better than thirteen digits
+    return str(x)
+
+
+def _range_words(rule: Rule) -> str:
+    lo, hi = rule.low, rule.high
+    if lo is not None and hi is not None:
+        return f" in {'(' if rule.low_open else '['}{_fmt_bound(lo)}, {_fmt_bound(hi)}]"
+    if lo is not None:
+        return f" {'>' if rule.low_open else '>='} {_fmt_bound(lo)}"
+    if hi is not None:
+        return f" <= {_fmt_bound(hi)}"
+    return ""
+
+
+def _count(low: int = 1, high: int = MAX_STEPS, **kw) -> Rule:
+    return Rule("int", low=low, high=high, **kw)
+
+
+_UNIT = dict(low=0.0, high=1.0)
+
+#: The rule of every config key (a test checks that each key has one).
+RULES: dict[str, Rule] = {
+    "task": Rule("str"),
+    "env_id": Rule("str", optional=True),
+    "algo": Rule("str", optional=True, choices=ALGOS),
+    "method": Rule("str", choices=METHODS),
+    "shaping": Rule("bool"),
+    "rs_gamma": Rule("float", low=0.0, high=1.0, low_open=True),
+    "rs_sign": Rule("int", choices=(-1, 1), why="the potential is -V (the original code) or V"),
+    "total_steps": _count(),
+    "seed": _count(0, MAX_SEED),
+    "gamma": Rule("float", low=0.0, high=1.0, low_open=True),
+    "learning_rate": Rule("float", low=0.0, high=None, low_open=True),
+    "batch_size": _count(optional=True),
+    "buffer_size": _count(),
+    "learning_starts": _count(0, optional=True),
+    "train_freq": _count(),
+    "gradient_steps": _count(0, why="0 collects experience without training"),
+    "tau": Rule("float", low=0.0, high=1.0, low_open=True),
+    "action_noise": Rule("float", low=0.0, high=None, why="the standard deviation of the exploration noise"),
+    "net_arch": Rule("int_list", low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
+    "activation": Rule("str", choices=ACTIVATIONS),
+    "crm_prune": Rule("bool"),
+    "n_steps": _count(),
+    "n_epochs": _count(),
+    "ent_coef": Rule("float", low=0.0, high=None),
+    "crm_max_counterfactuals": _count(0, optional=True),
+    "hrm_self_loops": Rule("bool"),
+    "hrm_r_min": Rule("float"),
+    "hrm_r_max": Rule("float"),
+    "hrm_controller_lr": Rule("float", low=0.0, high=None, low_open=True),
+    "hrm_controller_batch_size": _count(),
+    "hrm_controller_exploration": Rule("float", **_UNIT),
+    "exploration_fraction": Rule("float", **_UNIT),
+    "target_update_interval": _count(),
+    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto"),
+    "torch_threads": _count(0, 1024, why="0 keeps torch's own choice"),
+    "checkpoint_every": _count(0, why="0 never checkpoints before the end"),
+    "eval_every": _count(0, why="0 never evaluates"),
+    "eval_episodes": _count(1, 10**6),
+    "log_every": _count(),
+    "progress": Rule("bool"),
+    "max_episode_steps": _count(optional=True, why="null keeps the task's max_steps"),
+}
+
 KEYS = tuple(f.name for f in fields(TrainConfig))
-_TYPES = {f.name: f.type for f in fields(TrainConfig)}
+
+#: Keys that are no longer settings: name -> (the one value still accepted, why).
+#: Run directories written before the key went away store that value.
+REMOVED_KEYS: dict[str, tuple[Any, str]] = {
+    "n_envs": (
+        1,
+        "training steps one environment per run; start several runs (e.g. one per seed) to use "
+        "more cores, and use rmdsl.envs.make_vec_env for batched environments in Python",
+    ),
+}
 
 
-def _coerce(key: str, value: Any) -> Any:
-    kind = str(_TYPES[key])
-    if value is None:
-        if "None" in kind:
-            return None
-        raise RmdslError(f"{key} cannot be null")
+def _show(value: Any) -> str:
+    """``repr(value)``, shortened so that a 400-digit number does not flood the terminal."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:30] + f"... ({len(text)} characters)"
+
+
+def _bad(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
+    """A value of the right kind outside its range: ``seed must be an integer in [0, ...], got -1``."""
+    why = f" ({rule.why})" if rule.why and not detail else ""
+    return RmdslError(f"{label} must be {rule.describe()}{why}, got {_show(value)}{detail}")
+
+
+def _wrong_kind(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
+    """A value of the wrong kind: ``bad value for batch_size: 'big' (expected an integer >= 1 or null)``."""
+    return RmdslError(f"bad value for {label}: {_show(value)} (expected {rule.describe()}){detail}")
+
+
+def _number_from_text(text: str) -> int | float | None:
+    """A number written as text (``"3e6"``, ``"12"``), or ``None``: parsing, never evaluation."""
+    s = text.strip()
     try:
-        if kind.startswith("bool"):
-            if isinstance(value, bool):
-                return value
-            raise TypeError
-        if kind.startswith("int"):
-            if isinstance(value, bool):
-                raise TypeError
-            if isinstance(value, float) and value.is_integer():
-                return int(value)  # 3e6 is a fine step count
-            if isinstance(value, int):
-                return value
-            raise TypeError
-        if kind.startswith("float"):
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
-        if kind.startswith("list"):
-            if not isinstance(value, list):
-                raise TypeError
-            return [int(v) for v in value]
-        if kind.startswith("str"):
-            if not isinstance(value, str):
-                raise TypeError
-            return value
-    except (TypeError, ValueError):
-        raise RmdslError(f"bad value for {key}: {value!r} (expected {kind})") from None
+        return int(s)
+    except ValueError:
+        pass
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def _as_int(label: str, rule: Rule, value: Any) -> int:
+    original = value
+    if isinstance(value, str):
+        value = _number_from_text(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _wrong_kind(label, rule, original)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise _bad(label, rule, original)
+        if not value.is_integer():
+            raise _bad(label, rule, original, " (a whole number is needed; it is never rounded)")
+        value = int(value)
     return value
 
 
-def check_key(key: str) -> None:
-    """Raises a helpful error for unknown keys."""
-    if key not in KEYS:
+def _in_range(label: str, rule: Rule, value: int | float, shown: Any) -> None:
+    lo, hi = rule.low, rule.high
+    if rule.choices is not None:
+        if value not in rule.choices:
+            raise _bad(label, rule, shown)
+        return
+    if lo is not None and (value < lo or (rule.low_open and value == lo)):
+        raise _bad(label, rule, shown)
+    if hi is not None and value > hi:
+        raise _bad(label, rule, shown)
+
+
+def coerce(key: str, value: Any, label: str | None = None) -> Any:
+    """Converts and checks one value of config key ``key`` (see the module docstring).
+
+    Args:
+        key: A config key (see :data:`RULES`).
+        value: The value as YAML, the command line or Python gave it.
+        label: How to name the value in errors (default: the key; e.g.
+            ``"--steps"`` for a flag).
+
+    Returns:
+        The value in the key's type.
+
+    Raises:
+        RmdslError: The value is of the wrong kind or out of range; the
+            message names the key, the valid values and the value given.
+    """
+    return check_value(value, RULES[key], label or key)
+
+
+def check_value(value: Any, rule: Rule, label: str) -> Any:
+    """Converts and checks ``value`` against ``rule`` (for CLI flags that are not config keys).
+
+    Raises:
+        RmdslError: The value is of the wrong kind or out of range (naming
+            ``label``, the valid values and the value given).
+    """
+    if value is None:
+        if rule.optional:
+            return None
+        raise RmdslError(f"{label} cannot be null: it must be {rule.describe()}")
+    kind = rule.kind
+    if kind == "bool":
+        if isinstance(value, bool):
+            return value
+        raise _wrong_kind(label, rule, value)
+    if kind == "str":
+        if not isinstance(value, str):
+            raise _wrong_kind(label, rule, value, "; quote it to pass text")
+        if rule.choices is not None and value not in rule.choices:
+            raise _bad(label, rule, value)
+        if rule.pattern is not None and not rule.pattern.fullmatch(value):
+            raise _bad(label, rule, value)
+        return value
+    if kind == "int":
+        number = _as_int(label, rule, value)
+        _in_range(label, rule, number, value)
+        return number
+    if kind == "float":
+        original = value
+        if isinstance(value, str):
+            value = _number_from_text(value)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _wrong_kind(label, rule, original)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise _bad(label, rule, original) from None
+        if not math.isfinite(number):
+            raise _bad(label, rule, original)
+        _in_range(label, rule, number, original)
+        return number
+    if kind == "int_list":
+        if not isinstance(value, (list, tuple)):
+            raise _wrong_kind(label, rule, value)
+        if not value:
+            raise _bad(label, rule, value)
+        if rule.max_len is not None and len(value) > rule.max_len:
+            raise _bad(label, rule, value, f" ({len(value)} items)")
+        item_rule = Rule("int", low=rule.low, high=rule.high)
+        out = []
+        for i, item in enumerate(value):
+            number = _as_int(f"{label}[{i}]", item_rule, item)
+            _in_range(f"{label}[{i}]", item_rule, number, item)
+            out.append(number)
+        return out
+    raise AssertionError(f"unknown rule kind {kind!r}")  # pragma: no cover
+
+
+def check_key(key: Any) -> None:
+    """Raises a helpful error for unknown keys (naming the closest valid key)."""
+    if not isinstance(key, str):
+        raise RmdslError(f"config keys are names, got {_show(key)}")
+    if key not in KEYS and key not in REMOVED_KEYS:
         close = difflib.get_close_matches(key, KEYS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise RmdslError(f"unknown config key {key!r}{hint}")
+        raise RmdslError(f"unknown config key {_show(key)}{hint}")
+
+
+def _check_removed(key: str, value: Any) -> None:
+    kept, why = REMOVED_KEYS[key]
+    try:
+        same = _as_int(key, RULES.get(key, Rule("int")), value) == kept
+    except RmdslError:
+        same = False
+    if not same:
+        raise RmdslError(f"{key} is not a setting any more ({why}); remove {key}={_show(value)}")
 
 
 def parse_scalar(text: str) -> Any:
     """Parses a ``--set`` value as a YAML scalar or flow list (never code)."""
     try:
         value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RmdslError(f"cannot parse value {text!r}: {exc}") from None
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
+        # ValueError: an integer of thousands of digits; RecursionError: deep nesting.
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RmdslError(f"cannot parse value {_show(text)}: {detail}") from None
     if isinstance(value, str):
         # YAML 1.1 reads 3e6 as a string; numbers like that are meant as numbers.
-        try:
-            value = float(value) if any(c in value for c in ".eE") else int(value)
-        except ValueError:
-            pass
+        number = _number_from_text(value) if any(c.isdigit() for c in value) else None
+        if number is not None:
+            value = number
     return value
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:
-    """Parses ``["key=value", ...]``."""
+    """Parses ``["key=value", ...]``.
+
+    Values of text keys are the text as typed when YAML would read something
+    else (``env_id=123`` is ``"123"``, ``device=yes`` is ``"yes"``); ``null``
+    still means "derived" for optional keys.
+    """
     out: dict[str, Any] = {}
     for item in items or ():
         if "=" not in item:
-            raise RmdslError(f"--set expects key=value, got {item!r}")
+            raise RmdslError(f"--set expects key=value, got {_show(item)}")
         key, text = item.split("=", 1)
         key = key.strip()
         check_key(key)
-        out[key] = parse_scalar(text)
+        value = parse_scalar(text)
+        rule = RULES.get(key)
+        if rule is not None and rule.kind == "str" and value is not None and not isinstance(value, str):
+            value = text.strip()
+        out[key] = value
     return out
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Reads a YAML config file (a mapping of known keys)."""
+    """Reads a YAML config file (a mapping of known keys).
+
+    Raises:
+        RmdslError: The file cannot be read, is larger than
+            :data:`MAX_CONFIG_BYTES`, is not UTF-8 YAML, is not a mapping or
+            names an unknown key.
+    """
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        with open(path, "rb") as f:
+            data = f.read(MAX_CONFIG_BYTES + 1)  # bounded: /dev/zero must not read forever
     except OSError as exc:
-        raise RmdslError(f"cannot read config {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise RmdslError(f"{path}: not valid YAML: {exc}") from None
-    if data is None:
+        raise RmdslError(f"cannot read config {path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise RmdslError(f"{path}: config files are limited to {MAX_CONFIG_BYTES // 1024} KiB")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RmdslError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+    try:
+        loaded = yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
+        detail = str(exc) or type(exc).__name__
+        raise RmdslError(f"{path}: not valid YAML: {detail}") from None
+    if loaded is None:
         return {}
-    if not isinstance(data, dict):
+    if not isinstance(loaded, dict):
         raise RmdslError(f"{path}: a config file must be a mapping of keys to values")
-    for key in data:
-        check_key(str(key))
-    return data
+    for key in loaded:
+        try:
+            check_key(key)
+        except RmdslError as exc:
+            raise RmdslError(f"{path}: {exc}") from None
+    return loaded
 
 
 def make_config(*layers: Mapping[str, Any]) -> TrainConfig:
-    """Builds a validated config from layers applied in order (later wins)."""
+    """Builds a validated config from layers applied in order (later wins).
+
+    Raises:
+        RmdslError: An unknown key, or a value outside its rule (see :data:`RULES`).
+    """
     merged: dict[str, Any] = {}
     for layer in layers:
         for key, value in layer.items():
             check_key(key)
             merged[key] = value
-    values = {k: _coerce(k, v) for k, v in merged.items()}
+    for key in [k for k in merged if k in REMOVED_KEYS]:
+        _check_removed(key, merged.pop(key))
+    values = {k: coerce(k, v) for k, v in merged.items()}
     return TrainConfig(**values).validate()

@@ -8,10 +8,17 @@
 * ``hrm``: options per machine edge with a DQN controller (:class:`HRM`).
 
 Every algorithm uses SB3's own policies with 2×256 ReLU networks by default.
+
+:func:`build` checks what :mod:`rmdsl.learners.config` cannot check alone,
+before any model exists: that the algorithm fits the environment's action
+space, that the device exists, that an explicit ``batch_size`` does not exceed
+what the buffer or rollout can hold, and that the run fits in this machine's
+memory (:func:`memory_estimate`).
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -50,12 +57,165 @@ def env_override(config: TrainConfig) -> str | None:
 def build_env(config: TrainConfig, task: Task, shaped: bool) -> gym.Env:
     """The training (``shaped=True`` applies shaping) or evaluation environment."""
     env = make_env(task, env_id=env_override(config), max_episode_steps=config.max_episode_steps)
-    if config.algo == "dqn" and not isinstance(env.action_space, gym.spaces.Discrete):
-        raise RmdslError(f"dqn needs a discrete action space; {env.adapter.env_id} has {env.action_space}")
+    try:
+        check_action_space(config, env)
+    except RmdslError:
+        env.close()
+        raise
     env = Monitor(env)  # records the unshaped machine return
     if shaped and config.shaping and config.method != "crm":
         env = ShapedRewardEnv(env, potentials(task.machine.tables, config.rs_gamma, config.rs_sign), config.gamma)
     return env
+
+
+def check_action_space(config: TrainConfig, env: gym.Env) -> None:
+    """Fails when the algorithm cannot act in the environment's action space.
+
+    Raises:
+        RmdslError: dqn on continuous actions, sac/td3/ddpg (or HRM's options)
+            on discrete ones, or an action space no algorithm here handles.
+    """
+    space = env.action_space
+    name = getattr(getattr(env, "adapter", None), "env_id", None) or "the environment"
+    if config.algo == "dqn":
+        if not isinstance(space, gym.spaces.Discrete):
+            raise RmdslError(f"dqn needs a discrete action space; {name} has {space}")
+    elif config.algo in ("sac", "td3", "ddpg"):
+        if not isinstance(space, gym.spaces.Box):
+            raise RmdslError(f"{config.algo} needs a continuous (Box) action space; {name} has {space} (use --algo dqn or ppo)")
+    elif not isinstance(space, (gym.spaces.Box, gym.spaces.Discrete)):
+        raise RmdslError(f"{config.algo} supports Box and Discrete action spaces; {name} has {space}")
+
+
+def check_device(device: str) -> None:
+    """Fails when ``device`` names hardware this machine lacks.
+
+    SB3 would quietly fall back to the CPU for ``cuda`` without a GPU, and
+    fail deep inside torch for ``cuda:9``; an explicit device is taken at its
+    word (``auto`` still picks a GPU when there is one, else the CPU).
+
+    Raises:
+        RmdslError: Naming the device and what is available.
+    """
+    if device in ("cpu", "auto"):
+        return
+    if device.startswith("cuda"):
+        if not th.cuda.is_available():
+            raise RmdslError(f"device {device!r}: no CUDA device is available here; use device=cpu or device=auto")
+        count = th.cuda.device_count()
+        index = int(device.partition(":")[2] or 0)
+        if index >= count:
+            raise RmdslError(
+                f"device {device!r}: this machine has {count} CUDA device(s), "
+                f"cuda:0{f' to cuda:{count - 1}' if count > 1 else ''}"
+            )
+        return
+    if device == "mps":
+        mps = getattr(th.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise RmdslError("device 'mps': Apple's Metal backend is not available here; use device=cpu or device=auto")
+
+
+def expansion(config: TrainConfig, task: Task) -> int:
+    """Experiences per stored step: machine states for CRM, options for HRM, else 1."""
+    if config.method == "crm":
+        n = task.machine.non_terminal_count
+        if config.algo == "ppo":
+            copies = n if config.crm_max_counterfactuals is None else min(n, config.crm_max_counterfactuals)
+            return 1 + copies  # the real rollout and one copy per machine state
+        return n
+    if config.method == "hrm":
+        from rmdsl.learners.hrm import option_edges
+
+        return max(1, len(option_edges(task.machine, config.hrm_self_loops)))
+    return 1
+
+
+def check_batch_size(config: TrainConfig, task: Task) -> None:
+    """Fails when an explicit ``batch_size`` exceeds the experiences a batch is drawn from.
+
+    Off-policy batches come from the replay buffer (``buffer_size`` steps,
+    each standing for one experience per machine state under CRM, per option
+    under HRM); PPO minibatches divide the (augmented) rollout.
+
+    Raises:
+        RmdslError: Naming the limit and how it is computed.
+    """
+    if config.batch_size is None:
+        return
+    k = expansion(config, task)
+    if config.method == "hrm" or config.algo in OFF_POLICY:
+        base, name = config.buffer_size, "buffer_size"
+        unit = "options" if config.method == "hrm" else "machine states"
+    else:
+        base, name = config.n_steps, "n_steps"
+        unit = "(1 + counterfactual copies)"
+    limit = base * k
+    if config.batch_size > limit:
+        shown = f"{name} ({base})" + (f" × {k} {unit}" if k > 1 else "")
+        raise RmdslError(f"batch_size must be at most {shown} = {limit} experiences, got {config.batch_size}")
+
+
+def physical_memory() -> int | None:
+    """Bytes of physical memory, or ``None`` where the system does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return None
+
+
+def memory_estimate(config: TrainConfig, task: Task, env: gym.Env, batch: int) -> dict[str, int]:
+    """A lower bound of the bytes a run allocates, by part.
+
+    Counts the replay buffer (or PPO's augmented rollout), one training batch
+    with the activations of its forward and backward passes, and the networks
+    with their gradients and optimiser state. Deliberately a lower bound: it
+    exists to refuse settings that cannot fit (``batch_size=1e9``,
+    ``buffer_size=1e12``) before the process is killed for memory, not to
+    second-guess ones that might.
+    """
+    space = env.observation_space
+    obs_dim = int(np.prod(space.shape)) if space.shape else 1
+    obs_bytes = np.dtype(space.dtype).itemsize if space.dtype is not None else 4
+    act = env.action_space
+    act_dim = int(np.prod(act.shape)) if act.shape else 1
+    env_dim = obs_dim - task.machine.num_states
+    parts: dict[str, int] = {}
+    if config.method == "hrm" or config.algo in OFF_POLICY:
+        # One real step: observation and next observation, action, reward, flags.
+        parts["replay buffer"] = config.buffer_size * (2 * max(env_dim, 1) * obs_bytes + 4 * act_dim + 8)
+    else:
+        rollout = config.n_steps * expansion(config, task)
+        parts["rollout"] = rollout * (obs_dim * 4 + 4 * act_dim + 32)
+    widths = [obs_dim, *config.net_arch]
+    layer_params = sum(a * b + b for a, b in zip(widths, widths[1:]))
+    # Actor and critics (SAC keeps two critics and their targets), each with
+    # gradients and two Adam moments: at least 4 copies of float32 parameters.
+    parts["networks"] = 4 * 4 * 3 * layer_params
+    # A batch: observations (twice), and each hidden layer's activations and
+    # their gradients in the actor and a critic.
+    parts["training batch"] = batch * 4 * (2 * obs_dim + 4 * sum(config.net_arch))
+    return parts
+
+
+def check_memory(config: TrainConfig, task: Task, env: gym.Env, batch: int) -> None:
+    """Fails when :func:`memory_estimate` exceeds this machine's physical memory.
+
+    Raises:
+        RmdslError: Naming the estimate by part and the memory available.
+    """
+    total = physical_memory()
+    if total is None:
+        return
+    parts = memory_estimate(config, task, env, batch)
+    need = sum(parts.values())
+    if need > total:
+        gib = 1024**3
+        detail = ", ".join(f"{name} {v / gib:.1f} GiB" for name, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v >= gib / 10)
+        raise RmdslError(
+            f"this configuration needs at least {need / gib:.1f} GiB of memory ({detail}), more than this "
+            f"machine's {total / gib:.1f} GiB; lower buffer_size, batch_size, n_steps or net_arch"
+        )
 
 
 def default_batch_size(config: TrainConfig, task: Task) -> int:
@@ -80,10 +240,17 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
 def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
     """Creates the task, the training environment and the model."""
     task = resolve_task(config.task)
+    check_device(config.device)
+    check_batch_size(config, task)
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)
     env = build_env(config, task, shaped=True)
     batch = default_batch_size(config, task)
+    try:
+        check_memory(config, task, env, batch)
+    except RmdslError:
+        env.close()
+        raise
     policy_kwargs = {"net_arch": list(config.net_arch), "activation_fn": ACTIVATIONS[config.activation]}
     common = dict(
         learning_rate=config.learning_rate,

@@ -50,6 +50,8 @@ def findings_for(path: str) -> list[Finding]:
 def run(args: argparse.Namespace) -> int:
     if not args.files and not args.equiv:
         raise RmdslError("nothing to check: give files and/or --equiv A B")
+    if args.rename and not args.equiv:
+        raise RmdslError("--rename renames the propositions of --equiv's second machine; give --equiv A B")
     status = 0
     for path in args.files:
         try:

@@ -40,14 +40,42 @@ def export_text(machine, fmt: str) -> str:
     return machine.to_dot()
 
 
+#: Export format of each suffix -o understands; no suffix (e.g. /dev/stdout) means JSON.
+SUFFIX_FORMATS = {".json": "json", ".txt": "legacy", ".dot": "dot", ".gv": "dot", "": "json"}
+
+
+def export_format(out: Path, given: str | None) -> str:
+    """The export format for ``-o out``: ``--format``, else the suffix.
+
+    Raises:
+        RmdslError: A suffix that names no export format (a diagram suffix
+            such as ``.svg`` points at ``rmc render``).
+    """
+    if given:
+        return given
+    suffix = out.suffix.lower()
+    if suffix in SUFFIX_FORMATS:
+        return SUFFIX_FORMATS[suffix]
+    if suffix in (".svg", ".png", ".pdf"):
+        raise RmdslError(f"-o {out}: rmc compile exports json, legacy or dot text; draw diagrams with rmc render -o {out}")
+    raise RmdslError(
+        f"-o {out}: cannot tell the export format from suffix {out.suffix!r}; use .json, .txt (legacy), "
+        f".dot or .gv, or pass --format {{{','.join(FORMATS)}}}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     if args.output and len(args.files) != 1:
         raise RmdslError("-o/--output takes exactly one input file")
+    if args.format and not args.output:
+        raise RmdslError("--format applies to -o/--output; give -o FILE (or leave --format out)")
+    if args.json and args.summary:
+        raise RmdslError("--json prints only the JSON and --summary only the summary: give one of them")
+    fmt = export_format(Path(args.output), args.format) if args.output else None
     for i, path in enumerate(args.files):
         machine, task = load_machine(path)
         if args.output:
             out = Path(args.output)
-            fmt = args.format or {".txt": "legacy", ".dot": "dot", ".gv": "dot"}.get(out.suffix.lower(), "json")
             write_text(out, export_text(machine, fmt))
             print(f"wrote {out} ({fmt})", file=sys.stderr)
         if i:

@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
-from rmdsl.errors import RmdslError
-
 
 def register(sub) -> None:
     """Adds the ``env`` subcommand."""
@@ -28,8 +26,8 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("task", metavar="TASK_OR_ID", help="a task file (.rm) or a registered id such as rmdsl/Ant-Task3-v0")
-    p.add_argument("--steps", type=int, default=2000, help="number of environment steps (default 2000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first reset and of the actions (default 0)")
+    p.add_argument("--steps", default="2000", help="number of environment steps, e.g. 2000 or 1e4 (default 2000)")
+    p.add_argument("--seed", default="0", help="seed of the first reset and of the actions, 0 to 2147483647 (default 0)")
     p.add_argument("--env-id", metavar="OVERRIDE", help="run on another environment, e.g. rmdsl/PointMass1D-v0")
     p.add_argument("--quiet", action="store_true", help="print only the episode ends and the summary")
     p.set_defaults(run=run)
@@ -45,8 +43,10 @@ def _position(info: dict, keys: dict[str, str]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.steps < 0:
-        raise RmdslError(f"--steps must be at least 0, got {args.steps}")
+    from rmdsl.learners.config import MAX_SEED, MAX_STEPS, Rule, check_value
+
+    args.steps = check_value(args.steps, Rule("int", low=0, high=MAX_STEPS), "--steps")
+    args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
     from rmdsl.envs.factory import make_env
 
     env = make_env(args.task, env_id=args.env_id)

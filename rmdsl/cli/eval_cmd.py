@@ -18,8 +18,8 @@ def register(sub) -> None:
         description="Run deterministic episodes with a run's final (or latest checkpointed) model and report returns.",
     )
     p.add_argument("run_dir", metavar="RUN", help="a run directory written by rmc train")
-    p.add_argument("--episodes", type=int, default=10, help="number of episodes (default: 10)")
-    p.add_argument("--seed", type=int, default=12345, help="seed of the first episode")
+    p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1000000 (default: 10)")
+    p.add_argument("--seed", default="12345", help="seed of the first episode, 0 to 2147483647 (default: 12345)")
     p.add_argument("--video", metavar="OUT.mp4", help="record the first episode to an MP4 file")
     p.set_defaults(run=run)
 
@@ -39,10 +39,31 @@ def _prepare_offscreen() -> None:
             return
 
 
+def check_video_path(text: str) -> Path:
+    """The ``--video`` target: an ``.mp4`` file that can be created.
+
+    Raises:
+        RmdslError: Another suffix (imageio would pick another writer or
+            none), a directory, or a missing folder.
+    """
+    path = Path(text)
+    if path.suffix.lower() != ".mp4":
+        shown = repr(path.suffix) if path.suffix else "no suffix"
+        raise RmdslError(f"--video must name an .mp4 file, got {text!r} ({shown})")
+    if path.is_dir():
+        raise RmdslError(f"--video {text} is a directory; name an .mp4 file")
+    if not path.parent.is_dir():
+        raise RmdslError(f"--video {text}: no folder {path.parent}")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.episodes < 1:
-        raise RmdslError("--episodes must be at least 1")
+    from rmdsl.learners.config import MAX_SEED, Rule, check_value
+
+    args.episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
+    args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
     if args.video:
+        check_video_path(args.video)
         _prepare_offscreen()
     from rmdsl.learners.evaluation import evaluate_run
 

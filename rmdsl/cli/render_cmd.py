@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from rmdsl.cli.loading import load_machine
+from rmdsl.errors import RmdslError
 
 
 def register(sub) -> None:
@@ -22,11 +23,29 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
+def check_output(out: Path) -> None:
+    """Fails unless ``out``'s suffix names a format ``rmc render`` writes (before any work is done).
+
+    Raises:
+        RmdslError: An unknown suffix or none, listing the supported ones.
+    """
+    from rmdsl.render import SUPPORTED_FORMATS
+
+    suffixes = [f".{f}" for f in SUPPORTED_FORMATS] + [".gv"]
+    if out.suffix.lower() not in suffixes:
+        shown = f"suffix {out.suffix!r}" if out.suffix else "no suffix"
+        raise RmdslError(
+            f"-o {out}: cannot tell the diagram format ({shown}); "
+            f"name a file ending in {', '.join(suffixes)} (.gv is DOT too)"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     from rmdsl.render import render
 
-    machine, task = load_machine(args.file)
     out = Path(args.output) if args.output else Path(Path(args.file).stem + ".svg")
+    check_output(out)
+    machine, task = load_machine(args.file)
     title = args.title
     if title is None and task is not None:
         title = f"{task.name}: {task.description}" if task.description else task.name

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 from pathlib import Path
@@ -27,7 +28,7 @@ def register(sub) -> None:
     p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm)")
     p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
     p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
-    p.add_argument("--seed", type=int, help="random seed (default: 0)")
+    p.add_argument("--seed", help="random seed, 0 to 2147483647 (default: 0)")
     p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
     p.add_argument("--out", help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
@@ -39,13 +40,30 @@ def register(sub) -> None:
 
 
 def _parse_steps(text: str) -> int:
-    try:
-        value = float(text)
-    except ValueError:
-        raise RmdslError(f"--steps must be a number, e.g. 3e6 (got {text!r})") from None
-    if value < 1 or not value.is_integer():
-        raise RmdslError(f"--steps must be a positive whole number (got {text!r})")
-    return int(value)
+    """``--steps`` by the rule of ``total_steps``, so ``3e6`` means the same here as in a config file."""
+    from rmdsl.learners.config import coerce
+
+    return coerce("total_steps", text, label="--steps")
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> None:
+    """Fails unless ``path`` is, or can become, a run directory.
+
+    Raises:
+        RmdslError: ``path`` (or a folder above it) is a file, or its
+            nearest existing folder is not writable.
+    """
+    if path.exists() and not path.is_dir():
+        raise RmdslError(f"{flag} {path} is a file, not a run directory; pick another {flag}")
+    parent = path
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise RmdslError(f"{flag} {path}: {parent} is a file, so no directory can be made below it")
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise RmdslError(f"{flag} {path}: cannot create or write in {parent} (permission denied)")
 
 
 def default_out(task: str, algo: str, method: str, seed: int, shaping: bool) -> Path:
@@ -66,10 +84,14 @@ def run(args: argparse.Namespace) -> int:
     flags: dict = {}
     if args.task:
         flags["task"] = args.task
-    for key in ("algo", "method", "seed", "shaping", "env_id"):
+    for key in ("algo", "method", "shaping", "env_id"):
         value = getattr(args, key)
         if value is not None:
             flags[key] = value
+    if args.seed is not None:
+        from rmdsl.learners.config import coerce
+
+        flags["seed"] = coerce("seed", args.seed, label="--seed")
     if args.steps is not None:
         flags["total_steps"] = _parse_steps(args.steps)
     if args.no_progress or not sys.stderr.isatty():
@@ -88,6 +110,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = make_config(*layers)
         out = Path(args.out) if args.out else default_out(config.task, config.algo, config.method, config.seed, config.shaping)
+        check_out_dir(out)
+        if config.learning_starts is not None and config.learning_starts >= config.total_steps:
+            print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "
+                  f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
     print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''} on {config.task}, "
           f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
     result = train(config, out, resume=bool(args.resume))

@@ -81,6 +81,30 @@ class EnvAdapter:
         """Whether start positions can be set."""
         return self.is_point or self.is_mujoco
 
+    def placeable(self) -> tuple[str, ...]:
+        """The position quantities a start can set (empty where none can be set).
+
+        The point mass: its axes. MuJoCo: the position quantities rmdsl knows
+        for the id; for other MuJoCo models ``x`` and ``y`` when the first
+        joint is a free joint (qpos starts with x, y), else only ``x`` (a
+        slide joint along x, as HalfCheetah's root).
+        """
+        if self.is_point:
+            return ("x", "y")[: self.base.dim]
+        if not self.is_mujoco:
+            return ()
+        if self.spec is not None:
+            return tuple(q for q in self.spec.position if q in _QPOS)
+        model = getattr(self.base, "model", None)
+        free = model is not None and model.njnt > 0 and int(model.jnt_type[0]) == 0  # mjJNT_FREE
+        return ("x", "y") if free else ("x",)
+
+    def position_bounds(self) -> tuple[float, float] | None:
+        """The interval every position coordinate must lie in, or ``None`` when unbounded."""
+        if self.is_point:
+            return (-self.base.bounds, self.base.bounds)
+        return None
+
     def place(self, position: Mapping[str, float]) -> tuple[np.ndarray, dict]:
         """Moves the robot to ``position`` (quantity -> value) after a reset.
 

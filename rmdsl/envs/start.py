@@ -12,6 +12,7 @@ same numbers in the same order, so they give the same episodes for a seed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import gymnasium as gym
@@ -30,16 +31,42 @@ def draw_start(start: Sequence[StartSpec], rng: np.random.Generator) -> dict[str
     return out
 
 
+def _describe(s: StartSpec) -> str:
+    return f"{s.quantity} = {s.low:g}" if s.distribution == "fixed" else f"{s.quantity} ~ uniform({s.low:g}, {s.high:g})"
+
+
 def check_placeable(adapter: EnvAdapter, start: Sequence[StartSpec]) -> None:
-    """Fails when ``start`` is set but rmdsl cannot place the robot in the environment.
+    """Fails when ``start`` is set but rmdsl cannot place the robot there in the environment.
+
+    Checked when the wrapper is made, so that a start the environment cannot
+    take is a clear error before the first reset, not a crash at one.
 
     Raises:
-        RmdslError: The environment is neither the point mass nor a MuJoCo env.
+        RmdslError: The environment is neither the point mass nor a MuJoCo
+            env, it has no such position axis (``y`` on a line), or the start
+            range leaves the environment's bounds (the point mass's walls).
     """
-    if start and not adapter.can_place():
+    if not start:
+        return
+    if not adapter.can_place():
         raise RmdslError(
             f"the task sets a start distribution but rmdsl cannot place the robot in {adapter.env_id}"
         )
+    axes = adapter.placeable()
+    bounds = adapter.position_bounds()
+    for s in start:
+        if s.quantity not in axes:
+            raise RmdslError(
+                f"the task's start {_describe(s)} sets {s.quantity!r}, but {adapter.env_id} "
+                f"can only be placed along {', '.join(axes)}"
+            )
+        if not (math.isfinite(s.low) and math.isfinite(s.high)):
+            raise RmdslError(f"the task's start {_describe(s)} must have finite bounds")
+        if bounds is not None and (s.low < bounds[0] or s.high > bounds[1]):
+            raise RmdslError(
+                f"the task's start {_describe(s)} leaves {adapter.env_id}'s arena: positions must lie in "
+                f"[{bounds[0]:g}, {bounds[1]:g}] (choose a start inside it, or another --env-id)"
+            )
 
 
 def reset_to_start(

@@ -10,10 +10,21 @@ The scalar path of the single-env wrapper runs once per environment step, so
 (``quantity <op> constant`` and ``near(P, r)`` with a constant radius) straight
 from ``info``, with the same arithmetic as the compiled predicates; other
 predicates go through their compiled closures.
+
+Arithmetic follows IEEE 754 on every path, scalar and batched: ``x / 0`` is
+``±inf`` and ``0 / 0`` is NaN, every comparison with NaN is false (``!=`` is
+true). A predicate such as ``1 / x > 2`` therefore has a value at ``x == 0``
+(true at ``+0.0``), and ``x != 0 & 1 / x > 2`` guards it (``&`` evaluates both
+sides, so a division error could not be guarded). Predicates that divide are
+evaluated on numpy floats to get these semantics from Python's scalar
+arithmetic too, which would raise ``ZeroDivisionError`` instead. A division of
+two constants by zero (``x > 1/0``) is a mistake in the task file and raises
+:class:`~rmdsl.errors.RmdslError` naming the proposition at the first reset.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import operator
 from collections.abc import Mapping, Sequence
 
@@ -53,6 +64,9 @@ class Labeller:
         # Evaluate the compiled closures directly: Predicate.evaluate checks
         # its arguments, which costs more than the predicate itself.
         self._fns = tuple((1 << i, task.predicates[p]._fn) for i, p in enumerate(self.propositions))
+        # Predicates that divide get IEEE semantics (see the module docstring).
+        self._ieee = any(_divides(task, task.predicates[p].expr) for p in self.propositions)
+        self._task_name = task.name
         self._weights = 1 << np.arange(len(self.propositions), dtype=np.int64)
         # The fast scalar path: (bit, info key, op, constant), (bit, ((key, coord), ...), r*r), closures.
         compares, discs, others = [], [], []
@@ -74,12 +88,39 @@ class Labeller:
         return {q: info[k] for q, k in self.keys}
 
     def valuation_id(self, values: Mapping[str, float]) -> int:
-        """The valuation id for one env's quantities."""
+        """The valuation id for one env's quantities.
+
+        Raises:
+            RmdslError: A proposition divides a constant by zero.
+        """
+        if self._ieee:
+            return self._ieee_valuation(self._fns, values)
         vid = 0
         for bit, fn in self._fns:
             if fn(values):
                 vid |= bit
         return vid
+
+    def _ieee_valuation(self, fns, values: Mapping[str, object]) -> int:
+        """``fns`` evaluated with IEEE arithmetic on numpy floats (see the module docstring)."""
+        floats = {q: np.float64(v) for q, v in values.items()}
+        vid = 0
+        bit = 0
+        try:
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                for bit, fn in fns:
+                    if fn(floats):
+                        vid |= bit
+        except ZeroDivisionError:
+            raise self._division_error(bit) from None
+        return vid
+
+    def _division_error(self, bit: int) -> RmdslError:
+        name = self.propositions[bit.bit_length() - 1]
+        return RmdslError(
+            f"proposition {name!r} of task {self._task_name!r} divides a constant by zero; "
+            f"fix its predicate in the task file"
+        )
 
     def info_valuation(self, info: Mapping[str, object], compares: bool = True) -> int:
         """The valuation id straight from one env's ``info`` (``KeyError`` when a quantity is missing).
@@ -102,6 +143,8 @@ class Labeller:
                 vid |= bit
         if self._others:
             values = {q: info[k] for q, k in self.keys}
+            if self._ieee:
+                return vid | self._ieee_valuation(self._others, values)
             for bit, fn in self._others:
                 if fn(values):
                     vid |= bit
@@ -115,13 +158,36 @@ class Labeller:
         """Valuation ids for a batch: ``values[q]`` are arrays of one length."""
         n = len(next(iter(values.values()))) if values else 1
         vids = np.zeros(n, dtype=np.int64)
-        for bit, fn in self._fns:
-            vids |= np.where(np.broadcast_to(fn(values), (n,)), bit, 0)
+        bit = 0
+        try:
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                for bit, fn in self._fns:
+                    vids |= np.where(np.broadcast_to(fn(values), (n,)), bit, 0)
+        except ZeroDivisionError:  # constants only: arrays divide by IEEE rules
+            raise self._division_error(bit) from None
         return vids
 
     def batch_values(self, infos: Sequence[Mapping[str, object]]) -> dict[str, np.ndarray]:
         """Stacks the quantities of many ``info`` dicts."""
         return {q: np.fromiter((info[k] for info in infos), dtype=np.float64, count=len(infos)) for q, k in self.keys}
+
+
+def _divides(task: Task, node: ast.Expr, seen: frozenset[str] = frozenset()) -> bool:
+    """Whether ``node`` (or a proposition it names) contains a division."""
+    if isinstance(node, ast.Binary) and node.op == "/":
+        return True
+    if isinstance(node, ast.Name):
+        if node.name in task.predicates and node.name not in seen:
+            return _divides(task, task.predicates[node.name].expr, seen | {node.name})
+        return False
+    if not dataclasses.is_dataclass(node):
+        return False
+    for f in dataclasses.fields(node):
+        value = getattr(node, f.name)
+        for child in value if isinstance(value, tuple) else (value,):
+            if isinstance(child, ast.Expr) and _divides(task, child, seen):
+                return True
+    return False
 
 
 def _constant(task: Task, node: ast.Expr) -> float | None:

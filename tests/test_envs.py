@@ -352,13 +352,19 @@ def test_bad_mujoco_actions_never_desynchronise_the_machine():
     with pytest.raises(ValueError, match="dimension"):
         env.step(np.zeros(5))
     assert env.state == state
-    # MuJoCo replaces a control vector holding NaN by zeros: the physics is that of a
-    # zero action, and the machine follows it (the control penalty is NaN, as the env says).
-    _, reward, _, _, info = env.step(np.full(6, np.nan))
+    # MuJoCo would replace a control vector holding NaN by zeros and report a NaN
+    # control penalty (a NaN machine reward); the wrapper refuses it first, as on the point mass.
+    qpos = env.unwrapped.data.qpos.copy()
+    for bad in (np.full(6, np.nan), np.array([0, 0, np.inf, 0, 0, 0])):
+        with pytest.raises(ValueError, match="not finite"):
+            env.step(bad)
+        assert env.state == state
+        np.testing.assert_array_equal(env.unwrapped.data.qpos, qpos)
+    _, reward, _, _, info = env.step(np.zeros(6))
     _, _, _, _, twin_info = twin.step(np.zeros(6))
     np.testing.assert_array_equal(env.unwrapped.data.qpos, twin.unwrapped.data.qpos)
     assert info["rm_next_state"] == twin_info["rm_next_state"] == env.state
-    assert np.isnan(info["reward_ctrl"]) and np.isnan(reward)
+    assert np.isfinite(reward) and reward == twin_info["rm_reward"]
 
 
 def test_vec_bad_actions_raise_and_leave_the_machines_alone():

@@ -10,10 +10,11 @@ from rmdsl.envs.factory import make_env
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.registration import TASK_IDS, register_envs, task_for_id
 from rmdsl.envs.start import StartStateWrapper
-from rmdsl.envs.wrapper import RewardMachineEnv
+from rmdsl.envs.wrapper import InvalidActionError, RewardMachineEnv
 
 __all__ = [
     "TASK_IDS",
+    "InvalidActionError",
     "Labeller",
     "RewardMachineEnv",
     "RewardMachineVecEnv",

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from rmdsl.envs.point_mass import PointMassEnv
+from rmdsl.envs.wrapper import InvalidActionError
 
 
 class DiscreteActions(gym.ActionWrapper):
@@ -27,9 +28,25 @@ class DiscreteActions(gym.ActionWrapper):
         self.action_space = gym.spaces.Discrete(len(self._table))
 
     def action(self, action) -> np.ndarray:
-        k = int(np.asarray(action).reshape(()))
-        if not 0 <= k < len(self._table):
-            raise ValueError(f"action {k} is outside Discrete({len(self._table)})")
+        """The velocity command of action ``k``.
+
+        Raises:
+            InvalidActionError: ``action`` is not one integer in
+                ``[0, 3**dim)``; a real such as 2.7 is refused, never rounded
+                (2.0 is taken as 2).
+        """
+        a = np.asarray(action)
+        n = len(self._table)
+        if a.size != 1 or a.dtype.kind not in "biuf":
+            raise InvalidActionError(f"a Discrete({n}) action must be one integer, got {action!r}")
+        value = a.reshape(()).item()
+        if isinstance(value, bool):
+            raise InvalidActionError(f"a Discrete({n}) action must be an integer, not the Boolean {value!r}")
+        if isinstance(value, float) and not value.is_integer():
+            raise InvalidActionError(f"a Discrete({n}) action must be an integer, got {value!r} (it is never rounded)")
+        k = int(value)
+        if not 0 <= k < n:
+            raise InvalidActionError(f"action {k} is outside Discrete({n}): use 0 to {n - 1}")
         return self._table[k].copy()
 
 

@@ -317,17 +317,18 @@ class PointMassEnv(gymnasium.Env):
                 f"action must have shape {self._action_shape}, got shape {act.shape}"
             )
 
+        values = act.tolist()
+        # NaN would propagate into the state and poison every later step, so
+        # fail at the source, before any axis moves.
+        if not all(map(math.isfinite, values)):
+            raise ValueError(f"action must be finite, got {values}")
         max_speed = self.max_speed
         dt = self.dt
         bounds = self.bounds
         pos = self._pos
         vel = self._vel
         ctrl_sq = 0.0
-        for i, a in enumerate(act.tolist()):
-            # NaN would propagate into the state and poison every later step,
-            # so fail at the source instead.
-            if not math.isfinite(a):
-                raise ValueError(f"action must be finite, got {act.tolist()}")
+        for i, a in enumerate(values):
             a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
             ctrl_sq += a * a
             v = a * max_speed

@@ -29,7 +29,7 @@ from rmdsl.envs.adapters import task_quantity_keys
 from rmdsl.envs.factory import env_settings, make_base_env, resolve
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.start import StartStateWrapper
-from rmdsl.envs.wrapper import OBS_MODES, RewardMachineEnv
+from rmdsl.envs.wrapper import OBS_MODES, RewardMachineEnv, check_finite_action
 from rmdsl.errors import RmdslError
 
 __all__ = ["RewardMachineVecEnv", "make_vec_env"]
@@ -58,9 +58,9 @@ class RewardMachineVecEnv(VecEnvWrapper):
     ``env_reward``); ``reset_infos`` hold ``rm_state``, ``rm_labels`` and
     ``rm_valuation``.
 
-    Non-finite actions raise ``ValueError`` before any sub-env steps (under a
-    ``VecEnv`` of :class:`RewardMachineEnv` they reach the environments: the
-    point mass raises, MuJoCo replaces them by zero controls).
+    Non-finite actions raise :class:`~rmdsl.envs.wrapper.InvalidActionError`
+    (a ``ValueError``) before any sub-env steps, as :class:`RewardMachineEnv`
+    refuses them.
 
     Raises:
         RmdslError: A sub-env already runs a machine, lacks a quantity the task
@@ -159,9 +159,7 @@ class RewardMachineVecEnv(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         if self._env_obs is None:
             raise RmdslError("call reset() before step()")
-        acts = np.asarray(actions)
-        if acts.dtype.kind in "fc" and not np.isfinite(acts).all():
-            raise ValueError(f"actions must be finite, got {acts.tolist()}")
+        check_finite_action(actions)
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -11,16 +11,22 @@ depends on it: ``terminated`` when the machine reaches a terminal state or the
 environment itself terminates (e.g. the Ant's unhealthy end), ``truncated``
 only from the time limit.
 
-Actions go to the environment unchanged: MuJoCo clamps controls to their
-ranges (and replaces a control vector with NaN or inf by zeros, with a
-warning), the point mass clips them and raises ``ValueError`` on non-finite
-ones. Either way the machine moves on the labels of the state the
-environment actually reached; an exception from the environment's ``step``
-leaves the machine where it was.
+Finite actions go to the environment unchanged: MuJoCo clamps controls to
+their ranges, the point mass clips them. Either way the machine moves on the
+labels of the state the environment actually reached. Actions holding NaN or
+an infinity are refused with :class:`InvalidActionError` (a ``ValueError``
+and an :class:`~rmdsl.errors.RmdslError`) before the environment sees them,
+on every environment alike: MuJoCo would replace such a control vector by
+zeros with a warning and report a NaN control penalty, so the machine's
+reward would silently become NaN, while the point mass raises. Refusing is
+the safer choice: a policy that outputs NaN is broken, and training on it
+would only spread the NaN. An exception from the environment's ``step`` (or
+a refused action) leaves the machine and the environment where they were.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -33,6 +39,35 @@ from rmdsl.envs.start import check_placeable, reset_to_start
 from rmdsl.errors import RmdslError
 
 OBS_MODES = ("flat", "dict")
+
+
+class InvalidActionError(RmdslError, ValueError):
+    """An action the environment must not receive: non-finite values, or a discrete action that is no integer.
+
+    A ``ValueError`` too, as Gymnasium environments raise for bad actions.
+    """
+
+
+def _shown(values: list) -> str:
+    text = repr(values)
+    return text if len(text) <= 200 else text[:190] + " ...]"
+
+
+def check_finite_action(action: Any) -> None:
+    """Refuses an action holding NaN or an infinity (integer actions always pass).
+
+    Raises:
+        InvalidActionError: Naming the action.
+    """
+    a = action if isinstance(action, np.ndarray) else np.asarray(action)
+    if a.dtype.kind in "fc":
+        # Cheaper than np.isfinite(a).all() for the few values of an action.
+        flat = a.ravel().tolist()
+        if a.dtype.kind == "c" or not all(map(math.isfinite, flat)):
+            raise InvalidActionError(
+                f"action {_shown(flat)} is not finite: rmdsl refuses NaN and infinite actions "
+                f"(the machine and the environment are left as they were)"
+            )
 
 
 class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -168,6 +203,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action):
         if self._env_obs is None:
             raise RmdslError("call reset() before step()")
+        check_finite_action(action)
         obs, env_reward, env_terminated, truncated, info = self.env.step(action)
         u = self.state
         vid = 0

@@ -59,9 +59,11 @@ def record_video(config, task, model, out: str, seed: int) -> None:
     frames = []
     obs, _ = env.reset(seed=seed)
     done = False
+    start = True  # a new episode for stateful controllers (HRM's option), as in evaluate()
     try:
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            action, _ = model.predict(obs, episode_start=np.array([start]), deterministic=True)
+            start = False
             obs, _, terminated, truncated, _ = env.step(action)
             frame = env.render()
             if frame is None:

@@ -33,7 +33,9 @@ class TrainResult:
 def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
     """Deterministic evaluation episodes: mean/min/max return and completions.
 
-    Returns are the machine's unshaped rewards.
+    Returns are the machine's unshaped rewards. Episodes are independent:
+    the first step of each tells the model so (``episode_start``), which
+    makes a stateful controller (HRM's running option) start afresh.
     """
     returns, completions = [], []
     const = _constant_table(env)
@@ -41,8 +43,10 @@ def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
         obs, _ = env.reset(seed=None if seed is None else seed + k)
         done = False
         total, count = 0.0, 0
+        start = True
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            action, _ = model.predict(obs, episode_start=np.array([start]), deterministic=True)
+            start = False
             obs, _, terminated, truncated, info = env.step(action)
             total += info["rm_reward"]
             if const[info["rm_state"], info["rm_valuation"]] > 0:

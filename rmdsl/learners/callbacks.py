@@ -53,6 +53,53 @@ class EpisodeTracker:
                 self.visits[i] = 0
         return finished
 
+    def in_progress(self, steps_per_s: float) -> list[dict]:
+        """The episodes running now, as JSON-ready dicts (for a checkpoint's ``state.json``).
+
+        Only environments that have taken a step in their current episode
+        count; ``steps_per_s`` is recorded for the row the episode gets if
+        it is cut short by a resume.
+        """
+        return [
+            {
+                "return": float(self.ret[i]),
+                "length": int(self.length[i]),
+                "completions": int(self.completions[i]),
+                "visits": [int(v) for v in self.visits[i]],
+                "steps_per_s": float(steps_per_s),
+            }
+            for i in range(len(self.length))
+            if self.length[i] > 0
+        ]
+
+
+def episode_row(step: int, episode: int, ep: dict, steps_per_s: float, num_states: int, interrupted: bool) -> dict:
+    """One ``episodes.csv`` row (see :mod:`rmdsl.learners.run_dir` for the columns).
+
+    Args:
+        step: The training step the row is logged at.
+        episode: The episode's number (1-based, over the whole run).
+        ep: ``return``, ``length``, ``completions``, ``visits`` and, for a
+            finished episode, ``terminated``.
+        steps_per_s: Training speed when the episode ended.
+        num_states: Machine states (one ``visits_u*`` column each).
+        interrupted: The run stopped during the episode and resumed with a
+            new one (the row holds the steps up to the checkpoint).
+    """
+    row = {
+        "step": step,
+        "episode": episode,
+        "return": round(ep["return"], 4),
+        "length": ep["length"],
+        "completions": ep["completions"],
+        "terminated": int(bool(ep.get("terminated", False)) and not interrupted),
+        "interrupted": int(interrupted),
+        "steps_per_s": round(steps_per_s, 2),
+    }
+    for u in range(num_states):
+        row[f"visits_u{u}"] = int(ep["visits"][u])
+    return row
+
 
 class TrainingCallback(BaseCallback):
     """Logs episodes (CSV + TensorBoard), shows progress, checkpoints and evaluates.
@@ -129,17 +176,7 @@ class TrainingCallback(BaseCallback):
         for ep in self.tracker.update(infos, dones):
             self.episodes += 1
             self.last_return = ep["return"]
-            row = {
-                "step": self.num_timesteps,
-                "episode": self.episodes,
-                "return": round(ep["return"], 4),
-                "length": ep["length"],
-                "completions": ep["completions"],
-                "terminated": int(ep["terminated"]),
-                "steps_per_s": round(self.steps_per_second(), 2),
-            }
-            for u in range(self.num_states):
-                row[f"visits_u{u}"] = int(ep["visits"][u])
+            row = episode_row(self.num_timesteps, self.episodes, ep, self.steps_per_second(), self.num_states, False)
             self.run.append_row(EPISODES, row)
             self.logger.record("rm/episode_return", ep["return"])
             self.logger.record("rm/completions", ep["completions"])
@@ -181,8 +218,25 @@ class TrainingCallback(BaseCallback):
             self.logger.record(f"eval/{k}", v)
         return stats
 
+    def checkpoint_state(self) -> dict:
+        """What a checkpoint's ``state.json`` records besides the step."""
+        running = self.tracker.in_progress(self.steps_per_second()) if self.tracker is not None else []
+        return {"episodes": self.episodes, "in_progress": running}
+
     def checkpoint(self) -> None:
-        self.run.save_checkpoint(self.model, self.num_timesteps, {"episodes": self.episodes})
+        self.run.save_checkpoint(self.model, self.num_timesteps, self.checkpoint_state())
+
+    def log_interrupted(self, in_progress: list[dict], step: int) -> None:
+        """Logs the episodes a resume cuts short (running at the checkpoint at ``step``).
+
+        Called before training continues: the environment restarts, so these
+        episodes never finish; logging them as ``interrupted`` rows keeps
+        every step in exactly one row of ``episodes.csv``.
+        """
+        for ep in in_progress:
+            self.episodes += 1
+            row = episode_row(step, self.episodes, ep, ep["steps_per_s"], self.num_states, True)
+            self.run.append_row(EPISODES, row)
 
     def _on_training_end(self) -> None:
         if self.bar is not None:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from rmdsl.errors import RmdslError
 from rmdsl.learners.config import make_config
+from rmdsl.learners import checkpoint_manifest
+from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.learners.train import evaluate
@@ -20,14 +23,34 @@ OFFSCREEN_HINT = (
 )
 
 
-def _model_path(run: RunDir) -> Path:
+def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
+    """The final model, else the newest checkpoint's model that verifies and loads.
+
+    A model that cannot be used is reported on stderr and the next one is
+    tried (the final model has no manifest: it counts as damaged when it
+    does not load).
+
+    Raises:
+        RmdslError: No model at all, or none usable (naming each problem).
+    """
     final = run.path / "final_model.zip"
-    if final.exists():
-        return final
-    ckpt = run.latest_checkpoint()
-    if ckpt is None:
+    candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in run.checkpoint_dirs()]
+    if not candidates:
         raise RmdslError(f"{run.path} has no final model and no checkpoint")
-    return ckpt / "model.zip"
+    problems = []
+    for path in candidates:
+        try:
+            if path != final:
+                checkpoint_manifest.verify(path.parent, only=[path.name])
+            try:
+                return load_model(config, path, env, task), path
+            except Exception as exc:  # bad bytes fail in zipfile, torch or SB3 with many types
+                raise CheckpointDamaged(path.parent, [(path.name, f"cannot be loaded ({type(exc).__name__}: {exc})")]) from exc
+        except CheckpointDamaged as exc:
+            problems.append(str(exc))
+            print(f"rmc eval: skipping a damaged model: {exc}", file=sys.stderr)
+    details = "\n".join(f"  {p}" for p in problems)
+    raise RmdslError(f"{run.path}: no usable model:\n{details}")
 
 
 def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
@@ -38,8 +61,7 @@ def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = N
     config = make_config(run.read_config(), {"progress": False})
     task = resolve_task(config.task)
     env = build_env(config, task, shaped=False)
-    model_path = _model_path(run)
-    model = load_model(config, model_path, env, task)
+    model, model_path = _load_best_model(run, config, env, task)
     report = evaluate(model, env, episodes, seed=seed)
     report["model"] = str(model_path)
     env.close()

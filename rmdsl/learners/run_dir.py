@@ -5,15 +5,29 @@ Layout::
     RUN/config.yaml       the exact resolved configuration
     RUN/task.rm           the task file's text
     RUN/versions.yaml     Python and package versions, seed, command line
-    RUN/episodes.csv      one row per finished training episode
+    RUN/episodes.csv      one row per training episode (see below)
     RUN/eval.csv          one row per periodic deterministic evaluation
     RUN/tb/               TensorBoard logs
     RUN/checkpoints/LATEST            name of the newest complete checkpoint
-    RUN/checkpoints/step-000050000/   model.zip, replay_buffer.pkl, state.json
+    RUN/checkpoints/step-000050000/   model.zip, replay_buffer.pkl, state.json, manifest.json
+    RUN/checkpoints/damaged-step-.../ checkpoints that resume found damaged, set aside
 
-A checkpoint directory is written under a temporary name and renamed when
-complete; ``LATEST`` is then replaced atomically. A run killed at any moment
-therefore resumes from the last complete checkpoint.
+A checkpoint directory is written under a temporary name, closed by its
+manifest (sizes and SHA-256 of its files, see
+:mod:`rmdsl.learners.checkpoint_manifest`) and renamed when complete;
+``LATEST`` is then replaced atomically. A run killed at any moment therefore
+resumes from the last complete checkpoint, and one damaged afterwards (a
+truncated copy, a full disk) is detected before it is loaded. ``LATEST`` is
+a convenience for people and tools: resume scans the ``step-*`` directories
+themselves.
+
+``episodes.csv`` has one row per finished episode and, at each resume, one
+row per episode that was in progress at the checkpoint resumed from: the
+environment restarts there, so that episode was cut short. Such rows have
+``interrupted`` = 1, ``terminated`` = 0 and the episode's return, length and
+visits up to the checkpoint; their ``step`` is the checkpoint's step. Every
+environment step thus belongs to exactly one row, with no gap and no repeat
+across resumes.
 """
 
 from __future__ import annotations
@@ -23,6 +37,7 @@ import io
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -34,6 +49,8 @@ import yaml
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
+from rmdsl.learners import checkpoint_manifest
+from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 
 CONFIG = "config.yaml"
 TASK = "task.rm"
@@ -42,7 +59,13 @@ EPISODES = "episodes.csv"
 EVAL = "eval.csv"
 CHECKPOINTS = "checkpoints"
 LATEST = "LATEST"
+STATE = "state.json"
+DAMAGED_PREFIX = "damaged-"
 KEEP_CHECKPOINTS = 2
+_CHECKPOINT_NAME = re.compile(r"step-(\d+)")
+#: Values of columns added after a log was started, for its older rows (rows
+#: written before ``interrupted`` existed were all finished episodes).
+COLUMN_DEFAULTS = {"interrupted": "0"}
 
 
 def package_versions() -> dict[str, str]:
@@ -83,19 +106,103 @@ class RunDir:
     def read_config(self) -> dict[str, Any]:
         """The stored configuration."""
         p = self.path / CONFIG
-        if not p.exists():
+        if not p.is_file():
             raise RmdslError(f"{self.path} is not a run directory (no {CONFIG})")
-        return yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+        try:
+            data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError, yaml.YAMLError) as exc:  # ValueError: bad UTF-8
+            raise RmdslError(f"{p}: unparseable ({exc})") from None
+        if data is None:
+            return {}
+        if not isinstance(data, dict):
+            raise RmdslError(f"{p}: unparseable (not a mapping of settings)")
+        return data
 
     # -- checkpoints -----------------------------------------------------------
+    def checkpoint_dirs(self) -> list[Path]:
+        """Every checkpoint directory (complete or not, unverified), newest first."""
+        if not self.checkpoints.is_dir():
+            return []
+        found = []
+        for p in self.checkpoints.iterdir():
+            m = _CHECKPOINT_NAME.fullmatch(p.name)
+            if m and p.is_dir():
+                found.append((int(m.group(1)), p))
+        return [p for _, p in sorted(found, reverse=True)]
+
     def latest_checkpoint(self) -> Path | None:
-        """The newest complete checkpoint, or ``None``."""
+        """The newest complete checkpoint, or ``None``; not verified (resume does that).
+
+        ``LATEST`` names it; when ``LATEST`` is missing, empty or names no
+        complete checkpoint, the newest directory with a manifest (or, for
+        checkpoints older than manifests, a ``state.json``) is returned.
+        """
+        def complete(p: Path) -> bool:
+            return (p / checkpoint_manifest.MANIFEST).is_file() or (p / STATE).is_file()
+
+        try:
+            name = (self.checkpoints / LATEST).read_text(encoding="utf-8").strip()
+        except (OSError, ValueError):
+            name = ""
+        if _CHECKPOINT_NAME.fullmatch(name) and complete(self.checkpoints / name):
+            return self.checkpoints / name
+        return next((p for p in self.checkpoint_dirs() if complete(p)), None)
+
+    def read_state(self, ckpt: Path) -> dict[str, Any]:
+        """A checkpoint's ``state.json``, checked for the fields resume uses.
+
+        Returns:
+            ``{"step": int, "episodes": int, "in_progress": [episode, ...]}``
+            (``in_progress``: the episodes running at the checkpoint, as
+            :meth:`EpisodeTracker.in_progress` gives them; empty for
+            checkpoints older than that field).
+
+        Raises:
+            CheckpointDamaged: The file is missing, unparseable, lacks a field,
+                or its step is not the one in the directory's name.
+        """
+        def damaged(why: str) -> CheckpointDamaged:
+            return CheckpointDamaged(ckpt, [(STATE, why)])
+
+        try:
+            state = json.loads((ckpt / STATE).read_bytes())
+        except FileNotFoundError:
+            raise damaged("missing") from None
+        except (OSError, ValueError) as exc:  # ValueError covers JSON and UTF-8 errors
+            raise damaged(f"unparseable ({exc})") from None
+        if not isinstance(state, dict):
+            raise damaged("unparseable (not a JSON object)")
+        for key in ("step", "episodes"):
+            value = state.get(key, 0 if key == "episodes" else None)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise damaged(f"unparseable ({key!r} is {value!r}, not a count)")
+        in_progress = state.get("in_progress", [])
+        if not isinstance(in_progress, list) or not all(_is_episode(e) for e in in_progress):
+            raise damaged("unparseable (bad 'in_progress' entry)")
+        m = _CHECKPOINT_NAME.fullmatch(ckpt.name)
+        if m and int(m.group(1)) != state["step"]:
+            raise damaged(f"says step {state['step']}, the directory name says {int(m.group(1))}")
+        return {"step": state["step"], "episodes": state.get("episodes", 0), "in_progress": in_progress}
+
+    def set_aside(self, ckpt: Path) -> Path:
+        """Renames a damaged checkpoint to ``damaged-<name>`` (kept for inspection, out of resume's way)."""
+        target = self.checkpoints / f"{DAMAGED_PREFIX}{ckpt.name}"
+        k = 1
+        while target.exists():
+            k += 1
+            target = self.checkpoints / f"{DAMAGED_PREFIX}{ckpt.name}.{k}"
+        os.replace(ckpt, target)
+        return target
+
+    def point_latest(self, ckpt: Path) -> None:
+        """Makes ``LATEST`` name ``ckpt`` (resume repairs a missing, garbled or stale pointer)."""
         pointer = self.checkpoints / LATEST
-        if not pointer.exists():
-            return None
-        name = pointer.read_text(encoding="utf-8").strip()
-        path = self.checkpoints / name
-        return path if (path / "state.json").exists() else None
+        try:
+            if pointer.read_text(encoding="utf-8").strip() == ckpt.name:
+                return
+        except (OSError, ValueError):
+            pass
+        write_text_atomic(pointer, ckpt.name + "\n")
 
     def save_checkpoint(self, model, step: int, state: dict[str, Any], save_buffer: bool = True) -> Path:
         """Saves model (and replay buffer) atomically as the newest checkpoint."""
@@ -110,10 +217,13 @@ class RunDir:
             extra = getattr(model, "save_extra", None)
             if extra is not None:
                 extra(tmp)
-            (tmp / "state.json").write_text(json.dumps(dict(state, step=step)), encoding="utf-8")
+            (tmp / STATE).write_text(json.dumps(dict(state, step=step)), encoding="utf-8")
+            # Last: a manifest vouches for a checkpoint whose files are all there.
+            checkpoint_manifest.write(tmp)
             if final.exists():
                 shutil.rmtree(final)
             os.replace(tmp, final)
+            _fsync_directory(self.checkpoints)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -122,8 +232,7 @@ class RunDir:
         return final
 
     def _prune(self, keep: str) -> None:
-        done = sorted(p for p in self.checkpoints.glob("step-*") if p.is_dir())
-        for p in done[:-KEEP_CHECKPOINTS]:
+        for p in self.checkpoint_dirs()[KEEP_CHECKPOINTS:]:
             if p.name != keep:
                 shutil.rmtree(p, ignore_errors=True)
         for p in self.checkpoints.glob(".step-*"):  # leftovers of a killed save
@@ -131,34 +240,88 @@ class RunDir:
 
     # -- CSV logs ----------------------------------------------------------------
     def append_row(self, name: str, row: dict[str, Any]) -> None:
-        """Appends one row to a CSV log (writing the header for a new file)."""
+        """Appends one row to a CSV log (writing the header for a new file).
+
+        The row is written in the file's own column order. A row with a
+        column the file lacks (a log started by an older rmdsl) first
+        rewrites the file with that column added, older rows getting
+        :data:`COLUMN_DEFAULTS`' value (or an empty one).
+        """
         path = self.path / name
-        new = not path.exists() or path.stat().st_size == 0
+        header = self._header(path)
+        if header is not None and not set(row) <= set(header):
+            header = header + [k for k in row if k not in header]
+            self._rewrite(path, header, self._read_complete(path))
         with path.open("a", newline="", encoding="utf-8") as f:
-            writer = csv.DictWriter(f, fieldnames=list(row))
-            if new:
+            writer = csv.DictWriter(f, fieldnames=header or list(row), restval="")
+            if header is None:
                 writer.writeheader()
             writer.writerow(row)
 
-    def truncate_log(self, name: str, max_step: int) -> int:
-        """Drops rows logged after ``max_step`` (they happened after the checkpoint); returns rows kept."""
+    def truncate_log(self, name: str, max_step: int, max_episode: int | None = None) -> int:
+        """Drops the rows of work that resuming from a checkpoint redoes.
+
+        Those are the rows logged after the checkpoint's step ``max_step``,
+        with ``max_episode`` also those numbered after the checkpoint's
+        episode count (the ``interrupted`` rows an earlier resume from the
+        same checkpoint wrote at ``max_step``), and an unfinished last line
+        (the process died while writing it).
+
+        Returns:
+            The number of rows kept.
+
+        Raises:
+            RmdslError: A row whose ``step`` or ``episode`` is not a number
+                (the log was edited or damaged).
+        """
         path = self.path / name
         if not path.exists():
             return 0
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-        kept = [r for r in rows if int(float(r["step"])) <= max_step]
-        if len(kept) != len(rows):
+        unfinished = not path.read_bytes().endswith(b"\n")
+        rows = self._read_complete(path)
+        columns = {"step": max_step} if max_episode is None else {"step": max_step, "episode": max_episode}
+        kept = []
+        for k, r in enumerate(rows):
+            values = {c: _count(r.get(c)) for c in columns}
+            for c, v in values.items():
+                if v is None:
+                    raise RmdslError(f"{path}: row {k + 1} has {c} {r.get(c)!r}, not a count; fix or delete that row")
+            if all(values[c] <= limit for c, limit in columns.items()):
+                kept.append(r)
+        if len(kept) != len(rows) or unfinished:
             if kept:
-                fieldnames = list(kept[0])
-                buf = io.StringIO()
-                writer = csv.DictWriter(buf, fieldnames=fieldnames)
-                writer.writeheader()
-                writer.writerows(kept)
-                write_text_atomic(path, buf.getvalue())
+                self._rewrite(path, self._header(path) or list(kept[0]), kept)
             else:
                 path.unlink()
         return len(kept)
+
+    @staticmethod
+    def _header(path: Path) -> list[str] | None:
+        """The columns of a CSV log, or ``None`` for a missing or empty one."""
+        try:
+            with path.open(newline="", encoding="utf-8", errors="replace") as f:
+                first = next(csv.reader(f), None)
+        except FileNotFoundError:
+            return None
+        return first or None
+
+    @staticmethod
+    def _read_complete(path: Path) -> list[dict[str, str]]:
+        """The rows of a CSV log, without an unfinished last line."""
+        text = path.read_text(encoding="utf-8", errors="replace")
+        if not text.endswith("\n"):
+            # Rows are appended whole; no newline at the end means the writer died mid-row.
+            text = text[: text.rfind("\n") + 1]
+        return list(csv.DictReader(io.StringIO(text, newline="")))
+
+    @staticmethod
+    def _rewrite(path: Path, header: list[str], rows: list[dict[str, str]]) -> None:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=header, restval="", extrasaction="ignore")
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: COLUMN_DEFAULTS.get(k, "") if r.get(k) is None else r[k] for k in header})
+        write_text_atomic(path, buf.getvalue())
 
     def read_rows(self, name: str) -> list[dict[str, str]]:
         """All rows of a CSV log."""
@@ -167,3 +330,38 @@ class RunDir:
             return []
         with path.open(newline="", encoding="utf-8") as f:
             return list(csv.DictReader(f))
+
+
+def _count(text: str | None) -> int | None:
+    """A CSV cell as a whole number (``"600"`` or ``"600.0"``), or ``None``."""
+    try:
+        return int(float(text or ""))
+    except (ValueError, OverflowError):  # OverflowError: "inf"
+        return None
+
+
+def _is_episode(entry: Any) -> bool:
+    """An ``in_progress`` entry of ``state.json`` (see :meth:`EpisodeTracker.in_progress`)."""
+    def number(x: Any) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+    return (
+        isinstance(entry, dict)
+        and all(number(entry.get(k)) for k in ("return", "length", "completions", "steps_per_s"))
+        and isinstance(entry.get("visits"), list)
+        and all(number(v) for v in entry["visits"])
+    )
+
+
+def _fsync_directory(path: Path) -> None:
+    """Makes a rename in ``path`` durable (where the platform allows opening directories)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some filesystems refuse fsync on directories
+        pass
+    finally:
+        os.close(fd)

@@ -1,9 +1,17 @@
-"""Training runs: start, checkpoint, resume, stop cleanly on Ctrl-C."""
+"""Training runs: start, checkpoint, resume, stop cleanly on Ctrl-C.
+
+Resume uses the newest checkpoint that is intact: one whose files match its
+manifest (see :mod:`rmdsl.learners.checkpoint_manifest`) and load. Newer
+damaged ones are reported (which file, and why) and set aside as
+``damaged-step-...``; when no checkpoint is intact, resume fails with an
+:class:`~rmdsl.errors.RmdslError` listing every damaged file. Checkpoints
+written before manifests existed are unverified: they are tried, and a
+failure to load one counts as damage like a manifest mismatch.
+"""
 
 from __future__ import annotations
 
 import contextlib
-import json
 import signal
 import sys
 import threading
@@ -17,6 +25,8 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.callbacks import TrainingCallback
 from rmdsl.learners.config import TrainConfig, make_config
 from rmdsl.learners.factory import build, build_env, load_model
+from rmdsl.learners import checkpoint_manifest
+from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
 
 
@@ -100,7 +110,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
 
     Raises:
         RmdslError: Bad configuration, an existing run without ``resume``, or
-            nothing to resume.
+            nothing to resume (no checkpoint, or every one damaged: the
+            message names each damaged file and why).
     """
     run = RunDir(out)
     episodes_done = 0
@@ -115,24 +126,17 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
     if not resume:
         run.create(config.to_yaml(), task.source, config.seed)
     model = setup.model
+    in_progress: list[dict] = []
     if resume:
-        ckpt = run.latest_checkpoint()
-        if ckpt is None:
-            raise RmdslError(f"{run.path} has no complete checkpoint to resume from")
-        model = load_model(config, ckpt / "model.zip", setup.env, task)
-        if (ckpt / "replay_buffer.pkl").exists() and hasattr(model, "load_replay_buffer"):
-            model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-            reset = getattr(model.replay_buffer, "reset_episode_links", None)
-            if reset is not None:
-                reset()
-        state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
-        episodes_done = int(state.get("episodes", 0))
-        step = int(state["step"])
+        model, state = _restore(run, config, setup)
+        episodes_done = state["episodes"]
+        step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.
-        run.truncate_log(EPISODES, step)
+        run.truncate_log(EPISODES, step, max_episode=episodes_done)
         run.truncate_log(EVAL, step)
         if step >= config.total_steps:
             return TrainResult(run.path, step, episodes_done, False)
+        in_progress = state["in_progress"]
     model.set_logger(configure(str(run.path / "tb"), ["tensorboard"]))
     eval_env = build_env(config, task, shaped=False)
 
@@ -151,6 +155,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
         episodes_done,
         config.log_every,
     )
+    # The environment restarts now: the episodes running at the checkpoint end here.
+    callback.log_interrupted(in_progress, model.num_timesteps)
     remaining = config.total_steps - model.num_timesteps
     interrupted = False
     with _graceful_interrupt(callback):
@@ -159,9 +165,84 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
         except KeyboardInterrupt:
             interrupted = True
     # Final (or interrupted) state: always leave a checkpoint behind.
-    run.save_checkpoint(model, model.num_timesteps, {"episodes": callback.episodes})
+    run.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
     if not interrupted:
         model.save(run.path / "final_model.zip")
     setup.env.close()
     eval_env.close()
     return TrainResult(run.path, model.num_timesteps, callback.episodes, interrupted)
+
+
+def _restore(run: RunDir, config: TrainConfig, setup) -> tuple[object, dict]:
+    """The model and ``state.json`` of the newest intact checkpoint (see the module docstring).
+
+    Reports each damaged checkpoint and the one used on stderr, sets the
+    damaged ones aside and points ``LATEST`` at the one used.
+
+    Raises:
+        RmdslError: No checkpoint, or none intact (naming every problem).
+    """
+    candidates = run.checkpoint_dirs()
+    if not candidates:
+        raise RmdslError(f"{run.path} has no complete checkpoint to resume from")
+    damaged: list[CheckpointDamaged] = []
+    for ckpt in candidates:
+        try:
+            verified = checkpoint_manifest.verify(ckpt)
+            state = run.read_state(ckpt)
+            model = _load_checkpoint(config, setup, ckpt, state, verified)
+        except CheckpointDamaged as exc:
+            damaged.append(exc)
+            _say(f"checkpoint {ckpt.name} is damaged: {exc}")
+            continue
+        for exc in damaged:
+            _say(f"set aside damaged checkpoint {exc.checkpoint.name} as {run.set_aside(exc.checkpoint).name}")
+        note = "" if verified else " (written before checkpoint manifests: unverified, but it loaded)"
+        _say(f"resuming from checkpoint {ckpt.name} (step {state['step']}){note}")
+        run.point_latest(ckpt)
+        return model, state
+    details = "\n".join(f"  {exc}" for exc in damaged)
+    raise RmdslError(f"{run.path}: every checkpoint is damaged, nothing to resume from:\n{details}")
+
+
+def _load_checkpoint(config: TrainConfig, setup, ckpt: Path, state: dict, verified: bool):
+    """Loads a checkpoint's model (and replay buffer) onto the run's env.
+
+    Raises:
+        CheckpointDamaged: A file cannot be loaded or does not agree with
+            ``state.json``.
+    """
+    def failure(name: str, exc: BaseException) -> CheckpointDamaged:
+        # The loaders (zipfile, torch, pickle, SB3) fail on bad bytes with many
+        # exception types, hence the broad catches below; the message keeps
+        # the type and text. A verified file that fails to load was saved by
+        # an incompatible version (or rmdsl has a bug): say so.
+        why = f"cannot be loaded ({type(exc).__name__}: {exc})"
+        if verified:
+            why += "; it matches its manifest, so it was probably written by another version of rmdsl or its libraries"
+        return CheckpointDamaged(ckpt, [(name, why)])
+
+    try:
+        model = load_model(config, ckpt / "model.zip", setup.env, setup.task)
+    except Exception as exc:
+        raise failure("model.zip", exc) from exc
+    if model.num_timesteps != state["step"]:
+        raise CheckpointDamaged(ckpt, [("model.zip", f"holds step {model.num_timesteps}, state.json says {state['step']}")])
+    if getattr(model, "replay_buffer", None) is not None and hasattr(model, "load_replay_buffer"):
+        # Off-policy learners always save their buffer; resuming without it
+        # would silently restart learning from an empty one.
+        buffer = ckpt / "replay_buffer.pkl"
+        if not buffer.is_file():
+            raise CheckpointDamaged(ckpt, [(buffer.name, "missing")])
+        try:
+            model.load_replay_buffer(buffer)
+        except Exception as exc:
+            raise failure(buffer.name, exc) from exc
+        reset = getattr(model.replay_buffer, "reset_episode_links", None)
+        if reset is not None:
+            reset()
+    return model
+
+
+def _say(message: str) -> None:
+    print(f"rmc train: {message}", file=sys.stderr)

@@ -1,8 +1,20 @@
-"""The ``rmc`` command line: compile, check and render task files.
+"""The ``rmc`` command line: compile, check and render task files; run, train and evaluate agents.
 
-Exit codes: 0 success, 1 check findings (or machines that differ), 2 errors in
-the input or usage. User mistakes print ``file:line:col: error: ...`` with the
-offending line, never a traceback.
+Exit codes (every subcommand):
+
+* 0: success (also ``--help``, ``--version`` and a closed output pipe, as
+  with ``rmc compile ... | head``);
+* 1: ``rmc check`` findings, or machines that differ (``--equiv``);
+* 2: errors in the input or the usage: task and config files, flag and
+  ``--set`` values (each validated at the boundary, the message naming the
+  valid range), output paths that cannot be written, a missing extra, a
+  training run that diverged;
+* 3: an internal error, i.e. a bug in rmdsl (``RMDSL_DEBUG=1`` re-raises it
+  with its traceback);
+* 130: interrupted by Ctrl-C (``rmc train`` saves a checkpoint first).
+
+User mistakes print ``file:line:col: error: ...`` with the offending line (or
+``rmc: error: ...``), never a traceback.
 """
 
 from __future__ import annotations

@@ -116,7 +116,18 @@ def run(args: argparse.Namespace) -> int:
                   f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
     print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''} on {config.task}, "
           f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
-    result = train(config, out, resume=bool(args.resume))
+    try:
+        result = train(config, out, resume=bool(args.resume))
+    except ValueError as exc:
+        if "found invalid values" not in str(exc):
+            raise
+        # torch's distributions refuse NaN parameters: the networks diverged.
+        # The settings were valid one by one; together they were not.
+        raise RmdslError(
+            f"training diverged: the policy's outputs became NaN (learning_rate {config.learning_rate:g}, "
+            f"gamma {config.gamma:g}); start a new run with a lower learning_rate (its checkpoints may "
+            f"already hold NaN weights)"
+        ) from None
     state = "interrupted; checkpoint saved" if result.interrupted else "done"
     print(f"rmc train: {state} at step {result.steps} ({result.episodes} episodes); run in {result.run_dir}", file=sys.stderr)
     if result.interrupted:

@@ -11,28 +11,48 @@ from __future__ import annotations
 
 from collections import deque
 
-from rmdsl.automaton.guards import Guard
+from rmdsl.automaton.bdd import BDD, FALSE, TRUE
+from rmdsl.automaton.guards import Guard, manager
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 
 
 def min_valuation_key(guard: Guard, propositions: tuple[str, ...]) -> int:
     """The smallest valuation id (bit i = proposition i) satisfying ``guard``.
 
-    Used only to order edges canonically; ``-1`` for an empty guard.
+    Used only to order edges canonically; ``-1`` for an empty guard. It is a
+    function of the guard's meaning, so it does not depend on the BDD order.
     """
-    if guard.is_false():
-        return -1
-    key = 0
-    g = guard
-    for i in reversed(range(len(propositions))):
-        p = Guard.var(propositions[i])
-        low = g & ~p
-        if low.is_false():
-            g = g & p
-            key |= 1 << i
-        else:
-            g = low
-    return key
+    return _ValuationKeys(propositions).key(guard)
+
+
+class _ValuationKeys:
+    """:func:`min_valuation_key` for many guards over the same propositions.
+
+    The guards are rebuilt in a private BDD whose order is the propositions
+    from the highest bit down; the smallest id is then the path that takes
+    every low branch it can, one walk from the root.
+    """
+
+    def __init__(self, propositions: tuple[str, ...]) -> None:
+        self.bit = {p: i for i, p in enumerate(propositions)}
+        self.bdd = BDD()
+        for p in reversed(propositions):
+            self.bdd.declare(p)
+        self.memo: dict[int, int] = {}
+
+    def key(self, guard: Guard) -> int:
+        if guard.is_false():
+            return -1
+        b = self.bdd
+        u = manager().translate(guard.node, b, memo=self.memo)
+        key = 0
+        while u > TRUE:
+            if b.low(u) != FALSE:
+                u = b.low(u)
+            else:
+                key |= 1 << self.bit[b.name_at(b.level(u))]
+                u = b.high(u)
+        return key
 
 
 def reachable_states(m: RewardMachine) -> list[int]:
@@ -61,6 +81,73 @@ def _merged_edges(m: RewardMachine, u: int, block: dict[int, int]) -> dict[tuple
     return out
 
 
+def _coarsest_partition(m: RewardMachine, states: list[int], base_key) -> dict[int, int]:
+    """State -> block of the coarsest partition that the transitions respect.
+
+    Moore-style refinement, but a block is only re-examined when a successor
+    of one of its states moved to a new block in the last round, and a split
+    block keeps its id for its first part; so a chain of n states costs about
+    n small rounds rather than n rounds over every state.
+    """
+    # The edges within the domain, merged per (target, reward), computed once.
+    edges: dict[int, list[tuple[int, Reward, Guard]]] = {}
+    preds: dict[int, set[int]] = {u: set() for u in states}
+    for u in states:
+        if u in m.terminal:
+            edges[u] = []
+            continue
+        merged: dict[tuple[int, Reward], Guard] = {}
+        for e in m.out_edges(u):
+            g = e.guard & m.domain
+            if not g.is_false():
+                key = (e.target, e.reward)
+                merged[key] = merged[key] | g if key in merged else g
+        edges[u] = [(t, r, g) for (t, r), g in merged.items()]
+        for t, _, _ in edges[u]:
+            preds[t].add(u)
+
+    index: dict[object, int] = {}
+    block = {u: index.setdefault(base_key(u), len(index)) for u in states}
+    size: dict[int, int] = {}
+    for u in states:
+        size[block[u]] = size.get(block[u], 0) + 1
+    # After a block is examined every state in it has the same signature,
+    # kept here; so a round only needs the signatures of its dirty states.
+    common: dict[int, object] = {}
+
+    def sign(u: int) -> object:
+        by_block: dict[tuple[int, Reward], Guard] = {}
+        for t, r, g in edges[u]:
+            key = (block[t], r)
+            by_block[key] = by_block[key] | g if key in by_block else g
+        return frozenset((k, g.node) for k, g in by_block.items())
+
+    dirty = sorted(states)
+    while dirty:
+        by_block: dict[int, dict[object, list[int]]] = {}
+        for u in dirty:
+            by_block.setdefault(block[u], {}).setdefault(sign(u), []).append(u)
+        moved: list[int] = []
+        for b, groups in by_block.items():
+            clean = size[b] - sum(len(g) for g in groups.values())
+            # The part that keeps the id: the clean states' (with the dirty
+            # ones that still agree with them), else the first dirty group.
+            keep = common[b] if clean else next(iter(groups))
+            common[b] = keep
+            for sig, group in groups.items():
+                if sig == keep:
+                    continue
+                new = len(size)
+                size[new] = len(group)
+                size[b] -= len(group)
+                common[new] = sig
+                for u in group:
+                    block[u] = new
+                moved.extend(group)
+        dirty = sorted({p for u in moved for p in preds[u]})
+    return block
+
+
 def minimize(m: RewardMachine, respect_acceptance: bool = True) -> RewardMachine:
     """The minimal machine with the same rewards and terminations on every trace.
 
@@ -79,29 +166,14 @@ def minimize(m: RewardMachine, respect_acceptance: bool = True) -> RewardMachine
     def base_key(u: int) -> tuple[bool, bool]:
         return (u in m.terminal, respect_acceptance and u in m.accepting)
 
-    keys = {u: base_key(u) for u in states}
-    index: dict[object, int] = {}
-    block = {u: index.setdefault(keys[u], len(index)) for u in states}
-    while True:
-        sigs: dict[int, object] = {}
-        for u in states:
-            if u in m.terminal:
-                sigs[u] = (block[u],)
-            else:
-                edges = _merged_edges(m, u, block)
-                sigs[u] = (block[u], frozenset((k, g.node) for k, g in edges.items()))
-        index = {}
-        new_block = {u: index.setdefault(sigs[u], len(index)) for u in states}
-        if len(index) == len(set(block.values())):
-            block = new_block
-            break
-        block = new_block
+    block = _coarsest_partition(m, states, base_key)
 
     # Canonical numbering: BFS from the initial block, successors ordered by
     # the smallest valuation that leads to them.
     rep: dict[int, int] = {}
     for u in states:
         rep.setdefault(block[u], u)
+    keys = _ValuationKeys(m.propositions)
     number: dict[int, int] = {block[m.initial]: 0}
     queue = deque([block[m.initial]])
     new_edges: list[tuple[int, int, Guard, Reward]] = []
@@ -111,7 +183,7 @@ def minimize(m: RewardMachine, respect_acceptance: bool = True) -> RewardMachine
         if u in m.terminal:
             continue
         merged = _merged_edges(m, u, block)
-        ordered = sorted(merged.items(), key=lambda kv: min_valuation_key(kv[1], m.propositions))
+        ordered = sorted(merged.items(), key=lambda kv: keys.key(kv[1]))
         for (tb, reward), guard in ordered:
             if tb not in number:
                 number[tb] = len(number)

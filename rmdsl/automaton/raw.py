@@ -80,20 +80,26 @@ def lint(raw: RawMachine) -> list[Finding]:
                     Finding("terminal-edge", "warning", f"terminal state {s} has an outgoing edge to {e.target}; it is never taken", e.span)
                 )
             continue
-        for i, e1 in enumerate(edges):
-            for e2 in edges[i + 1 :]:
-                overlap = e1.guard & e2.guard & raw.domain
-                if not overlap.is_false():
-                    where = f" (line {e1.span.line})" if e1.span else ""
-                    findings.append(
-                        Finding(
-                            "nondeterministic",
-                            "error",
-                            f"state {s}: edges to {e1.target}{where} and {e2.target} overlap, "
-                            f"e.g. on valuation {_fmt(overlap.witness())}",
-                            e2.span,
+        # Each edge against the union of the earlier ones: linear in the edges
+        # when they are disjoint; the earlier edges are searched only on overlap.
+        so_far = Guard.false()
+        for j, e2 in enumerate(edges):
+            mine = e2.guard & raw.domain
+            if not (so_far & mine).is_false():
+                for e1 in edges[:j]:
+                    overlap = e1.guard & mine
+                    if not overlap.is_false():
+                        where = f" (line {e1.span.line})" if e1.span else ""
+                        findings.append(
+                            Finding(
+                                "nondeterministic",
+                                "error",
+                                f"state {s}: edges to {e1.target}{where} and {e2.target} overlap, "
+                                f"e.g. on valuation {_fmt(overlap.witness())}",
+                                e2.span,
+                            )
                         )
-                    )
+            so_far = so_far | mine
         covered = Guard.any_of(e.guard for e in edges)
         gap = raw.domain & ~covered
         if not gap.is_false():
@@ -173,11 +179,14 @@ def to_machine(raw: RawMachine, legacy_semantics: bool = False) -> RewardMachine
     edges: list[Edge] = []
     fall_off_needed = False
     gaps: dict[int, Guard] = {}
+    by_source: dict[str, list[RawEdge]] = {}
+    for e in raw.edges:
+        by_source.setdefault(e.source, []).append(e)
     for s in raw.states:
         if s in raw.terminal:
             continue
         taken = Guard.false()
-        for e in (x for x in raw.edges if x.source == s):
+        for e in by_source.get(s, ()):
             g = e.guard & ~taken & raw.domain if legacy_semantics else e.guard
             taken = taken | e.guard
             if not g.is_false():

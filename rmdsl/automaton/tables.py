@@ -24,19 +24,13 @@ IMPOSSIBLE = -1
 
 def _evaluate_all(guard: Guard, bits: dict[str, np.ndarray], size: int) -> np.ndarray:
     m = manager()
-    cache: dict[int, np.ndarray] = {
+    res: dict[int, np.ndarray] = {
         FALSE: np.zeros(size, dtype=bool),
         TRUE: np.ones(size, dtype=bool),
     }
-
-    def go(n: int) -> np.ndarray:
-        r = cache.get(n)
-        if r is None:
-            r = np.where(bits[m.name_at(m.level(n))], go(m.high(n)), go(m.low(n)))
-            cache[n] = r
-        return r
-
-    return go(guard.node)
+    for n in m.postorder(guard.node):
+        res[n] = np.where(bits[m.name_at(m.level(n))], res[m.high(n)], res[m.low(n)])
+    return res[guard.node]
 
 
 @dataclass(frozen=True, eq=False)

@@ -3,11 +3,18 @@
 A :class:`Guard` is an immutable Boolean function of proposition names. All
 guards live in one process-wide BDD manager, so guards of different machines
 can be combined and compared directly (``==`` is semantic equivalence).
+
+That manager orders its variables by when they were first used in the process,
+so nothing shown to a user may depend on its order: printed formulas
+(:meth:`Guard.cover`, :meth:`Guard.to_formula`) and witnesses
+(:meth:`Guard.witness`) are computed in a private manager whose order is the
+caller's (a machine's propositions), then the names sorted. The same guard
+thus prints the same way whatever else the process compiled before.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 
 from rmdsl.automaton.bdd import BDD, FALSE, TRUE
 
@@ -57,6 +64,16 @@ class Guard:
         """The guard that holds exactly for one valuation of ``propositions``."""
         true_set = set(true_props)
         return Guard.cube({p: p in true_set for p in propositions})
+
+    @staticmethod
+    def of_valuations(propositions: Sequence[str], rows: Iterable[Sequence[bool]]) -> "Guard":
+        """The guard that holds exactly on the given valuations of ``propositions``.
+
+        Args:
+            propositions: The propositions the rows assign.
+            rows: One bool per proposition, per valuation.
+        """
+        return Guard(_MANAGER.valuations(list(propositions), [list(r) for r in rows]))
 
     @staticmethod
     def any_of(guards: Iterable["Guard"]) -> "Guard":
@@ -128,8 +145,14 @@ class Guard:
         return _MANAGER.support(self.node)
 
     def witness(self) -> frozenset[str] | None:
-        """A set of true propositions satisfying the guard (``None`` if none)."""
-        assignment = _MANAGER.pick(self.node)
+        """A set of true propositions satisfying the guard (``None`` if none).
+
+        The witness is canonical: of the satisfying valuations, the one that
+        is false on the first proposition possible (in name order), then on
+        the next, and so on; so it is small and the same in every process.
+        """
+        local, (node,) = _canonical((self.node,), ())
+        assignment = local.pick(node)
         if assignment is None:
             return None
         return frozenset(p for p, v in assignment.items() if v)
@@ -151,22 +174,37 @@ class Guard:
         return _MANAGER.count(self.node, props)
 
     # -- display ----------------------------------------------------------
-    def cover(self, care: "Guard | None" = None) -> list[dict[str, bool]]:
+    def cover(self, care: "Guard | None" = None, order: Iterable[str] | None = None) -> list[dict[str, bool]]:
         """A prime, irredundant sum-of-products cover of the guard.
 
         Args:
             care: Valuations that can occur; the cover may differ from the
                 guard outside them (don't-cares), which keeps it short.
+            order: Propositions in the order to favour (e.g. a machine's);
+                others follow by name. The cover depends only on the guard,
+                ``care`` and ``order``, never on the process's BDD order.
 
         Returns:
             Cubes (proposition -> required value); an empty list is false,
             ``[{}]`` is true.
         """
-        return sop_cover(self.node, TRUE if care is None else care.node)
+        return sop_cover(self.node, TRUE if care is None else care.node, order)
 
     def to_formula(self, care: "Guard | None" = None, order: Iterable[str] | None = None) -> str:
-        """The guard as a short formula string, e.g. ``"a & !b | c"``."""
-        return format_cover(self.cover(care), order)
+        """The guard as a short formula string, e.g. ``"a & !b | c"`` (canonical, see :meth:`cover`).
+
+        A conjunction of many small constraints (a domain such as ``p1 -> p0``,
+        ``p2 -> p1``, ...) has long cubes but a short negation, so when the
+        cover has several cubes the negated form ``!(...)`` is printed if it is
+        shorter.
+        """
+        order = tuple(order or ())
+        text = format_cover(self.cover(care, order), order)
+        if " | " in text:
+            negated = "!(" + format_cover((~self).cover(care, order), order) + ")"
+            if len(negated) < len(text):
+                return negated
+        return text
 
     def __str__(self) -> str:
         return self.to_formula()
@@ -179,45 +217,61 @@ def _guard_from_cover(cubes: list[dict[str, bool]]) -> Guard:
     return Guard.any_of(Guard.cube(c) for c in cubes)
 
 
-def sop_cover(on: int, care: int) -> list[dict[str, bool]]:
+def _canonical(nodes: tuple[int, ...], order: Iterable[str]) -> tuple[BDD, tuple[int, ...]]:
+    """``nodes`` rebuilt in a fresh manager ordered by ``order``, then by name.
+
+    Whatever is computed from the result depends on the functions and the
+    order only, not on the process-wide manager's variable order.
+    """
+    support: set[str] = set()
+    for n in nodes:
+        support |= _MANAGER.support(n)
+    first = [p for p in dict.fromkeys(order) if p in support]
+    local = BDD()
+    for name in first + sorted(support - set(first)):
+        local.declare(name)
+    memo: dict[int, int] = {}
+    return local, tuple(_MANAGER.translate(n, local, memo=memo) for n in nodes)
+
+
+def sop_cover(on: int, care: int, order: Iterable[str] | None = None) -> list[dict[str, bool]]:
     """Espresso-style expand/irredundant cover of ``on`` with don't-cares ``!care``.
 
-    The cover is exact on ``care``: ``cover & care == on & care``.
+    The cover is exact on ``care``: ``cover & care == on & care``. It is
+    computed in a private manager ordered by ``order`` (then by name), so it
+    is canonical: a function of ``on``, ``care`` and ``order`` alone.
     """
-    m = _MANAGER
-    on_care = m.and_(on, care)
-    if on_care == FALSE:
+    m, (on, care) = _canonical((on, care), order or ())
+    lower = m.and_(on, care)
+    if lower == FALSE:
         return []
-    allowed = m.or_(on, m.not_(care))  # a cube may grow as long as it stays inside
-    if allowed == TRUE:
+    upper = m.or_(on, m.not_(care))  # a cube may grow as long as it stays inside
+    if upper == TRUE:
         return [{}]
-    cubes: list[dict[str, bool]] = []
-    covered = FALSE
-    for path in m.paths(on_care):
-        cube_node = m.cube(path)
-        if m.and_(cube_node, m.not_(covered)) == FALSE:
-            continue
-        # Expand: drop literals while the cube stays inside the allowed set; try
-        # later-ordered variables first so the result favours early propositions.
-        literals = dict(path)
-        for name in sorted(literals, key=lambda n: -(m.level_of(n) or 0)):
-            trial = {k: v for k, v in literals.items() if k != name}
-            if m.and_(m.cube(trial), m.not_(allowed)) == FALSE:
-                literals = trial
-        cubes.append(literals)
-        covered = m.or_(covered, m.cube(literals))
-    # Irredundant: drop cubes the others already cover (on the care set).
-    nodes = [m.cube(c) for c in cubes]
-    keep = list(range(len(cubes)))
-    for i in sorted(range(len(cubes)), key=lambda i: len(cubes[i]), reverse=True):
-        others = m.or_all([nodes[j] for j in keep if j != i])
-        if m.and_(on_care, m.not_(others)) == FALSE:
-            keep.remove(i)
-    # Deduplicate (identical cubes can arise from different paths).
+    cubes = m.isop(lower, upper)
+    # Expand each cube to a prime: drop literals while it stays inside the
+    # upper bound, later-ordered ones first so early propositions are kept.
+    outside = m.not_(upper)
+    for i, cube in enumerate(cubes):
+        for name in sorted(cube, key=lambda n: -(m.level_of(n) or 0)):
+            trial = {k: v for k, v in cube.items() if k != name}
+            if not m.intersects_cube(outside, trial):
+                cube = trial
+        cubes[i] = cube
+    # Expanded cubes may cover others: drop those, longest first (a few cubes
+    # in practice; the check is quadratic, so very long covers keep them).
+    if len(cubes) <= 64:
+        nodes = [m.cube(c) for c in cubes]
+        keep = list(range(len(cubes)))
+        for i in sorted(range(len(cubes)), key=lambda i: len(cubes[i]), reverse=True):
+            others = m.or_all([nodes[j] for j in keep if j != i])
+            if m.and_(lower, m.not_(others)) == FALSE:
+                keep.remove(i)
+        cubes = [cubes[i] for i in keep]
     result: list[dict[str, bool]] = []
-    for i in keep:
-        if cubes[i] not in result:
-            result.append(cubes[i])
+    for cube in cubes:  # identical cubes can arise from different branches
+        if cube not in result:
+            result.append(cube)
     return result
 
 
@@ -229,8 +283,8 @@ def format_cover(cubes: list[dict[str, bool]], order: Iterable[str] | None = Non
         return "true"
     rank = {p: i for i, p in enumerate(order or ())}
 
-    def key(name: str) -> tuple[int, int, str]:
-        return (rank.get(name, len(rank)), _MANAGER.level_of(name) or 0, name)
+    def key(name: str) -> tuple[int, str]:
+        return (rank.get(name, len(rank)), name)
 
     terms = []
     for cube in sorted(cubes, key=lambda c: (sorted(key(p) for p in c), [not c[p] for p in sorted(c, key=key)])):

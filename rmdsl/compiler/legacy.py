@@ -538,7 +538,7 @@ def to_legacy(machine: RewardMachine) -> str:
         for e in m.out_edges(u):
             if e.target == sink:
                 continue
-            cubes = e.guard.cover(m.domain)
+            cubes = e.guard.cover(m.domain, m.propositions)
             if not cubes:  # never taken on the domain
                 continue
             lines.append(f"({e.source},{e.target},'{_dnf(cubes, m.propositions)}',{_reward_call(m, e)})")

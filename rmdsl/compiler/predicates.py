@@ -6,13 +6,20 @@ points, e.g. ``x >= B`` or ``near(A, 0.8)``. Predicates are type-checked
 closures that evaluates on scalars or on numpy arrays (a batch of envs) alike.
 Nothing is ever ``eval``-ed.
 
-The module also analyses simple predicates geometrically (intervals of one
-quantity, discs around points) so that propositions that can never hold
-together are found without the author declaring it.
+Which propositions can hold together follows from their predicates; that
+analysis is :mod:`rmdsl.compiler.domain`.
+
+Predicates are evaluated by nested closures, one call per level of the
+expression, and a proposition used by name calls its own closure: the depth
+of a predicate counts the propositions it uses, and is limited to
+:data:`MAX_PREDICATE_DEPTH` so that evaluating it can never exhaust the stack
+(a chain ``p1 = p0 & ...``, ``p2 = p1 & ...``, ... is refused where it gets
+too deep, with the location).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from collections.abc import Callable, Mapping
@@ -45,6 +52,8 @@ _COMPARE = {
     "!=": operator.ne,
 }
 _FUNCTIONS = ("dist", "near", "abs", "min", "max")
+#: Deepest evaluation of a predicate, counting the propositions it uses.
+MAX_PREDICATE_DEPTH = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +65,8 @@ class Predicate:
         source: The predicate's source text.
         quantities: The environment quantities it reads.
         expr: The predicate's AST.
+        depth: How deep its evaluation nests, counting the propositions it
+            uses (at most :data:`MAX_PREDICATE_DEPTH`).
     """
 
     name: str
@@ -63,6 +74,7 @@ class Predicate:
     quantities: frozenset[str]
     expr: ast.Expr
     _fn: Evaluator
+    depth: int = 1
 
     def evaluate(self, values: Values) -> "np.ndarray | bool":
         """Evaluates on quantity values (scalars, or arrays for a batch).
@@ -262,6 +274,16 @@ def compile_predicate(
     Raises:
         SourceError: Type errors, unknown names or functions (located).
     """
+    depth = _depth(expr, scope.props)
+    if depth > MAX_PREDICATE_DEPTH:
+        raise SourceError(
+            f"the predicate of {name!r} nests {depth} levels deep, counting the propositions it uses; "
+            f"the limit is {MAX_PREDICATE_DEPTH}",
+            text=text,
+            filename=filename,
+            span=expr.span,
+            hint="define it from fewer levels of propositions, e.g. directly from the quantities",
+        )
     checker = _Checker(scope, text, filename)
     t, fn = checker.compile(expr)
     if t != BOOL:
@@ -273,7 +295,37 @@ def compile_predicate(
             hint="compare it with something, e.g. `x >= 2`",
         )
     source = _source_of(expr, text)
-    return Predicate(name, source, frozenset(checker.used), expr, fn)
+    return Predicate(name, source, frozenset(checker.used), expr, fn, depth)
+
+
+def _children(e: ast.Expr) -> tuple[ast.Expr, ...]:
+    match e:
+        case ast.Unary(arg=a):
+            return (a,)
+        case ast.Binary(left=a, right=b):
+            return (a, b)
+        case ast.Compare(operands=ops):
+            return ops
+        case ast.Call(args=args):
+            return args
+        case ast.TupleExpr(items=items):
+            return items
+    return ()
+
+
+def _depth(expr: ast.Expr, props: Mapping[str, Predicate]) -> int:
+    """Nesting depth of ``expr``'s evaluation; a proposition used by name counts its own depth."""
+    deepest = 0
+    stack = [(expr, 1)]
+    while stack:
+        e, d = stack.pop()
+        if isinstance(e, ast.Name) and e.name in props:
+            d += props[e.name].depth
+        elif isinstance(e, ast.Call):
+            d += 1  # near/dist evaluate through a helper
+        deepest = max(deepest, d)
+        stack.extend((c, d + 1) for c in _children(e))
+    return deepest
 
 
 def constant_value(expr: ast.Expr, points: Mapping[str, tuple[float, ...]], *, text=None, filename=None) -> tuple[float, ...]:
@@ -317,126 +369,22 @@ def constant_value(expr: ast.Expr, points: Mapping[str, tuple[float, ...]], *, t
     return value
 
 
+@functools.lru_cache(maxsize=4)
+def _lines(text: str) -> list[str]:
+    # Split once per text, not once per predicate (a file may have hundreds),
+    # and by \n only: that is how the parser counts lines (splitlines() would
+    # also split at form feeds and \u2028, shifting every later line).
+    return text.split("\n")
+
+
 def _source_of(expr: ast.Expr, text: str | None) -> str:
     span = expr.span
     if text is None or span is None or span.end_line is None or span.end_column is None:
         return ""
-    lines = text.splitlines()
+    lines = _lines(text)
     if span.line == span.end_line:
         return lines[span.line - 1][span.column - 1 : span.end_column - 1]
     parts = [lines[span.line - 1][span.column - 1 :]]
     parts += lines[span.line : span.end_line - 1]
     parts.append(lines[span.end_line - 1][: span.end_column - 1])
     return " ".join(p.strip() for p in parts)
-
-
-# ------------------------------------------------------------ geometry
-@dataclass(frozen=True)
-class Interval:
-    """``lo <= q <= hi`` (ends open where flagged)."""
-
-    quantity: str
-    lo: float = -math.inf
-    hi: float = math.inf
-    lo_open: bool = False
-    hi_open: bool = False
-
-    def intersect(self, other: "Interval") -> "Interval":
-        lo, lo_open = max((self.lo, self.lo_open), (other.lo, other.lo_open), key=lambda t: (t[0], t[1]))
-        hi, hi_open = min((self.hi, not self.hi_open), (other.hi, not other.hi_open), key=lambda t: (t[0], t[1]))
-        return Interval(self.quantity, lo, hi, lo_open, not hi_open)
-
-    @property
-    def empty(self) -> bool:
-        return self.lo > self.hi or (self.lo == self.hi and (self.lo_open or self.hi_open))
-
-
-@dataclass(frozen=True)
-class Disc:
-    """``dist(position, center) <= radius`` (``<`` when open)."""
-
-    center: tuple[float, ...]
-    radius: float
-    open: bool = False
-
-
-def region_of(pred: Predicate, scope: Scope) -> list[Interval | Disc] | None:
-    """A conjunction of simple constraints equivalent to ``pred``, or ``None``."""
-
-    def const(node: ast.Expr) -> float | None:
-        try:
-            v = constant_value(node, scope.points)
-        except SourceError:
-            return None
-        return v[0] if len(v) == 1 else None
-
-    def atoms(node: ast.Expr) -> list[Interval | Disc] | None:
-        match node:
-            case ast.Binary(op="&", left=a, right=b):
-                x, y = atoms(a), atoms(b)
-                return None if x is None or y is None else x + y
-            case ast.Name(name=n) if n in scope.props:
-                return region_of(scope.props[n], scope)
-            case ast.Call(func="near", args=(ast.Name(name=p), r)) if p in scope.points:
-                radius = const(r)
-                return None if radius is None else [Disc(scope.points[p], radius)]
-            case ast.Compare(operands=operands, ops=ops):
-                out: list[Interval | Disc] = []
-                for i, op in enumerate(ops):
-                    c = _comparison(operands[i], op, operands[i + 1], const, scope)
-                    if c is None:
-                        return None
-                    out.append(c)
-                return out
-        return None
-
-    return atoms(pred.expr)
-
-
-def _comparison(a, op, b, const, scope: Scope) -> Interval | Disc | None:
-    flip = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
-    ca, cb = const(a), const(b)
-    if ca is not None and cb is None:
-        a, b, op, cb = b, a, flip[op], ca
-    if cb is None or op == "!=":
-        return None
-    if isinstance(a, ast.Call) and a.func == "dist" and len(a.args) == 1:
-        arg = a.args[0]
-        if isinstance(arg, ast.Name) and arg.name in scope.points and op in ("<", "<="):
-            return Disc(scope.points[arg.name], cb, op == "<")
-        return None
-    if not isinstance(a, ast.Name) or a.name in scope.points or a.name in scope.props:
-        return None
-    q = a.name
-    return {
-        "<": Interval(q, hi=cb, hi_open=True),
-        "<=": Interval(q, hi=cb),
-        ">": Interval(q, lo=cb, lo_open=True),
-        ">=": Interval(q, lo=cb),
-        "==": Interval(q, lo=cb, hi=cb),
-    }[op]
-
-
-def disjoint(r1: list[Interval | Disc], r2: list[Interval | Disc], position: tuple[str, ...]) -> bool:
-    """Whether two conjunctions of constraints can never hold together (sound, not complete)."""
-    intervals: dict[str, Interval] = {}
-    discs: list[Disc] = []
-    for c in r1 + r2:
-        if isinstance(c, Interval):
-            intervals[c.quantity] = intervals[c.quantity].intersect(c) if c.quantity in intervals else c
-        else:
-            discs.append(c)
-    if any(iv.empty for iv in intervals.values()):
-        return True
-    for i, d1 in enumerate(discs):
-        for d2 in discs[i + 1 :]:
-            gap = math.dist(d1.center, d2.center)
-            if gap > d1.radius + d2.radius or (gap == d1.radius + d2.radius and (d1.open or d2.open)):
-                return True
-    for d in discs:
-        for axis, q in enumerate(position[: len(d.center)]):
-            if q in intervals:
-                box = Interval(q, d.center[axis] - d.radius, d.center[axis] + d.radius, d.open, d.open)
-                if box.intersect(intervals[q]).empty:
-                    return True
-    return False

@@ -28,15 +28,21 @@ from rmdsl.automaton.minimize import minimize
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.compiler.guards import guard_from_ast
 from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
-from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value, disjoint, region_of
+from rmdsl.compiler.domain import derive_domain
+from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
-from rmdsl.errors import MachineError, SourceError, Span
+from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
 from rmdsl.syntax import ast, parse_task_file, read_source
 from rmdsl.syntax.parser import RESERVED_NAMES, _reserved_name_error
 
 DEFAULT_MAX_STEPS = 1000
+#: Most propositions a task may define. Tables of machines have 2**k columns
+#: and stop at 20; beyond a few hundred, checking and printing guards gets slow.
+MAX_PROPOSITIONS = 64
 #: Largest time limit accepted (``max_steps``).
 MAX_STEPS = 10**9
+#: Most edges a machine block may have (real machines have tens).
+MAX_MACHINE_EDGES = 10_000
 START_DISTRIBUTIONS = {"uniform": 2, "fixed": 1}
 #: Which ``reward`` kinds each form of task pays; any other is an error, since
 #: it would be silently ignored.
@@ -158,6 +164,11 @@ class _Compiler:
         self.text = tree.text
         self.filename = tree.filename
         self.findings: list[Finding] = []
+        # Name -> what it names (point, proposition, quantity), kept as they are
+        # defined, so checking a new name costs O(1) however long the file.
+        self.taken: dict[str, str] = {}
+        self.prop_spans: dict[str, Span | None] = {}
+        self.never: dict[str, str] = {}
 
     def error(self, span: Span | None, msg: str, hint: str | None = None) -> SourceError:
         return SourceError(msg, text=self.text, filename=self.filename, span=span, hint=hint)
@@ -216,8 +227,16 @@ class _Compiler:
         if spec_stmt is not None:
             try:
                 machine = self.spec_machine(spec_stmt, order, domain, rewards, task_stmt.name)
+            except InputLimitError as exc:
+                raise self.error(
+                    spec_stmt.span,
+                    f"the spec is too complex to compile: {exc}",
+                    "split the task, or declare which propositions exclude each other (exclusive/assume)",
+                ) from None
             except MachineError as exc:  # e.g. a spec decided before its first step
-                raise self.error(spec_stmt.span, str(exc)) from None
+                used = _formula_props(spec_stmt.formula)
+                never = [f"proposition {d}" for n, d in self.never.items() if n in used]
+                raise self.error(spec_stmt.span, str(exc), "; ".join(never) or None) from None
             used = _formula_props(spec_stmt.formula)
         else:
             raw_machine = self.explicit_machine(machine_stmt, order, domain, rewards, task_stmt.name)
@@ -226,12 +245,18 @@ class _Compiler:
             except MachineError as exc:  # pragma: no cover - lint() reports these first
                 raise self.error(machine_stmt.span, str(exc)) from None
             used = set().union(*(e.guard.support for e in raw_machine.edges)) if raw_machine.edges else set()
-        for name, pred in predicates.items():
-            referenced = any(name in _expr_names(p.expr) for p in predicates.values())
-            if name not in used and not referenced:
-                stmt = next(s for s in self.tree.statements if isinstance(s, ast.PropStmt) and s.name == name)
+        referenced: set[str] = set()
+        for p in predicates.values():
+            referenced |= _expr_names(p.expr)
+        for name in predicates:
+            if name not in used and name not in referenced:
                 self.findings.append(
-                    Finding("unused-proposition", "warning", f"proposition {name!r} is defined but never used", stmt.span)
+                    Finding(
+                        "unused-proposition",
+                        "warning",
+                        f"proposition {name!r} is defined but never used",
+                        self.prop_spans[name],
+                    )
                 )
         keys = dict(env_info.quantities) if env_info else {}
         return Task(
@@ -262,7 +287,8 @@ class _Compiler:
         points: dict[str, tuple[float, ...]] = {}
         for s in self.tree.statements:
             if isinstance(s, ast.PointStmt):
-                self.check_new_name(s.name, s.span, {p: "point" for p in points})
+                self.check_new_name(s.name, s.span, self.taken)
+                self.taken[s.name] = "point"
                 if s.name in position:
                     raise self.error(s.span, f"{s.name!r} is a position quantity and cannot name a point")
                 value = constant_value(s.value, points, text=self.text, filename=self.filename)
@@ -277,16 +303,26 @@ class _Compiler:
 
     def props(self, points, quantities, position) -> dict[str, Predicate]:
         predicates: dict[str, Predicate] = {}
+        for q in quantities or ():
+            self.taken.setdefault(q, "quantity")
+        # One scope for all: it sees `predicates` grow, so each proposition can
+        # use the earlier ones (and only those: the later are not there yet).
+        scope = Scope(points, quantities, position, predicates)
         for s in self.tree.statements:
             if not isinstance(s, ast.PropStmt):
                 continue
-            taken = {p: "point" for p in points} | {p: "proposition" for p in predicates}
-            taken |= {q: "quantity" for q in (quantities or ())}
-            self.check_new_name(s.name, s.span, taken)
+            self.check_new_name(s.name, s.span, self.taken)
             if s.name in RESERVED_NAMES:
                 raise _reserved_name_error(s.name, s.span, self.text, self.filename)
-            scope = Scope(points, quantities, position, predicates)
+            if len(predicates) == MAX_PROPOSITIONS:
+                raise self.error(
+                    s.span,
+                    f"too many propositions: a task may define at most {MAX_PROPOSITIONS}",
+                    "machines over this many propositions are beyond what rmdsl can tabulate or check",
+                )
             predicates[s.name] = compile_predicate(s.name, s.predicate, scope, text=self.text, filename=self.filename)
+            self.taken[s.name] = "proposition"
+            self.prop_spans[s.name] = s.span
         if not predicates:
             raise self.error(None, "the task defines no propositions", "add e.g. `prop at_b = x >= 2`")
         return predicates
@@ -358,17 +394,15 @@ class _Compiler:
                 g = guard_from_ast(s.formula, self.guard_checker(predicates), text=self.text, filename=self.filename)
                 out.append(Constraint("declared", f"assume {g.to_formula(order=tuple(predicates))}", g))
         declared = Guard.all_of(c.guard for c in out)
-        regions = {n: region_of(p, scope) for n, p in predicates.items()}
-        names = list(predicates)
-        for i, a in enumerate(names):
-            for b in names[i + 1 :]:
-                ra, rb = regions[a], regions[b]
-                if ra is None or rb is None or not disjoint(ra, rb, scope.position):
-                    continue
-                g = ~(Guard.var(a) & Guard.var(b))
-                if declared.implies(g):
-                    continue
-                out.append(Constraint("derived", f"{a} and {b} exclude each other (disjoint regions)", g))
+        for fact in derive_domain(predicates, scope):
+            if fact.never is not None:
+                self.never[fact.never] = fact.description
+                self.findings.append(
+                    Finding("never-holds", "warning", f"proposition {fact.description}", self.prop_spans[fact.never])
+                )
+            if declared.implies(fact.guard):
+                continue
+            out.append(Constraint("derived", fact.description, fact.guard))
         domain = Guard.all_of(c.guard for c in out)
         if domain.is_false():
             raise self.error(None, "the domain constraints exclude every valuation")
@@ -457,18 +491,27 @@ class _Compiler:
             states.setdefault(e.target, None)
         for t in sorted(terminal):
             states.setdefault(t, None)
+        if len(edges_ast) > MAX_MACHINE_EDGES:
+            raise self.error(
+                edges_ast[MAX_MACHINE_EDGES].span,
+                f"too many edges: a machine block may have at most {MAX_MACHINE_EDGES}",
+            )
         check = self.guard_checker(predicates)
         guards: dict[int, Guard] = {}
+        written: dict[str, list[Guard]] = {}  # per source: the guards written out
+        else_edge: dict[str, ast.MachineEdge] = {}
         for i, e in enumerate(edges_ast):
             if e.guard is not None:
                 guards[i] = guard_from_ast(e.guard, check, text=self.text, filename=self.filename)
+                written.setdefault(e.source, []).append(guards[i])
+            elif e.source in else_edge:
+                raise self.error(e.span, f"state {e.source} has more than one 'else' edge")
+            else:
+                else_edge[e.source] = e
         raw_edges: list[RawEdge] = []
         for i, e in enumerate(edges_ast):
             if e.guard is None:
-                if sum(1 for x in edges_ast if x.source == e.source and x.guard is None) > 1:
-                    raise self.error(e.span, f"state {e.source} has more than one 'else' edge")
-                others = [guards[j] for j, x in enumerate(edges_ast) if x.source == e.source and j in guards]
-                g = ~Guard.any_of(others)
+                g = ~Guard.any_of(written.get(e.source, []))
             else:
                 g = guards[i]
             reward = self.reward(e.reward, self._env_info) if e.reward is not None else rewards["step"]

@@ -494,7 +494,10 @@ class BDD:
             g = by_level.get(lv)
             if g is None:
                 g = self._mk(lv, FALSE, TRUE)
-            res[n] = self.ite(g, res[hi[n]], res[lo[n]])
+            high, low = res[hi[n]], res[lo[n]]
+            # Conjunctions of obligations (low is false) are the common case;
+            # the two-operand apply is cheaper than a three-operand ite.
+            res[n] = self.and_(g, high) if low == FALSE else self.ite(g, high, low)
         return res[u]
 
     def exists(self, u: int, names: "set[str] | frozenset[str]") -> int:

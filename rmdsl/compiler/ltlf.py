@@ -305,7 +305,10 @@ class _Construction:
                 kids = kids[:1]
             if not expanded and any(k not in cache for k in kids):
                 stack.append((g, True))
-                stack.extend((k, False) for k in kids if k not in cache)
+                # Left child on top: atoms are then made (and ordered in the
+                # BDD) left to right, as the formula reads. The order matters:
+                # F p0 & ... & F pn with atoms reversed costs n times more.
+                stack.extend((k, False) for k in reversed(kids) if k not in cache)
                 continue
             cache[g] = self._step(g, node)
         return cache[f][0]

@@ -45,6 +45,11 @@ CASES = {
     "huge_max_steps.rm": ("max_steps must be a whole number from 1 to 1_000_000_000", 3),
     "huge_env_int.rm": ("too large for an env argument", 3),
     "wide_start.rm": ("too wide", 3),
+    # Inputs far below the size limit that would explode or recurse.
+    "too_many_props.rm": ("too many propositions: a task may define at most 64", 67),
+    "deep_prop_chain.rm": ("nests 206 levels deep, counting the propositions it uses", 20),
+    "exploding_spec.rm": ("the spec is too complex to compile", 16),
+    "never_holds.rm": ("can never hold", 4),
 }
 
 
@@ -158,3 +163,46 @@ def test_accepts_refuses_strings_as_label_sets():
     with pytest.raises(TypeError, match="sequence of label sets"):
         m.accepts("ab")
     assert m.accepts([{"a", "b"}])
+
+
+def test_issue_prop_chain_is_refused_not_a_recursion_error(tmp_path, capsys):
+    # The 26 KB file of 1000 propositions, each using the previous one.
+    f = tmp_path / "chain.rm"
+    f.write_text(
+        'task chain\nenv "HalfCheetah-v5"\nprop p0 = x >= 0\n'
+        + "".join(f"prop p{i} = p{i - 1} & x >= {i}\n" for i in range(1, 1000))
+        + "spec F p999\n"
+    )
+    assert main(["compile", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "too many propositions" in err and "chain.rm:67:" in err
+    assert "internal error" not in err
+
+
+def test_many_points_compile_in_linear_time(tmp_path, capsys):
+    # Tens of thousands of points used to take quadratic time (a dict of all
+    # earlier names rebuilt per statement).
+    import time
+
+    f = tmp_path / "points.rm"
+    f.write_text(
+        'task points\nenv "HalfCheetah-v5"\n'
+        + "".join(f"point P{i} = {i}\n" for i in range(10_000))
+        + "prop at = x >= P9999\nspec F at\n"
+    )
+    t0 = time.process_time()
+    assert main(["compile", "--summary", str(f)]) == 0
+    assert time.process_time() - t0 < 20  # about 1.5 s; quadratic took minutes
+    capsys.readouterr()
+
+
+def test_machine_edge_limit(tmp_path, capsys, monkeypatch):
+    from rmdsl.compiler import task
+
+    monkeypatch.setattr(task, "MAX_MACHINE_EDGES", 100)  # the real one is 10000: same code, less parsing
+    edges = "".join(f"  u{i} -> u{i + 1} : a\n  u{i} -> u{i} : else\n" for i in range(51))
+    f = tmp_path / "big_machine.rm"
+    f.write_text(f'task big\nenv "HalfCheetah-v5"\nprop a = x >= 1\nmachine {{\n  initial u0\n  terminal u51\n{edges}}}\n')
+    assert main(["compile", "--summary", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "too many edges" in err and "big_machine.rm:107:" in err

@@ -58,7 +58,7 @@ class Fact:
     """One derived domain constraint.
 
     Attributes:
-        description: What it says, e.g. ``"at_c implies at_b (cells of x)"``.
+        description: What it says, e.g. ``"at_c implies at_b (from their comparisons of x)"``.
         guard: The valuations it allows.
         never: The proposition it rules out entirely, if it says so.
     """
@@ -207,12 +207,12 @@ def _line_facts(q: str, names: list[str], breakpoints: set[float], predicates: M
             axis=1,
         )
     rows = np.unique(truth, axis=0)
-    where = f"cells of {q}"
+    where = f"from their comparisons of {q}"
     facts: list[Fact] = []
     can_hold = rows.any(axis=0)
     for i, n in enumerate(names):
         if not can_hold[i]:
-            facts.append(Fact(f"{n} can never hold ({where})", ~Guard.var(n), never=n))
+            facts.append(Fact(f"{n} can never hold: its predicate is false for every value of {q}", ~Guard.var(n), never=n))
     live = [i for i in range(len(names)) if can_hold[i]]
     # Implications a -> b and exclusions, reduced: a fact that follows from the
     # others by chaining is left out (nested thresholds give k - 1 lines, not
@@ -271,8 +271,8 @@ def _constant_fact(name: str, pred: Predicate) -> list[Fact]:
     except (ArithmeticError, ValueError, TypeError):  # e.g. 1 / 0: leave it to run time
         return []
     if value:
-        return [Fact(f"{name} always holds (it reads no quantity)", Guard.var(name))]
-    return [Fact(f"{name} can never hold (it reads no quantity)", ~Guard.var(name), never=name)]
+        return [Fact(f"{name} always holds: its predicate reads no quantity", Guard.var(name))]
+    return [Fact(f"{name} can never hold: its predicate reads no quantity and is false", ~Guard.var(name), never=name)]
 
 
 # ---------------------------------------------------------------- regions
@@ -462,7 +462,7 @@ def _region_facts(predicates, lines, regions, position) -> list[Fact]:
     with_region = [n for n in names if regions[n] is not None]
     for n in with_region:
         if regions[n].empty and lines[n] is None:  # lines report this exactly themselves
-            facts.append(Fact(f"{n} can never hold (empty region)", ~Guard.var(n), never=n))
+            facts.append(Fact(f"{n} can never hold: its region is empty", ~Guard.var(n), never=n))
     # Pairs of line predicates are settled by the lines (the same quantity) or
     # unrelated (different quantities), so each pair has a non-line member.
     geometric = [n for n in with_region if lines[n] is None and not regions[n].empty]

@@ -49,7 +49,6 @@ CASES = {
     "too_many_props.rm": ("too many propositions: a task may define at most 64", 67),
     "deep_prop_chain.rm": ("nests 206 levels deep, counting the propositions it uses", 20),
     "exploding_spec.rm": ("the spec is too complex to compile", 16),
-    "never_holds.rm": ("can never hold", 4),
 }
 
 
@@ -206,3 +205,15 @@ def test_machine_edge_limit(tmp_path, capsys, monkeypatch):
     assert main(["compile", "--summary", str(f)]) == 2
     err = capsys.readouterr().err
     assert "too many edges" in err and "big_machine.rm:107:" in err
+
+
+def test_a_proposition_that_can_never_hold_is_a_finding(tmp_path, capsys):
+    # Reported at its definition, not folded into the domain: the spec still
+    # compiles (it never completes) instead of failing far from the culprit.
+    f = tmp_path / "never.rm"
+    f.write_text('task never\nenv "HalfCheetah-v5"\nprop between = x >= 2 & x <= 1\nspec F between\n')
+    assert main(["compile", "--summary", str(f)]) == 0
+    capsys.readouterr()
+    assert main(["check", str(f)]) == 1
+    out = capsys.readouterr().out
+    assert "never.rm:3:6: warning: proposition between can never hold" in out and "[never-holds]" in out

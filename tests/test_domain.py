@@ -87,7 +87,10 @@ def test_line_domain_is_exactly_what_sampling_finds(text):
         assert "decided before the first step" in str(exc)
         return
     seen = _valuations_of(task, [{"x": v} for v in LINE_SAMPLES])
-    assert seen == _allowed(task), text
+    # Propositions that can never hold are findings, not domain constraints.
+    never = {f.message.split()[1] for f in task.findings if f.code == "never-holds"}
+    assert never == set(task.propositions) - set().union(*seen), text
+    assert seen == {v for v in _allowed(task) if not v & never}, text
 
 
 # ------------------------------------------- boxes and discs: sound

@@ -33,7 +33,9 @@ Regions (pairwise, where cheap)
     rounding at a boundary cannot make a possible valuation impossible.
 
 Predicates that read no quantity at all are constants and are decided
-outright.
+outright. A proposition that can never hold is reported as such (a fact with
+:attr:`Fact.never` set); the compiler shows it as a finding rather than
+folding it into the domain.
 """
 
 from __future__ import annotations

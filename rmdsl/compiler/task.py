@@ -168,7 +168,6 @@ class _Compiler:
         # defined, so checking a new name costs O(1) however long the file.
         self.taken: dict[str, str] = {}
         self.prop_spans: dict[str, Span | None] = {}
-        self.never: dict[str, str] = {}
 
     def error(self, span: Span | None, msg: str, hint: str | None = None) -> SourceError:
         return SourceError(msg, text=self.text, filename=self.filename, span=span, hint=hint)
@@ -234,9 +233,7 @@ class _Compiler:
                     "split the task, or declare which propositions exclude each other (exclusive/assume)",
                 ) from None
             except MachineError as exc:  # e.g. a spec decided before its first step
-                used = _formula_props(spec_stmt.formula)
-                never = [f"proposition {d}" for n, d in self.never.items() if n in used]
-                raise self.error(spec_stmt.span, str(exc), "; ".join(never) or None) from None
+                raise self.error(spec_stmt.span, str(exc)) from None
             used = _formula_props(spec_stmt.formula)
         else:
             raw_machine = self.explicit_machine(machine_stmt, order, domain, rewards, task_stmt.name)
@@ -396,10 +393,15 @@ class _Compiler:
         declared = Guard.all_of(c.guard for c in out)
         for fact in derive_domain(predicates, scope):
             if fact.never is not None:
-                self.never[fact.never] = fact.description
+                # A predicate that is always false is a mistake in the file,
+                # best shown at its definition (`rmc check`). Folding it into
+                # the domain would instead make every spec that needs it
+                # "decided before the first step", far from the culprit; left
+                # out, the labeller simply never sets it.
                 self.findings.append(
                     Finding("never-holds", "warning", f"proposition {fact.description}", self.prop_spans[fact.never])
                 )
+                continue
             if declared.implies(fact.guard):
                 continue
             out.append(Constraint("derived", fact.description, fact.guard))

@@ -18,7 +18,7 @@ def register(sub) -> None:
         description="Run deterministic episodes with a run's final (or latest checkpointed) model and report returns.",
     )
     p.add_argument("run_dir", metavar="RUN", help="a run directory written by rmc train")
-    p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1000000 (default: 10)")
+    p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode, 0 to 2147483647 (default: 12345)")
     p.add_argument("--video", metavar="OUT.mp4", help="record the first episode to an MP4 file")
     p.set_defaults(run=run)

@@ -170,7 +170,8 @@ class RewardMachineVecEnv(VecEnvWrapper):
         n_terms = len(self._terms)
         u = self.states
         vids = self._valuations(infos)
-        terms = np.array([[info[t] for t in self._terms] for info in infos], dtype=np.float64).reshape(-1, n_terms)
+        # An explicit row count: reshape(-1, 0) is ambiguous for tasks without reward terms.
+        terms = np.array([[info[t] for t in self._terms] for info in infos], dtype=np.float64).reshape(len(infos), n_terms)
         try:
             u2, rewards = self.tables.step(u, vids, terms)
         except ValueError:

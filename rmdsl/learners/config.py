@@ -234,7 +234,7 @@ RULES: dict[str, Rule] = {
     "method": Rule("str", choices=METHODS),
     "shaping": Rule("bool"),
     "rs_gamma": Rule("float", low=0.0, high=1.0, low_open=True),
-    "rs_sign": Rule("int", choices=(-1, 1), why="the potential is -V (the original code) or V"),
+    "rs_sign": Rule("int", choices=(-1, 1), why="-1: potential -V as in the original code; 1: potential V"),
     "total_steps": _count(),
     "seed": _count(0, MAX_SEED),
     "gamma": Rule("float", low=0.0, high=1.0, low_open=True),
@@ -278,8 +278,8 @@ KEYS = tuple(f.name for f in fields(TrainConfig))
 REMOVED_KEYS: dict[str, tuple[Any, str]] = {
     "n_envs": (
         1,
-        "training steps one environment per run; start several runs (e.g. one per seed) to use "
-        "more cores, and use rmdsl.envs.make_vec_env for batched environments in Python",
+        "training steps one environment per run; start several runs, one per seed, to use "
+        "more cores, and rmdsl.envs.make_vec_env for batched environments in Python",
     ),
 }
 
@@ -436,15 +436,17 @@ def _check_removed(key: str, value: Any) -> None:
     except RmdslError:
         same = False
     if not same:
-        raise RmdslError(f"{key} is not a setting any more ({why}); remove {key}={_show(value)}")
+        raise RmdslError(f"{key} is not a setting any more: {why}; remove {key}={_show(value)}")
 
 
 def parse_scalar(text: str) -> Any:
     """Parses a ``--set`` value as a YAML scalar or flow list (never code)."""
     try:
         value = yaml.safe_load(text)
-    except (yaml.YAMLError, ValueError, RecursionError) as exc:
-        # ValueError: an integer of thousands of digits; RecursionError: deep nesting.
+    except RecursionError:
+        raise RmdslError(f"cannot parse value {_show(text)}: nested too deeply") from None
+    except (yaml.YAMLError, ValueError) as exc:
+        # ValueError: an integer of thousands of digits.
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RmdslError(f"cannot parse value {_show(text)}: {detail}") from None
     if isinstance(value, str):
@@ -498,19 +500,28 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
         raise RmdslError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
     try:
         loaded = yaml.safe_load(text)
-    except (yaml.YAMLError, ValueError, RecursionError) as exc:
-        detail = str(exc) or type(exc).__name__
-        raise RmdslError(f"{path}: not valid YAML: {detail}") from None
+    except RecursionError:
+        raise RmdslError(f"{path}: not valid YAML: nested too deeply") from None
+    except (yaml.YAMLError, ValueError) as exc:
+        # ValueError: an integer of thousands of digits.
+        raise RmdslError(f"{path}: not valid YAML: {exc}") from None
     if loaded is None:
         return {}
     if not isinstance(loaded, dict):
         raise RmdslError(f"{path}: a config file must be a mapping of keys to values")
-    for key in loaded:
+    out: dict[str, Any] = {}
+    # Every value is checked here, so a broken file is reported (naming it)
+    # even when a flag or --set overrides the broken value.
+    for key, value in loaded.items():
         try:
             check_key(key)
+            if key in REMOVED_KEYS:
+                _check_removed(key, value)
+                continue
+            out[key] = coerce(key, value)
         except RmdslError as exc:
             raise RmdslError(f"{path}: {exc}") from None
-    return loaded
+    return out
 
 
 def make_config(*layers: Mapping[str, Any]) -> TrainConfig:

@@ -1,0 +1,1 @@
+total_steps: 1234.5

@@ -1,0 +1,1 @@
+action_noise: -0.1

@@ -1,0 +1,1 @@
+batchsize: 256

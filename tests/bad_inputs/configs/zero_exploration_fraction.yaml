@@ -1,0 +1,1 @@
+exploration_fraction: 0

@@ -12,6 +12,27 @@ block. The spec's meaning as a reward machine:
   completed, ``reward cycle`` is paid and the body starts again from the next
   step; the machine never terminates on its own;
 * every other step pays ``reward step`` (e.g. the control penalty).
+
+``reward`` kinds the task's form never pays are errors, not silently ignored:
+``cycle`` needs a spec ending in ``forever(...)``, ``complete`` one without,
+and a machine block takes only ``reward step`` (the default of its edges).
+
+Limits
+------
+Inputs within these limits compile in seconds or are refused with a located
+error (exit 2), never a hang, a ``RecursionError`` or an internal error:
+
+* the file: a regular file of at most 1 MiB (read bounded; FIFOs and devices
+  refused), UTF-8, a leading byte-order mark ignored (:mod:`rmdsl.syntax.parser`);
+* formulas and expressions nested at most 200 deep
+  (:data:`rmdsl.syntax.parser.MAX_DEPTH`), a predicate's evaluation at most
+  200 deep counting the propositions it uses
+  (:data:`rmdsl.compiler.predicates.MAX_PREDICATE_DEPTH`);
+* at most :data:`MAX_PROPOSITIONS` propositions and :data:`MAX_MACHINE_EDGES`
+  machine edges; ``max_steps`` from 1 to :data:`MAX_STEPS`; numbers finite,
+  integer env arguments within 64 bits;
+* the spec's automaton within the construction's budget
+  (:mod:`rmdsl.compiler.ltlf`: states, edges, BDD nodes), reported at the spec.
 """
 
 from __future__ import annotations

@@ -48,6 +48,9 @@ class InvalidActionError(RmdslError, ValueError):
     """
 
 
+_isfinite = math.isfinite
+
+
 def _shown(values: list) -> str:
     text = repr(values)
     return text if len(text) <= 200 else text[:190] + " ...]"
@@ -59,15 +62,19 @@ def check_finite_action(action: Any) -> None:
     Raises:
         InvalidActionError: Naming the action.
     """
-    a = action if isinstance(action, np.ndarray) else np.asarray(action)
-    if a.dtype.kind in "fc":
-        # Cheaper than np.isfinite(a).all() for the few values of an action.
-        flat = a.ravel().tolist()
-        if a.dtype.kind == "c" or not all(map(math.isfinite, flat)):
-            raise InvalidActionError(
-                f"action {_shown(flat)} is not finite: rmdsl refuses NaN and infinite actions "
-                f"(the machine and the environment are left as they were)"
-            )
+    a = action if type(action) is np.ndarray else np.asarray(action)
+    kind = a.dtype.kind
+    if kind == "f":
+        # On the hot path: for the few values of an action, Python's isfinite
+        # over a list is several times cheaper than np.isfinite(a).all().
+        if all(map(_isfinite, a.tolist() if a.ndim == 1 else a.ravel().tolist())):
+            return
+    elif kind != "c":
+        return
+    raise InvalidActionError(
+        f"action {_shown(a.ravel().tolist())} is not finite: rmdsl refuses NaN, infinite (and complex) actions "
+        f"(the machine and the environment are left as they were)"
+    )
 
 
 class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):

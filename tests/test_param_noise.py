@@ -105,7 +105,7 @@ def test_separate_learning_rates_and_save_load(tmp_path):
 def test_critic_penalty_is_half_the_squared_hidden_weights():
     model = _model(critic_l2=0.5)
     linears = [m for m in model.critic.qf0.modules() if isinstance(m, th.nn.Linear)]
-    expected = 0.5 * sum(0.5 * float((m.weight**2).sum()) for m in linears[:-1])
+    expected = 0.5 * sum(0.5 * float((m.weight.detach() ** 2).sum()) for m in linears[:-1])
     assert float(model._critic_penalty()) == pytest.approx(expected, rel=1e-6)
 
 
@@ -118,3 +118,22 @@ def test_exploration_uses_one_perturbation_per_episode():
     assert not np.array_equal(first, model.exploration_action(obs))  # new episode: new perturbation
     clean = model.actor(model.policy.obs_to_tensor(obs)[0]).detach().numpy()
     assert not np.allclose(first, clean)
+
+
+def test_hrm_options_learn_with_baselines_ddpg_and_keep_sigma_across_save(tmp_path):
+    from rmdsl.learners.config import make_config
+    from rmdsl.learners.factory import build, load_model
+    from rmdsl.learners.presets import load_preset
+
+    config = make_config(load_preset("original-ddpg-hrm").settings, {"task": "rmdsl/Point1D-Task5-v0", "total_steps": 400})
+    setup = build(config)
+    model = setup.model
+    assert isinstance(model.option_model, BaselinesDDPG)
+    assert model.controller.learning_starts == 100
+    assert [m.out_features for m in model.controller.q.modules() if isinstance(m, th.nn.Linear)][:2] == [64, 64]
+    model.learn(400)
+    assert model.option_model._n_updates == 200  # 50 updates after each 100 steps (learning_starts 0)
+    model.option_model.param_noise.current_stddev = sigma = 0.1234  # as if adapted
+    model.save(tmp_path / "hrm.zip")
+    loaded = load_model(config, tmp_path / "hrm.zip", setup.env, setup.task)
+    assert loaded.option_model.param_noise.current_stddev == sigma

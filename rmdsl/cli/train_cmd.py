@@ -32,6 +32,8 @@ def register(sub) -> None:
     p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
     p.add_argument("--out", help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
+    p.add_argument("--preset", help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
+    p.add_argument("--list-presets", action="store_true", help="list the shipped presets: what each reproduces, its settings")
     p.add_argument("--config", help="YAML file of settings")
     p.add_argument("--resume", metavar="RUN", help="continue the run in RUN from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config key")
@@ -74,11 +76,47 @@ def default_out(task: str, algo: str, method: str, seed: int, shaping: bool) -> 
     return Path("runs") / f"{stem}-{algo}-{method}{'-rs' if shaping else ''}-{seed}"
 
 
+def coerce_key(key: str, value):
+    """One preset setting, checked like a config-file entry."""
+    from rmdsl.learners.config import check_key, coerce
+
+    check_key(key)
+    return coerce(key, value)
+
+
+def list_presets_text() -> int:
+    """Prints every shipped preset: name, what it reproduces, departures and settings."""
+    from rmdsl.learners.presets import list_presets
+
+    for i, preset in enumerate(list_presets()):
+        if i:
+            print()
+        print(f"{preset.name}: {preset.reproduces}")
+        print(f"  file: {preset.path}")
+        for key, value in preset.settings.items():
+            print(f"  {key} = {value}")
+        for d in preset.departures:
+            print(f"  departs: {d}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from rmdsl.learners.config import load_yaml, make_config, parse_set
     from rmdsl.learners.train import train
 
+    if args.list_presets:
+        return list_presets_text()
     layers: list[dict] = []
+    if args.preset:
+        from rmdsl.learners.presets import load_preset
+
+        if args.resume:
+            raise RmdslError("--preset starts a new run; --resume continues with the run's stored settings")
+        preset = load_preset(args.preset)
+        try:
+            layers.append({k: coerce_key(k, v) for k, v in preset.settings.items()})
+        except RmdslError as exc:  # a broken shipped file: say which
+            raise RmdslError(f"preset {preset.name} ({preset.path}): {exc}") from None
     if args.config:
         layers.append(load_yaml(args.config))
     flags: dict = {}

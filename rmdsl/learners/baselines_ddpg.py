@@ -40,7 +40,24 @@ from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.utils import polyak_update
 
+from rmdsl.learners.config import BASELINES_DDPG_KEYS, TrainConfig
 from rmdsl.learners.param_noise import AdaptiveParamNoise, action_distance, perturb_into, perturbed_copy
+
+
+def uses_baselines_ddpg(config: TrainConfig) -> bool:
+    """Whether ``config`` asks for :class:`BaselinesDDPG` (ddpg with any of its own settings)."""
+    return config.algo == "ddpg" and any(getattr(config, k) not in (None, 0.0) for k in BASELINES_DDPG_KEYS)
+
+
+def baselines_ddpg_kwargs(config: TrainConfig) -> dict[str, Any]:
+    """The constructor arguments of :class:`BaselinesDDPG` that ``config`` sets."""
+    return {
+        "actor_lr": config.actor_lr,
+        "critic_lr": config.critic_lr,
+        "critic_l2": config.critic_l2,
+        "param_noise": config.param_noise,
+        "param_noise_interval": config.param_noise_interval,
+    }
 
 
 class BaselinesDDPG(DDPG):

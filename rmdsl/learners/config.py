@@ -92,6 +92,12 @@ class TrainConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
     activation: str = "relu"
     crm_prune: bool = False
+    # DDPG as OpenAI baselines ran it (rmdsl.learners.baselines_ddpg); used when any is set
+    actor_lr: float | None = None  # None: learning_rate
+    critic_lr: float | None = None  # None: learning_rate
+    critic_l2: float = 0.0
+    param_noise: float = 0.0  # adaptive parameter noise: initial and desired action stddev; 0 = off
+    param_noise_interval: int = 50
     # PPO
     n_steps: int = 2048
     n_epochs: int = 10
@@ -104,6 +110,10 @@ class TrainConfig:
     hrm_controller_lr: float = 1e-4
     hrm_controller_batch_size: int = 32
     hrm_controller_exploration: float = 0.1
+    hrm_controller_net_arch: list[int] | None = None  # None: net_arch
+    hrm_controller_buffer_size: int = 50_000
+    hrm_controller_learning_starts: int = 1000
+    hrm_controller_target_update_interval: int = 500
     # DQN
     exploration_fraction: float = 0.1
     target_update_interval: int = 1000
@@ -136,6 +146,10 @@ class TrainConfig:
             raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3 (--algo), not {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
+        baselines = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
+        if baselines and self.algo != "ddpg":
+            verb = "applies" if len(baselines) == 1 else "apply"
+            raise RmdslError(f"{', '.join(baselines)} {verb} only to --algo ddpg (DDPG as baselines ran it), not {self.algo}")
         if self.algo == "ppo":
             # SB3's PPO normalises advantages over each minibatch and the rollout.
             if self.n_steps < 2:
@@ -249,6 +263,11 @@ RULES: dict[str, Rule] = {
     "net_arch": Rule("int_list", low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
     "activation": Rule("str", choices=ACTIVATIONS),
     "crm_prune": Rule("bool"),
+    "actor_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),
+    "critic_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),
+    "critic_l2": Rule("float", low=0.0, high=None, why="weight of the L2 penalty on the critic's hidden weights"),
+    "param_noise": Rule("float", low=0.0, high=10.0, why="0 turns parameter noise off"),
+    "param_noise_interval": _count(1, 10**9),
     "n_steps": _count(),
     "n_epochs": _count(),
     "ent_coef": Rule("float", low=0.0, high=1.0),
@@ -259,6 +278,10 @@ RULES: dict[str, Rule] = {
     "hrm_controller_lr": Rule("float", low=0.0, high=1.0, low_open=True),
     "hrm_controller_batch_size": _count(),
     "hrm_controller_exploration": Rule("float", **_UNIT),
+    "hrm_controller_net_arch": Rule("int_list", optional=True, low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
+    "hrm_controller_buffer_size": _count(),
+    "hrm_controller_learning_starts": _count(0, why="SMDP transitions before the controller's first update"),
+    "hrm_controller_target_update_interval": _count(),
     "exploration_fraction": Rule("float", low=0.0, high=1.0, low_open=True, why="SB3 divides by it"),
     "target_update_interval": _count(),
     "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto"),
@@ -272,6 +295,10 @@ RULES: dict[str, Rule] = {
 }
 
 KEYS = tuple(f.name for f in fields(TrainConfig))
+
+#: Settings that select DDPG as OpenAI baselines ran it (:mod:`rmdsl.learners.baselines_ddpg`)
+#: when any is set to something other than null or 0.
+BASELINES_DDPG_KEYS = ("actor_lr", "critic_lr", "critic_l2", "param_noise")
 
 #: Keys that are no longer settings: name -> (the one value still accepted, why).
 #: Run directories written before the key went away store that value.

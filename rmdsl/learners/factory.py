@@ -31,6 +31,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from rmdsl.compiler.task import Task
 from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
 from rmdsl.errors import RmdslError
+from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.config import OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.shaping import ShapedRewardEnv, potentials
@@ -286,6 +287,9 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
                 "machine": CounterfactualMachine(task.machine.tables, phi, config.gamma),
                 "prune": config.crm_prune,
             }
+        if uses_baselines_ddpg(config):
+            cls = BaselinesDDPG
+            kwargs.update(baselines_ddpg_kwargs(config))
         model = cls("MlpPolicy", env, **kwargs)
     else:
         kwargs = dict(common, batch_size=batch, n_steps=config.n_steps, n_epochs=config.n_epochs, ent_coef=config.ent_coef)
@@ -315,4 +319,5 @@ def load_model(config: TrainConfig, path, env: gym.Env, task: Task):
         from rmdsl.learners.crm_ppo import CRMPPO
 
         return CRMPPO.load(path, env=env, device=config.device)
-    return ALGO_CLASSES[config.algo].load(path, env=env, device=config.device)
+    cls = BaselinesDDPG if uses_baselines_ddpg(config) else ALGO_CLASSES[config.algo]
+    return cls.load(path, env=env, device=config.device)

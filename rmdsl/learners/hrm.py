@@ -87,6 +87,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from rmdsl.automaton.tables import MachineTables
 from rmdsl.errors import RmdslError
+from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
 
@@ -517,11 +518,14 @@ class HRM:
             :func:`rmdsl.learners.factory.default_batch_size` passes the
             study's 100·``len(option_edges(...))``).
         tensorboard_log: TensorBoard folder when no logger is set.
-        controller_buffer_size: SMDP transitions kept (original: 50 000).
+        controller_buffer_size: SMDP transitions kept (default:
+            ``config.hrm_controller_buffer_size``; original: 50 000).
         controller_learning_starts: SMDP transitions before the controller's
-            first update (original: 1000).
+            first update (default: ``config.hrm_controller_learning_starts``;
+            the original's default 1000, its Half-Cheetah setting 100).
         controller_target_update_interval: SMDP transitions between target
-            copies (original: 500).
+            copies (default: ``config.hrm_controller_target_update_interval``;
+            the original's default 500, its Half-Cheetah setting 100).
         prune: Skip options whose source is unreachable given the previous
             step (original: always on).
         verbose: SB3 verbosity of the default logger.
@@ -538,9 +542,9 @@ class HRM:
         batch_size: int | None = None,
         tensorboard_log: str | None = None,
         *,
-        controller_buffer_size: int = 50_000,
-        controller_learning_starts: int = 1000,
-        controller_target_update_interval: int = 500,
+        controller_buffer_size: int | None = None,
+        controller_learning_starts: int | None = None,
+        controller_target_update_interval: int | None = None,
         prune: bool = True,
         verbose: int = 0,
     ) -> None:
@@ -602,7 +606,11 @@ class HRM:
         if config.learning_starts is not None:
             kwargs["learning_starts"] = config.learning_starts
         self._option_space_env = _OptionSpaceEnv(self.option_observation_space, env.action_space)
-        self.option_model = OPTION_ALGOS[config.algo]("MlpPolicy", self._option_space_env, **kwargs)
+        option_cls = OPTION_ALGOS[config.algo]
+        if uses_baselines_ddpg(config):  # the original's option learner: baselines' DDPG with parameter noise
+            option_cls = BaselinesDDPG
+            kwargs.update(baselines_ddpg_kwargs(config))
+        self.option_model = option_cls("MlpPolicy", self._option_space_env, **kwargs)
         self.learning_starts = int(self.option_model.learning_starts)
 
         self.action_noise = None
@@ -613,14 +621,16 @@ class HRM:
         self.controller = Controller(
             obs_dim=space.shape[0],
             in_state=self.option_machine.in_state,
-            net_arch=config.net_arch,
+            net_arch=config.hrm_controller_net_arch or config.net_arch,
             activation=_ACTIVATIONS[config.activation],
             lr=config.hrm_controller_lr,
             batch_size=config.hrm_controller_batch_size,
             exploration=config.hrm_controller_exploration,
-            buffer_size=controller_buffer_size,
-            learning_starts=controller_learning_starts,
-            target_update_interval=controller_target_update_interval,
+            buffer_size=controller_buffer_size or config.hrm_controller_buffer_size,
+            learning_starts=(
+                config.hrm_controller_learning_starts if controller_learning_starts is None else controller_learning_starts
+            ),
+            target_update_interval=controller_target_update_interval or config.hrm_controller_target_update_interval,
             device=self.device,
             seed=config.seed,
         )
@@ -682,6 +692,10 @@ class HRM:
         opt_obs = self.option_observation(obs, option)
         if self.num_timesteps < self.learning_starts:
             return self.option_model.action_space.sample()
+        if getattr(self.option_model, "param_noise", None) is not None:
+            # One perturbation of the option policies per episode, as the original's OptionDDPG.
+            scaled = self.option_model.exploration_action(opt_obs[None])[0]
+            return self.option_model.policy.unscale_action(scaled).astype(self.action_space.dtype)
         if self.action_noise is None:  # SAC: its own stochastic policy
             action, _ = self.option_model.predict(opt_obs, deterministic=False)
             return action
@@ -761,6 +775,8 @@ class HRM:
         obs, _ = self.env_raw.reset(seed=seed)
         self._last_obs = obs
         self._option = None
+        if hasattr(self.option_model, "episode_started"):
+            self.option_model.episode_started()
 
     def learn(
         self,
@@ -963,6 +979,8 @@ class HRM:
             if value is not None:  # e.g. SAC's log_ent_coef
                 recursive_setattr(model.option_model, f"{name}.data", value.data)
         model.option_model._n_updates = int((data or {}).get("_n_updates", 0))
+        if (data or {}).get("param_noise") is not None:  # the adapted stddev, not the initial one
+            model.option_model.param_noise = data["param_noise"]
         model.controller.load_state_dict(
             th.load(io.BytesIO(controller_bytes), map_location=model.device, weights_only=True)
         )

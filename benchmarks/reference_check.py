@@ -1,0 +1,168 @@
+"""The original code's recipes against its published learning curves.
+
+Trains (or resumes) Half-Cheetah task 1 with the ``original-ddpg-crm`` preset
+and Half-Cheetah task 5 with ``original-ddpg-hrm``, for a few seeds each, and
+prints, at 150k, 200k, 250k and 300k steps, next to the reference's mean and
+min–max band across its 20 seeds (``reference/ddpg_crm_halfcheetah.csv``):
+
+* the **training** return as the reference measured it: per seed, the mean
+  return of the last 100 finished training episodes (episodes cut short by a
+  resume are left out);
+* the **evaluation** return: the mean of the deterministic evaluation
+  episodes run at that step (``eval.csv``).
+
+Goal: every seed inside the reference band from 200k steps on (training
+return, the reference's own measure). Each run is an ordinary ``rmc train``
+run directory, so the script is resumable: rerun it and it continues what it
+finds (``--report`` only reads). Runs go in parallel, ``--jobs`` at a time,
+each with one torch thread::
+
+    nohup python benchmarks/reference_check.py --jobs 2 > runs/reference-check.log 2>&1 &
+    python benchmarks/reference_check.py --report
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_REFERENCE = ROOT.parent / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
+
+#: (task file, preset, task name and method in the reference CSV)
+CHECKS = [
+    ("tasks/half_cheetah/task1.rm", "original-ddpg-crm", "half_cheetah_task1", "ddpg-crm"),
+    ("tasks/half_cheetah/task5.rm", "original-ddpg-hrm", "half_cheetah_task5", "hrm-ddpg"),
+]
+LANDMARKS = (150_000, 200_000, 250_000, 300_000)
+GOAL_FROM = 200_000
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def training_return(run: Path, step: int, window: int = 100) -> float | None:
+    """Mean return of the last ``window`` finished episodes at ``step`` (the reference's measure)."""
+    recent: deque[float] = deque(maxlen=window)
+    for r in _rows(run / "episodes.csv"):
+        if int(r["step"]) > step:
+            break
+        if r.get("interrupted", "0") == "1":
+            continue
+        recent.append(float(r["return"]))
+    return sum(recent) / len(recent) if recent else None
+
+
+def eval_return(run: Path, step: int) -> float | None:
+    """The deterministic evaluation's mean return logged at ``step``."""
+    for r in _rows(run / "eval.csv"):
+        if int(r["step"]) == step:
+            return float(r["mean_return"])
+    return None
+
+
+def steps_done(run: Path) -> int:
+    rows = _rows(run / "episodes.csv")
+    return int(rows[-1]["step"]) if rows else 0
+
+
+def reference(path: Path) -> dict[tuple[str, str, int], tuple[float, float, float]]:
+    """(task, method, step) -> (mean, min, max) across the reference seeds."""
+    out = {}
+    for r in _rows(path):
+        out[r["task"], r["method"], int(r["step"])] = (float(r["mean_return"]), float(r["min_return"]), float(r["max_return"]))
+    return out
+
+
+def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
+    """Trains or resumes one run to ``steps``; returns the exit code of ``rmc train``."""
+    if (run / "final_model.zip").exists():
+        return 0
+    rmc = [sys.executable, "-m", "rmdsl", "train"]
+    if (run / "checkpoints").exists() and any((run / "checkpoints").glob("step-*")):
+        cmd = [*rmc, "--resume", str(run)]
+    else:
+        cmd = [
+            *rmc, task, "--preset", preset, "--seed", str(seed), "--steps", str(steps), "--out", str(run),
+            "--no-progress", "--set", "eval_every=50000", "--set", "checkpoint_every=25000",
+            "--set", "eval_episodes=5", "--set", "torch_threads=1",
+        ]
+    run.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    with (run.parent / f"{run.name}.log").open("a") as log:
+        log.write(f"\n$ {' '.join(cmd)}   # {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        log.flush()
+        return subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+
+
+def report(out: Path, seeds: int, ref_path: Path) -> bool:
+    """Prints the comparison table; returns whether the goal is met on every finished landmark."""
+    ref = reference(ref_path) if ref_path.exists() else {}
+    if not ref:
+        print(f"reference {ref_path} not found: printing our figures only")
+    ok = True
+    complete = True
+    for _, preset, ref_task, ref_method in CHECKS:
+        print(f"\n{preset} on {ref_task} (reference: {ref_method}, 20 seeds)")
+        print(f"{'step':>8} | {'ref mean':>8} {'ref min':>8} {'ref max':>8} | " + " | ".join(f"seed{s} train   eval " for s in range(seeds)))
+        for step in LANDMARKS:
+            mean, lo, hi = ref.get((ref_task, ref_method, step), (float("nan"),) * 3)
+            cells = []
+            for s in range(seeds):
+                run = out / preset / f"seed{s}"
+                tr = training_return(run, step) if steps_done(run) >= step else None
+                ev = eval_return(run, step)
+                inside = tr is not None and lo <= tr <= hi
+                if step >= GOAL_FROM:
+                    if tr is None:
+                        complete = False
+                    elif not inside:
+                        ok = False
+                mark = "" if tr is None else (" in " if inside else " OUT")
+                cells.append(f"{'—' if tr is None else f'{tr:7.0f}'}{mark:4} {'—' if ev is None else f'{ev:6.0f}'}")
+            print(f"{step:>8} | {mean:8.0f} {lo:8.0f} {hi:8.0f} | " + " | ".join(cells))
+        for s in range(seeds):
+            run = out / preset / f"seed{s}"
+            print(f"  seed{s}: {steps_done(run)} steps done")
+    verdict = "PASS" if ok and complete else ("FAIL" if not ok else "INCOMPLETE")
+    print(f"\ngoal: every seed's training return inside the reference band from {GOAL_FROM} steps on: {verdict}")
+    return ok
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--steps", type=int, default=300_000)
+    p.add_argument("--jobs", type=int, default=2, help="runs trained at once (one per core)")
+    p.add_argument("--out", default=str(ROOT / "runs" / "reference-check"))
+    p.add_argument("--reference", default=str(DEFAULT_REFERENCE))
+    p.add_argument("--report", action="store_true", help="only print the comparison of what is there")
+    args = p.parse_args()
+    out = Path(args.out)
+    if not args.report:
+        jobs = [
+            (task, preset, seed, args.steps, out / preset / f"seed{seed}")
+            for seed in range(args.seeds)
+            for task, preset, _, _ in CHECKS
+        ]
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            codes = list(pool.map(lambda j: run_one(*j), jobs))
+        for job, code in zip(jobs, codes):
+            if code:
+                print(f"{job[4]}: rmc train exited {code} (see {job[4]}.log)")
+    return 0 if report(out, args.seeds, Path(args.reference)) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

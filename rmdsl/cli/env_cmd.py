@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
+from rmdsl.errors import RmdslError
+
 
 def register(sub) -> None:
     """Adds the ``env`` subcommand."""
@@ -47,6 +49,9 @@ def run(args: argparse.Namespace) -> int:
 
     args.steps = check_value(args.steps, Rule("int", low=0, high=MAX_STEPS), "--steps")
     args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
+    if args.env_id is not None and not args.env_id.strip():
+        # An empty override would silently fall back to the task's own environment.
+        raise RmdslError("--env-id must name an environment, e.g. rmdsl/PointMass1D-v0; got an empty string")
     from rmdsl.envs.factory import make_env
 
     env = make_env(args.task, env_id=args.env_id)

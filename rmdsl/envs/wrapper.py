@@ -122,6 +122,15 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             task = resolve_task(task)
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+        inner = env
+        while isinstance(inner, gym.Wrapper):
+            # A machine around a machine: usually a task id given where an environment id belongs.
+            if isinstance(inner, RewardMachineEnv):
+                raise RmdslError(
+                    f"{env_id or 'the environment'} already runs a reward machine (a task id?); "
+                    f"run a task on an environment id such as rmdsl/PointMass1D-v0"
+                )
+            inner = inner.env
         if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
             raise RmdslError(f"RewardMachineEnv needs a flat Box observation space, got {env.observation_space}")
         self.task = task

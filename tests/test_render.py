@@ -15,7 +15,7 @@ from rmdsl.automaton.dot import escape_html, escape_string, to_dot
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.raw import RawEdge, RawMachine, to_machine
-from rmdsl.errors import RmdslError
+from rmdsl.errors import OutputError, RmdslError
 from rmdsl.render import SUPPORTED_FORMATS, graphviz_render, have_dot, render
 
 needs_dot = pytest.mark.skipif(not have_dot(), reason="Graphviz 'dot' is not installed")
@@ -328,7 +328,8 @@ def test_render_is_atomic(tmp_path, safety, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(graphviz_render.os, "replace", failing_write)
-    with pytest.raises(OSError, match="disk full"):
+    # A failed write is an OutputError naming the path (rmdsl.fileio), never a silent success.
+    with pytest.raises(OutputError, match="m.dot: disk full"):
         render(safety, tmp_path / "m.dot")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.svg"]  # no temp file left behind
 

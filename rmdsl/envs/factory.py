@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 
 import gymnasium as gym
@@ -69,7 +70,12 @@ def env_settings(
     kwargs.update(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
-    return target, max_episode_steps or task.max_episode_steps, kwargs
+    if max_episode_steps is None:
+        return target, task.max_episode_steps, kwargs
+    # 0 used to mean "the task's limit" by accident; a limit is a positive whole number.
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral) or max_episode_steps < 1:
+        raise RmdslError(f"max_episode_steps must be a whole number >= 1 or None (the task's max_steps), got {max_episode_steps!r}")
+    return target, int(max_episode_steps), kwargs
 
 
 def make_env(

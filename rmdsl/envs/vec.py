@@ -301,8 +301,8 @@ def make_vec_env(
         RmdslError: Bad task or environment, or the environment lacks a
             quantity the task needs.
     """
-    if n_envs < 1:
-        raise RmdslError(f"n_envs must be at least 1, got {n_envs}")
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise RmdslError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
     t, override = resolve(task)
     target, steps, kwargs = env_settings(t, override, env_id, env_kwargs, max_episode_steps)
     # Fail in this process, with a clear message, before any worker starts.

@@ -33,7 +33,7 @@ CONFIG_CASES = {
     "fractional_layer.yaml": "net_arch[0] must be an integer in [1, 65536], got 1.7",
     "fractional_steps.yaml": "total_steps must be an integer in [1, 1e12], got 1234.5",
     "huge_integer.yaml": "not valid YAML",
-    "huge_time_limit.yaml": "max_episode_steps must be an integer in [1, 1e12] or null",
+    "huge_time_limit.yaml": "max_episode_steps must be an integer in [1, 1e9] or null",
     "infinite_gamma.yaml": "gamma must be a finite number in (0, 1]",
     "invalid_yaml.yaml": "not valid YAML",
     "n_envs.yaml": "n_envs is not a setting any more",
@@ -49,7 +49,7 @@ CONFIG_CASES = {
     "unknown_key.yaml": "did you mean 'batch_size'",
     "zero_exploration_fraction.yaml": "exploration_fraction must be a finite number in (0, 1]",
     "zero_rs_sign.yaml": "rs_sign must be one of -1, 1",
-    "zero_time_limit.yaml": "max_episode_steps must be an integer in [1, 1e12] or null",
+    "zero_time_limit.yaml": "max_episode_steps must be an integer in [1, 1e9] or null",
 }
 
 _400_DIGITS = "1" + "0" * 400
@@ -69,7 +69,7 @@ CLI_CASES = [
     (["train", POINT, "--set", "learning_rate=1e300"], "learning_rate must be a finite number in (0, 1]"),
     (["train", POINT, "--set", "device=gpu9"], "device must be cpu, cuda, cuda:N, mps or auto"),
     (["train", POINT, "--set", "seed=-1"], "seed must be an integer in [0, 2147483647]"),
-    (["train", POINT, "--set", "max_episode_steps=0"], "max_episode_steps must be an integer in [1, 1e12] or null"),
+    (["train", POINT, "--set", "max_episode_steps=0"], "max_episode_steps must be an integer in [1, 1e9] or null"),
     (["train", POINT, "--set", f"max_episode_steps={_400_DIGITS}"], "(401 characters)"),
     (["train", POINT, "--set", "learning_starts=-1"], "learning_starts must be an integer in [0, 1e12]"),
     (["train", POINT, "--set", "action_noise=-0.1"], "action_noise must be a finite number >= 0"),

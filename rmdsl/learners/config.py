@@ -38,6 +38,7 @@ from typing import Any
 
 import yaml
 
+from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
 
 ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn")
@@ -48,6 +49,8 @@ ACTIVATIONS = ("relu", "tanh")
 #: The largest step count any key takes (total steps, time limits, intervals).
 #: Far beyond any real run; it keeps a 400-digit number from reaching the learners.
 MAX_STEPS = 10**12
+#: Time limits: the same bound as a task file's ``max_steps``.
+MAX_TIME_LIMIT = MAX_TASK_STEPS
 #: Seeds: numpy's legacy seeding (which SB3 uses) takes ``[0, 2**32 - 1]``; the
 #: learners add offsets (per sub-env, per evaluation episode), hence the headroom.
 MAX_SEED = 2**31 - 1
@@ -291,7 +294,7 @@ RULES: dict[str, Rule] = {
     "eval_episodes": _count(1, 10**6),
     "log_every": _count(),
     "progress": Rule("bool"),
-    "max_episode_steps": _count(optional=True, why="null keeps the task's max_steps"),
+    "max_episode_steps": _count(1, MAX_TIME_LIMIT, optional=True, why="null keeps the task's max_steps"),
 }
 
 KEYS = tuple(f.name for f in fields(TrainConfig))

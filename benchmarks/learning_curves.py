@@ -42,7 +42,8 @@ def curve(run: Path, grid: np.ndarray, window: int = 100) -> np.ndarray:
     i = 0
     for g, step in enumerate(grid):
         while i < len(rows) and int(rows[i]["step"]) <= step:
-            recent.append(float(rows[i]["return"]))
+            if rows[i].get("interrupted", "0") != "1":  # episodes cut short by a resume are not finished ones
+                recent.append(float(rows[i]["return"]))
             i += 1
         if recent:
             out[g] = float(np.mean(recent))

@@ -77,4 +77,4 @@ def test_baselines_settings_need_ddpg(capsys):
 
 def test_preset_with_resume_is_refused(tmp_path, capsys):
     assert main(["train", "--resume", str(tmp_path), "--preset", "original-ddpg-crm"]) == 2
-    assert "--preset starts a new run" in capsys.readouterr().err
+    assert "--preset cannot change them" in capsys.readouterr().err

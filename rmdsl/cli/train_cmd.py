@@ -106,12 +106,22 @@ def run(args: argparse.Namespace) -> int:
 
     if args.list_presets:
         return list_presets_text()
+    if args.resume:
+        given = [name for name, value in (
+            ("a task", args.task), ("--preset", args.preset), ("--config", args.config), ("--out", args.out),
+            ("--algo", args.algo), ("--method", args.method), ("--shaping", args.shaping), ("--env-id", args.env_id),
+            ("--seed", args.seed), ("--set", args.set),
+        ) if value]
+        if given:
+            # Never silently mixed settings: a resumed run keeps the ones it was started with.
+            raise RmdslError(
+                f"--resume continues {args.resume} with its stored settings; {', '.join(given)} cannot change them "
+                "(only --steps, to train longer, and --no-progress apply); start a new run with --out instead"
+            )
     layers: list[dict] = []
     if args.preset:
         from rmdsl.learners.presets import load_preset
 
-        if args.resume:
-            raise RmdslError("--preset starts a new run; --resume continues with the run's stored settings")
         preset = load_preset(args.preset)
         try:
             layers.append({k: coerce_key(k, v) for k, v in preset.settings.items()})
@@ -137,9 +147,6 @@ def run(args: argparse.Namespace) -> int:
     layers.append(flags)
     layers.append(parse_set(args.set))
     if args.resume:
-        ignored = sorted(set(flags) - {"total_steps", "progress", "task"} | set(parse_set(args.set)))
-        if ignored:
-            print(f"rmc train: --resume uses the run's stored config; ignoring {', '.join(ignored)}", file=sys.stderr)
         from rmdsl.learners.run_dir import RunDir
 
         stored = RunDir(args.resume).read_config()

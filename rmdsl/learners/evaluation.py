@@ -12,7 +12,7 @@ from rmdsl.learners.config import make_config
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.learners.run_dir import FINAL_MODEL, RunDir
 from rmdsl.learners.train import evaluate
 
 
@@ -33,7 +33,7 @@ def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
     Raises:
         RmdslError: No model at all, or none usable (naming each problem).
     """
-    final = run.path / "final_model.zip"
+    final = run.path / FINAL_MODEL
     candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in run.checkpoint_dirs()]
     if not candidates:
         raise RmdslError(f"{run.path} has no final model and no checkpoint")

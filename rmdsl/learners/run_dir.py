@@ -38,6 +38,7 @@ import json
 import os
 import platform
 import re
+import secrets
 import shutil
 import sys
 import tempfile
@@ -58,6 +59,7 @@ VERSIONS = "versions.yaml"
 EPISODES = "episodes.csv"
 EVAL = "eval.csv"
 CHECKPOINTS = "checkpoints"
+FINAL_MODEL = "final_model.zip"
 LATEST = "LATEST"
 STATE = "state.json"
 DAMAGED_PREFIX = "damaged-"
@@ -229,6 +231,24 @@ class RunDir:
             raise
         write_text_atomic(self.checkpoints / LATEST, name + "\n")
         self._prune(keep=name)
+        return final
+
+    def save_final(self, model) -> Path:
+        """Saves the trained model as ``final_model.zip``, atomically like the checkpoints.
+
+        ``rmc eval`` prefers this file; a kill while it is written leaves the
+        previous one (or none) and the checkpoints, never half a zip.
+        """
+        final = self.path / FINAL_MODEL
+        tmp = self.path / f".{FINAL_MODEL}.{secrets.token_hex(6)}.zip"
+        try:
+            model.save(tmp)
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, final)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         return final
 
     def _prune(self, keep: str) -> None:

@@ -167,7 +167,7 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
     # Final (or interrupted) state: always leave a checkpoint behind.
     run.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
     if not interrupted:
-        model.save(run.path / "final_model.zip")
+        run.save_final(model)
     setup.env.close()
     eval_env.close()
     return TrainResult(run.path, model.num_timesteps, callback.episodes, interrupted)

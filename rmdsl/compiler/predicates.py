@@ -41,9 +41,11 @@ def point_type(dim: int) -> str:
 Values = Mapping[str, "np.ndarray | float"]
 Evaluator = Callable[[Values], "np.ndarray | float | bool"]
 
-# Plain operators work on Python floats and numpy arrays alike; on the scalar
-# path of a single env they are several times faster than numpy ufuncs.
-_COMPARE = {
+#: Comparison symbol -> the operator that evaluates it. Plain operators work on
+#: Python floats and numpy arrays alike (on the scalar path of a single env they
+#: are several times faster than numpy ufuncs), with IEEE semantics for NaN:
+#: every comparison with NaN is false, ``!=`` true.
+COMPARISONS = {
     "<": operator.lt,
     "<=": operator.le,
     ">": operator.gt,
@@ -65,6 +67,12 @@ class Predicate:
         source: The predicate's source text.
         quantities: The environment quantities it reads.
         expr: The predicate's AST.
+        fn: The compiled evaluator: quantity values (scalars, or arrays for a
+            batch) -> its value, without the check :meth:`evaluate` makes that
+            every quantity is there (for hot loops that checked once, e.g.
+            :mod:`rmdsl.compiler.label_plan`'s consumers). A missing quantity
+            raises ``KeyError``; arithmetic is Python's on the values given
+            (IEEE on numpy floats and arrays).
         depth: How deep its evaluation nests, counting the propositions it
             uses (at most :data:`MAX_PREDICATE_DEPTH`).
     """
@@ -73,7 +81,7 @@ class Predicate:
     source: str
     quantities: frozenset[str]
     expr: ast.Expr
-    _fn: Evaluator
+    fn: Evaluator
     depth: int = 1
 
     def evaluate(self, values: Values) -> "np.ndarray | bool":
@@ -85,7 +93,7 @@ class Predicate:
         missing = self.quantities - set(values)
         if missing:
             raise KeyError(f"proposition {self.name!r} needs {sorted(missing)} (have {sorted(values)})")
-        out = self._fn(values)
+        out = self.fn(values)
         return np.asarray(out, dtype=bool) if np.ndim(out) else bool(out)
 
 
@@ -158,7 +166,7 @@ class _Checker:
                     t, f = self.compile(o)
                     self.expect(o, NUM, t, "an operand of a comparison")
                     fns.append(f)
-                pairs = [(_COMPARE[op], fns[i], fns[i + 1]) for i, op in enumerate(ops)]
+                pairs = [(COMPARISONS[op], fns[i], fns[i + 1]) for i, op in enumerate(ops)]
                 if len(pairs) == 1:
                     cmp, fa, fb = pairs[0]
                     return BOOL, lambda v: cmp(fa(v), fb(v))
@@ -187,7 +195,7 @@ class _Checker:
         if n in s.props:
             pred = s.props[n]
             self.used |= pred.quantities
-            return BOOL, pred._fn
+            return BOOL, pred.fn
         if s.quantities is None or n in s.quantities:
             self.used.add(n)
             return NUM, lambda v: v[n]
@@ -241,7 +249,7 @@ class _Checker:
             t, fr = self.compile(args[1])
             self.expect(args[1], NUM, t, "the radius of near()")
             # Compare squared distances: no square root on the hot path.
-            return BOOL, lambda v: squared(v) <= _square_nonneg(fr(v))
+            return BOOL, lambda v: squared(v) <= squared_radius(fr(v))
         fns = []
         for a in args:
             t, f = self.compile(a)
@@ -261,8 +269,14 @@ class _Checker:
         return NUM, extreme
 
 
-def _square_nonneg(r):
-    # A negative radius contains nothing; keep `d2 <= r*r` from accepting it.
+def squared_radius(r):
+    """The bound ``near(P, r)`` puts on the squared distance: ``r * r``, or ``-1.0`` for ``r < 0``.
+
+    A negative radius contains nothing, so ``d2 <= r * r`` must not accept it;
+    no squared distance is ``<= -1.0``. Works on scalars and arrays. A NaN
+    radius contains nothing either way (``-1.0`` for a scalar, NaN in an
+    array: no comparison with NaN is true).
+    """
     return np.where(np.asarray(r) < 0, -1.0, np.square(r)) if np.ndim(r) else (r * r if r >= 0 else -1.0)
 
 

@@ -38,6 +38,7 @@ error (exit 2), never a hang, a ``RecursionError`` or an internal error:
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -50,6 +51,7 @@ from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.compiler.guards import guard_from_ast
 from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.domain import derive_domain
+from rmdsl.compiler.label_plan import LabelPlan, plan_labels
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
@@ -149,6 +151,15 @@ class Task:
         for p in self.predicates.values():
             out |= p.quantities
         return frozenset(out)
+
+    @functools.cached_property
+    def label_plan(self) -> LabelPlan:
+        """How each proposition is computed from the quantities (:mod:`rmdsl.compiler.label_plan`).
+
+        What the environment layer evaluates; planned on first use, once per task.
+        """
+        position = self.env_info.position if self.env_info else ("x", "y")
+        return plan_labels(self.machine.propositions, self.predicates, self.points, position)
 
     def labels(self, values) -> frozenset[str]:
         """The set of true propositions for one set of quantity values."""

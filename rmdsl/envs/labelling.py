@@ -5,11 +5,16 @@ the simulator where ``info`` lacks them, as at reset) into the set of true
 propositions, packed as a valuation id (bit ``i`` = proposition ``i`` of the
 machine). It has a scalar path for one env and a batched path for vector envs.
 
-The scalar path of the single-env wrapper runs once per environment step, so
-:meth:`Labeller.info_valuation` evaluates the common predicate shapes
-(``quantity <op> constant`` and ``near(P, r)`` with a constant radius) straight
-from ``info``, with the same arithmetic as the compiled predicates; other
-predicates go through their compiled closures.
+It evaluates the compiled task's :attr:`~rmdsl.compiler.task.Task.label_plan`
+(:mod:`rmdsl.compiler.label_plan`), which says per proposition whether it is a
+threshold on one quantity, a disc around a point or a general predicate: the
+labeller only binds quantities to ``info`` keys. The scalar path of the
+single-env wrapper runs once per environment step, so
+:meth:`Labeller.info_valuation` evaluates thresholds and discs straight from
+``info`` (and exposes the thresholds, bound to their keys, as
+:attr:`Labeller.thresholds` for a caller that inlines them); general
+predicates go through their compiled closures, as every predicate does on the
+batched path.
 
 Arithmetic follows IEEE 754 on every path, scalar and batched: ``x / 0`` is
 ``±inf`` and ``0 / 0`` is NaN, every comparison with NaN is false (``!=`` is
@@ -24,26 +29,13 @@ two constants by zero (``x > 1/0``) is a mistake in the task file and raises
 
 from __future__ import annotations
 
-import dataclasses
-import operator
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from rmdsl.compiler.predicates import _COMPARE, _square_nonneg
+from rmdsl.compiler.label_plan import Disc, Threshold
 from rmdsl.compiler.task import Task
 from rmdsl.errors import RmdslError
-from rmdsl.syntax import ast
-
-# a <op> b  ==  b <mirror(op)> a, also for NaN (every comparison is then False, != True).
-_MIRROR = {
-    operator.lt: operator.gt,
-    operator.le: operator.ge,
-    operator.gt: operator.lt,
-    operator.ge: operator.le,
-    operator.eq: operator.eq,
-    operator.ne: operator.ne,
-}
 
 
 class Labeller:
@@ -52,36 +44,61 @@ class Labeller:
     Args:
         task: The compiled task.
         quantity_keys: Quantity -> ``info`` key it is read from.
+
+    Attributes:
+        plan: The task's label plan, which this evaluates.
+        propositions: The propositions, in machine order (bit ``i`` = ``propositions[i]``).
+        quantities: The quantities they read, sorted.
+        keys: ``(quantity, info key)`` for each of :attr:`quantities`.
+
+    Raises:
+        RmdslError: ``quantity_keys`` lacks a quantity the task reads.
     """
 
     def __init__(self, task: Task, quantity_keys: Mapping[str, str]) -> None:
-        self.propositions: tuple[str, ...] = task.machine.propositions
-        self.quantities: tuple[str, ...] = tuple(sorted(task.quantities))
+        plan = task.label_plan
+        self.plan = plan
+        self.propositions: tuple[str, ...] = plan.propositions
+        self.quantities: tuple[str, ...] = plan.quantities
         missing = [q for q in self.quantities if q not in quantity_keys]
         if missing:
             raise RmdslError(f"no info key known for quantities {missing}")
         self.keys: tuple[tuple[str, str], ...] = tuple((q, quantity_keys[q]) for q in self.quantities)
         # Evaluate the compiled closures directly: Predicate.evaluate checks
         # its arguments, which costs more than the predicate itself.
-        self._fns = tuple((1 << i, task.predicates[p]._fn) for i, p in enumerate(self.propositions))
+        self._fns = tuple((1 << e.index, e.predicate.fn) for e in plan.entries)
         # Predicates that divide get IEEE semantics (see the module docstring).
-        self._ieee = any(_divides(task, task.predicates[p].expr) for p in self.propositions)
+        self._ieee = plan.divides
         self._task_name = task.name
-        self._weights = 1 << np.arange(len(self.propositions), dtype=np.int64)
         # The fast scalar path: (bit, info key, op, constant), (bit, ((key, coord), ...), r*r), closures.
-        compares, discs, others = [], [], []
         key_of = dict(self.keys)
-        for bit, p in ((1 << i, p) for i, p in enumerate(self.propositions)):
-            shape = _simple_shape(task, task.predicates[p], key_of)
-            if shape is None:
-                others.append((bit, task.predicates[p]._fn))
-            elif shape[0] == "compare":
-                compares.append((bit, *shape[1:]))
+        compares, discs, others = [], [], []
+        for e in plan.entries:
+            bit = 1 << e.index
+            if isinstance(e, Threshold):
+                compares.append((bit, key_of[e.quantity], e.compare, e.constant))
+            elif isinstance(e, Disc):
+                discs.append((bit, tuple((key_of[q], c) for q, c in zip(e.axes, e.centre)), e.radius_squared))
             else:
-                discs.append((bit, *shape[1:]))
+                others.append((bit, e.predicate.fn))
         self._compares = tuple(compares)
         self._discs = tuple(discs)
         self._others = tuple(others)
+
+    @property
+    def thresholds(self) -> tuple[tuple[int, str, Callable[[object, object], object], float], ...]:
+        """The plan's thresholds bound to ``info``: ``(bit, info key, comparison, constant)`` each.
+
+        Proposition ``bit`` holds iff ``comparison(info[key], constant)``. For a
+        caller that evaluates these itself and the rest with
+        ``info_valuation(info, compares=False)``.
+        """
+        return self._compares
+
+    @property
+    def thresholds_only(self) -> bool:
+        """Whether every proposition is a threshold (then :attr:`thresholds` give the whole valuation)."""
+        return not (self._discs or self._others)
 
     def values(self, info: Mapping[str, object]) -> dict[str, float]:
         """The quantities from one env's ``info`` (raises ``KeyError`` when one is missing)."""
@@ -171,63 +188,3 @@ class Labeller:
         """Stacks the quantities of many ``info`` dicts."""
         return {q: np.fromiter((info[k] for info in infos), dtype=np.float64, count=len(infos)) for q, k in self.keys}
 
-
-def _divides(task: Task, node: ast.Expr, seen: frozenset[str] = frozenset()) -> bool:
-    """Whether ``node`` (or a proposition it names) contains a division."""
-    if isinstance(node, ast.Binary) and node.op == "/":
-        return True
-    if isinstance(node, ast.Name):
-        if node.name in task.predicates and node.name not in seen:
-            return _divides(task, task.predicates[node.name].expr, seen | {node.name})
-        return False
-    if not dataclasses.is_dataclass(node):
-        return False
-    for f in dataclasses.fields(node):
-        value = getattr(node, f.name)
-        for child in value if isinstance(value, tuple) else (value,):
-            if isinstance(child, ast.Expr) and _divides(task, child, seen):
-                return True
-    return False
-
-
-def _constant(task: Task, node: ast.Expr) -> float | None:
-    """The value of a numeric literal or a 1D point name (as the predicate compiler reads them)."""
-    if isinstance(node, ast.Number):
-        return node.value
-    if isinstance(node, ast.Name) and node.name in task.points and len(task.points[node.name]) == 1:
-        return task.points[node.name][0]
-    return None
-
-
-def _quantity(task: Task, pred, node: ast.Expr) -> str | None:
-    """The quantity a name stands for (points and propositions take precedence, as in the compiler)."""
-    name = node.name if isinstance(node, ast.Name) else None
-    if name is not None and name not in task.points and name not in task.predicates and name in pred.quantities:
-        return name
-    return None
-
-
-def _simple_shape(task: Task, pred, key_of: Mapping[str, str]):
-    """``("compare", key, op, c)`` or ``("disc", axes, r2)`` for the shapes the fast path knows, else ``None``."""
-    e = pred.expr
-    if isinstance(e, ast.Compare) and len(e.ops) == 1:
-        a, b = e.operands
-        op = _COMPARE[e.ops[0]]
-        qa, cb = _quantity(task, pred, a), _constant(task, b)
-        if qa is not None and cb is not None:
-            return ("compare", key_of[qa], op, cb)
-        ca, qb = _constant(task, a), _quantity(task, pred, b)
-        if ca is not None and qb is not None:
-            return ("compare", key_of[qb], _MIRROR[op], ca)
-        return None
-    if isinstance(e, ast.Call) and e.func == "near" and len(e.args) == 2:
-        point, radius = e.args
-        position = task.env_info.position if task.env_info else ("x", "y")
-        if not isinstance(point, ast.Name) or point.name not in task.points:
-            return None
-        coords = task.points[point.name]
-        r = _constant(task, radius)
-        if r is None or len(coords) != len(position) or any(q not in key_of for q in position):
-            return None
-        return ("disc", tuple((key_of[q], c) for q, c in zip(position, coords)), _square_nonneg(r))
-    return None

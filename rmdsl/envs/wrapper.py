@@ -168,8 +168,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._width = self._next.shape[1]
         self._steps: dict[int, tuple] = {}
         self._terminal = frozenset(self.machine.terminal)
-        self._compares = self.labeller._compares
-        self._more_labels = bool(self.labeller._discs or self.labeller._others)
+        self._compares = self.labeller.thresholds
+        self._more_labels = not self.labeller.thresholds_only
         self._one_term = len(self._terms) == 1
         self._term0 = self._terms[0] if self._terms else None
         self.state = self.machine.initial
@@ -224,7 +224,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         u = self.state
         vid = 0
         try:
-            # The labeller's fast path, inlined: `quantity <op> constant` predicates.
+            # The labeller's fast path, inlined: the plan's thresholds (`quantity <op> constant`).
             for bit, key, op, c in self._compares:
                 if op(info[key], c):
                     vid |= bit

@@ -101,6 +101,9 @@ class TrainConfig:
     critic_l2: float = 0.0
     param_noise: float = 0.0  # adaptive parameter noise: initial and desired action stddev; 0 = off
     param_noise_interval: int = 50
+    # observation normalisation inside the networks (rmdsl.learners.obs_normalization)
+    normalize_obs: bool = False
+    normalize_obs_clip: float = 5.0
     # PPO
     n_steps: int = 2048
     n_epochs: int = 10
@@ -149,6 +152,8 @@ class TrainConfig:
             raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3 (--algo), not {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
+        if self.normalize_obs and self.method != "hrm" and self.algo not in OFF_POLICY:
+            raise RmdslError(f"normalize_obs applies to the off-policy learners and HRM, not {self.algo}")
         baselines = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
         if baselines and self.algo != "ddpg":
             verb = "applies" if len(baselines) == 1 else "apply"
@@ -271,6 +276,8 @@ RULES: dict[str, Rule] = {
     "critic_l2": Rule("float", low=0.0, high=None, why="weight of the L2 penalty on the critic's hidden weights"),
     "param_noise": Rule("float", low=0.0, high=10.0, why="0 turns parameter noise off"),
     "param_noise_interval": _count(1, 10**9),
+    "normalize_obs": Rule("bool"),
+    "normalize_obs_clip": Rule("float", low=0.0, high=1e6, low_open=True, why="normalised values are clipped to ±this"),
     "n_steps": _count(),
     "n_epochs": _count(),
     "ent_coef": Rule("float", low=0.0, high=1.0),

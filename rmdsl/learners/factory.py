@@ -34,6 +34,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.config import OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
+from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
 from rmdsl.learners.shaping import ShapedRewardEnv, potentials
 
 ALGO_CLASSES = {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO, "dqn": DQN}
@@ -253,6 +254,9 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
         env.close()
         raise
     policy_kwargs = {"net_arch": list(config.net_arch), "activation_fn": ACTIVATIONS[config.activation]}
+    if config.normalize_obs and config.method != "hrm":  # HRM builds its option model's own
+        env_dim = env.observation_space.shape[0] - task.machine.num_states
+        policy_kwargs.update(normalizing_policy_kwargs(env_dim, config.normalize_obs_clip))
     common = dict(
         learning_rate=config.learning_rate,
         gamma=config.gamma,

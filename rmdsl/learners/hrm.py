@@ -90,6 +90,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
+from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
 
 OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3}
 _ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
@@ -605,6 +606,8 @@ class HRM:
         }
         if config.learning_starts is not None:
             kwargs["learning_starts"] = config.learning_starts
+        if config.normalize_obs:  # the env part only; the option one-hot passes through
+            kwargs["policy_kwargs"].update(normalizing_policy_kwargs(self.env_dim, config.normalize_obs_clip))
         self._option_space_env = _OptionSpaceEnv(self.option_observation_space, env.action_space)
         option_cls = OPTION_ALGOS[config.algo]
         if uses_baselines_ddpg(config):  # the original's option learner: baselines' DDPG with parameter noise

@@ -25,6 +25,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.callbacks import TrainingCallback
 from rmdsl.learners.config import TrainConfig, make_config
 from rmdsl.learners.factory import build, build_env, load_model
+from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
@@ -161,7 +162,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
     interrupted = False
     with _graceful_interrupt(callback):
         try:
-            model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not resume, log_interval=None)
+            callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else callback
+            model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not resume, log_interval=None)
         except KeyboardInterrupt:
             interrupted = True
     # Final (or interrupted) state: always leave a checkpoint behind.

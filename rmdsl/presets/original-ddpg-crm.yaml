@@ -15,7 +15,6 @@
 name: original-ddpg-crm
 reproduces: "DDPG-CRM of the original reward-machine code on Half-Cheetah (reference/ddpg_crm_halfcheetah.csv, method ddpg-crm)"
 departures:
-  - "Observations are not normalised: the original's Half-Cheetah defaults set normalize_observations=False (its learn() default True is overridden), and its log shows obs_rms None."
   - "Network initialisation is PyTorch's, not baselines' orthogonal hidden layers and +-3e-3 uniform output layers."
   - "The counterfactual experiences are drawn uniformly from the real steps expanded per machine state at sample time (rmdsl's CRM buffer); the original appended every experience to one FIFO memory of n x 1e6. Same distribution while the buffer is not full."
   - "HalfCheetah-v5 instead of v3 (gymnasium's current MuJoCo bindings)."
@@ -35,6 +34,7 @@ settings:
   critic_lr: 0.001
   critic_l2: 0.01
   action_noise: 0.0
+  normalize_obs: false        # the original's Half-Cheetah defaults: normalize_observations=False (its log: obs_rms None)
   param_noise: 0.2            # adaptive-param_0.2: initial and desired action stddev
   param_noise_interval: 50
   crm_prune: true             # the original adds only experiences of states reachable given the previous step

@@ -14,7 +14,6 @@
 name: original-ddpg-hrm
 reproduces: "HRM with DDPG options of the original reward-machine code on Half-Cheetah (reference/ddpg_crm_halfcheetah.csv, method hrm-ddpg)"
 departures:
-  - "Observations are not normalised, as in the original's Half-Cheetah defaults (normalize_observations=False)."
   - "The controller is rmdsl's masked DQN (Huber loss, gradient norm 10); the original's build_graph may differ in the use of double Q-learning."
   - "Network initialisation is PyTorch's, not baselines'."
   - "HalfCheetah-v5 instead of v3."
@@ -34,6 +33,7 @@ settings:
   critic_lr: 0.001
   critic_l2: 0.01
   action_noise: 0.0
+  normalize_obs: false        # the original's Half-Cheetah defaults: normalize_observations=False (its log: obs_rms None)
   param_noise: 0.2
   param_noise_interval: 50
   hrm_r_max: 1000.0            # --r_max=1000

@@ -147,7 +147,9 @@ def _run(argv, capsys) -> tuple[int, str]:
 @pytest.fixture
 def never_train(monkeypatch):
     """Makes a case that validation wrongly accepts fail at once instead of training for hours."""
-    import rmdsl.learners.train as train_module
+    import importlib
+
+    train_module = importlib.import_module("rmdsl.learners.train")
 
     real = train_module.build
 

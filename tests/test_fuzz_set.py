@@ -106,7 +106,9 @@ def test_yaml_layers_resolve_or_fail_clearly(layer):
 @pytest.fixture(scope="module")
 def stop_after_build():
     """``rmc train`` builds the run (task, env, model: every build-time check), then stops."""
-    import rmdsl.learners.train as train_module
+    import importlib
+
+    train_module = importlib.import_module("rmdsl.learners.train")
 
     real = train_module.build
 

@@ -2,7 +2,7 @@
 
 Trains (or resumes) Half-Cheetah task 1 with the ``original-ddpg-crm`` preset
 and Half-Cheetah task 5 with ``original-ddpg-hrm``, for a few seeds each, and
-prints, at 150k, 200k, 250k and 300k steps, next to the reference's mean and
+prints, at 10k to 300k steps (the issue asks for 150k, 200k, 250k, 300k), next to the reference's mean and
 min–max band across its 20 seeds (``reference/ddpg_crm_halfcheetah.csv``):
 
 * the **training** return as the reference measured it: per seed, the mean
@@ -28,6 +28,7 @@ import csv
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -41,7 +42,7 @@ CHECKS = [
     ("tasks/half_cheetah/task1.rm", "original-ddpg-crm", "half_cheetah_task1", "ddpg-crm"),
     ("tasks/half_cheetah/task5.rm", "original-ddpg-hrm", "half_cheetah_task5", "hrm-ddpg"),
 ]
-LANDMARKS = (150_000, 200_000, 250_000, 300_000)
+LANDMARKS = (10_000, 20_000, 50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
 GOAL_FROM = 200_000
 
 
@@ -85,14 +86,22 @@ def reference(path: Path) -> dict[tuple[str, str, int], tuple[float, float, floa
     return out
 
 
+#: Set when a run was interrupted (Ctrl-C, exit 130): the runs not started yet are skipped.
+STOP = threading.Event()
+
+
 def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
     """Trains or resumes one run to ``steps``; returns the exit code of ``rmc train``."""
     if (run / "final_model.zip").exists():
         return 0
+    if STOP.is_set():
+        return 130
     rmc = [sys.executable, "-m", "rmdsl", "train"]
     if (run / "checkpoints").exists() and any((run / "checkpoints").glob("step-*")):
         cmd = [*rmc, "--resume", str(run)]
     else:
+        if run.exists():  # started but stopped before its first checkpoint: nothing to resume, keep it aside
+            run.rename(run.with_name(f"{run.name}.no-checkpoint-{time.strftime('%Y%m%d-%H%M%S')}"))
         cmd = [
             *rmc, task, "--preset", preset, "--seed", str(seed), "--steps", str(steps), "--out", str(run),
             "--no-progress", "--set", "eval_every=50000", "--set", "checkpoint_every=25000",
@@ -103,7 +112,10 @@ def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
     with (run.parent / f"{run.name}.log").open("a") as log:
         log.write(f"\n$ {' '.join(cmd)}   # {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
         log.flush()
-        return subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+        code = subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+    if code == 130:
+        STOP.set()
+    return code
 
 
 def report(out: Path, seeds: int, ref_path: Path) -> bool:

@@ -232,7 +232,7 @@ def test_fast_labelling_equals_the_compiled_predicates(tmp_path):
     for task in tasks:
         env_id = task.env_id
         labeller = Labeller(task, task_quantity_keys(task, env_id))
-        assert labeller._compares or labeller._discs  # the fast path is in use
+        assert task.label_plan.thresholds or task.label_plan.discs  # the fast path is in use
         for k in range(600):
             x, y, v = (rng.choice(special) if rng.random() < 0.5 else rng.uniform(-7, 7) for _ in range(3))
             info = {"x_position": x, "y_position": y, "x_velocity": v, "y_velocity": -v,

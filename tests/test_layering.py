@@ -63,9 +63,6 @@ CONFINED = {"graphviz": {"render"}, "lark": {"syntax", "rmdsl.compiler.legacy"}}
 #: Violations in the tree that are known, each with the reason it stays for now.
 #: An entry that no longer matches fails the test too, so the list only shrinks.
 KNOWN = {
-    "rmdsl.compiler.task imports the private name _reserved_name_error of rmdsl.syntax.parser":
-        "the parser's error for a reserved name, reused for prop names; the fix is to make it public "
-        "in rmdsl/syntax/parser.py (not the layering work's file to edit)",
     "rmdsl.envs.adapters reads ._get_obs, private to rmdsl.envs.point_mass":
         "Gymnasium's MuJoCo envs give the observation of a state set by set_state only through their "
         "private _get_obs, and the point mass mirrors that name so that one call serves both",

@@ -56,7 +56,7 @@ from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, const
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
 from rmdsl.syntax import ast, parse_task_file, read_source
-from rmdsl.syntax.parser import RESERVED_NAMES, _reserved_name_error
+from rmdsl.syntax.parser import RESERVED_NAMES, reserved_name_error
 
 DEFAULT_MAX_STEPS = 1000
 #: Most propositions a task may define. Tables of machines have 2**k columns
@@ -342,7 +342,7 @@ class _Compiler:
                 continue
             self.check_new_name(s.name, s.span, self.taken)
             if s.name in RESERVED_NAMES:
-                raise _reserved_name_error(s.name, s.span, self.text, self.filename)
+                raise reserved_name_error(s.name, s.span, self.text, self.filename)
             if len(predicates) == MAX_PROPOSITIONS:
                 raise self.error(
                     s.span,

@@ -487,13 +487,14 @@ def _reserved_definition(text: str, filename: str | None, end: int) -> SourceErr
                 and str(window[1]) in RESERVED_NAMES
                 and window[2].type == "EQUAL"
             ):
-                return _reserved_name_error(str(window[1]), _span_of(window[1]), text, filename)
+                return reserved_name_error(str(window[1]), _span_of(window[1]), text, filename)
     except UnexpectedInput:  # the text cannot even be lexed this far: report the parse error
         return None
     return None
 
 
-def _reserved_name_error(name: str, span: Span | None, text: str | None, filename: str | None) -> SourceError:
+def reserved_name_error(name: str, span: Span | None, text: str | None, filename: str | None) -> SourceError:
+    """The located error for a keyword or operator (``RESERVED_NAMES``) used as a proposition name."""
     what = "an operator" if name in {"X", "WX", "F", "G", "U", "R", "then"} else "a keyword"
     return SourceError(
         f"{name!r} is {what} of the task language and cannot name a proposition",

@@ -48,12 +48,62 @@ def make_base_env(
     """``gymnasium.make(target)`` with a time limit, its errors as :class:`RmdslError`."""
     if target.startswith("rmdsl/"):
         import rmdsl.envs.registration  # noqa: F401 - registers the base ids
+    check_env_kwargs(target, kwargs)
     try:
         return gym.make(target, max_episode_steps=max_episode_steps, **kwargs)
+    except RmdslError:
+        raise
     except gym.error.Error as exc:
         raise RmdslError(f"cannot make environment {target!r}: {exc}") from None
     except TypeError as exc:
         raise RmdslError(f"bad keyword arguments for {target!r}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - the env's own constructor, fed the task's settings
+        # ValueError, ZeroDivisionError (frame_skip = 0), OverflowError, a missing xml_file, ...:
+        # the user's env settings, not a bug in rmdsl; say which settings were used.
+        shown = ", ".join(f"{k} = {v!r}" for k, v in kwargs.items()) or "no settings"
+        raise RmdslError(f"cannot make environment {target!r} with {shown}: {type(exc).__name__}: {exc}") from None
+
+
+#: Numeric env settings beyond this magnitude only overflow inside the simulator.
+MAX_ENV_NUMBER = 1e12
+
+
+def check_env_kwargs(target: str, kwargs: dict) -> None:
+    """Checks env settings against the kinds of the env constructor's defaults.
+
+    Gymnasium's envs check few of their arguments, and a wrong kind fails only
+    at the first reset or step (``ctrl_cost_weight = "abc"``), a huge number
+    as an overflow there (``reset_noise_scale = 1e308``). A setting whose
+    default is a number must be a finite number of magnitude at most
+    :data:`MAX_ENV_NUMBER`; one whose default is a Boolean or text must be one.
+
+    Raises:
+        RmdslError: Naming the setting, the kind expected and the value.
+    """
+    import inspect
+
+    try:
+        spec = gym.spec(target)
+        creator = spec.entry_point if callable(spec.entry_point) else gym.envs.registration.load_env_creator(spec.entry_point)
+        params = inspect.signature(creator).parameters
+    except Exception:  # noqa: BLE001 - unknown ids are reported by gym.make itself
+        return
+    for key, value in kwargs.items():
+        p = params.get(key)
+        if p is None or p.default is inspect.Parameter.empty or p.default is None:
+            continue
+        default = p.default
+        if isinstance(default, bool):
+            ok, kind = isinstance(value, bool), "true or false"
+        elif isinstance(default, (int, float)):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and abs(value) <= MAX_ENV_NUMBER
+            kind = f"a finite number of magnitude at most {MAX_ENV_NUMBER:g}"
+        elif isinstance(default, str):
+            ok, kind = isinstance(value, str), "text"
+        else:
+            continue
+        if not ok:
+            raise RmdslError(f"env setting {key} of {target!r} must be {kind}, got {value!r}")
 
 
 def env_settings(
@@ -66,6 +116,10 @@ def env_settings(
 ) -> tuple[str, int, dict]:
     """The environment id, time limit and ``gymnasium.make`` keyword arguments of a task."""
     target = env_id or override or task.env_id
+    if "render_mode" in task.env_kwargs:
+        # A window ("human") aborts the process without a display; rmc eval --video picks rgb_array itself.
+        raise RmdslError(f"{task.filename or task.name}: render_mode is not a setting of the env block; "
+                         "rmc eval --video renders offscreen by itself")
     kwargs = dict(task.env_kwargs)
     kwargs.update(env_kwargs or {})
     if render_mode is not None:

@@ -7,6 +7,7 @@ import sys
 
 from rmdsl.automaton.equivalence import find_difference
 from rmdsl.automaton.raw import Finding
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.cli.loading import is_legacy, load_cli_task, load_machine, parse_rename
 from rmdsl.errors import RmdslError, SourceError
 
@@ -22,8 +23,8 @@ def register(sub) -> None:
             "With --equiv A B, decide whether two machines give the same rewards and terminations on every trace."
         ),
     )
-    p.add_argument("files", nargs="*", metavar="FILE", help="task files (.rm) or legacy machines (.txt)")
-    p.add_argument("--equiv", nargs=2, metavar=("A", "B"), help="compare the machines of A and B")
+    p.add_argument("files", nargs="*", type=nonempty, metavar="FILE", help="task files (.rm) or legacy machines (.txt)")
+    p.add_argument("--equiv", nargs=2, type=nonempty, metavar=("A", "B"), help="compare the machines of A and B")
     p.add_argument(
         "--rename",
         metavar="OLD=NEW,...",

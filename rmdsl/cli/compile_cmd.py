@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.cli.loading import load_machine
 from rmdsl.cli.summary import machine_lines, task_summary
 from rmdsl.errors import RmdslError
@@ -21,10 +22,10 @@ def register(sub) -> None:
         help="compile task files to reward machines",
         description="Compile task files (or legacy .txt machines) and print a summary and the machine as JSON.",
     )
-    p.add_argument("files", nargs="+", metavar="FILE", help="task files (.rm) or legacy machines (.txt)")
+    p.add_argument("files", nargs="+", type=nonempty, metavar="FILE", help="task files (.rm) or legacy machines (.txt)")
     p.add_argument("--json", action="store_true", help="print only the JSON of the machine")
     p.add_argument("--summary", action="store_true", help="print only the summary")
-    p.add_argument("-o", "--output", metavar="OUT", help="write the machine to OUT (format from --format or the suffix)")
+    p.add_argument("-o", "--output", type=nonempty, metavar="OUT", help="write the machine to OUT (format from --format or the suffix)")
     p.add_argument("--format", choices=FORMATS, help="export format for -o (default: from the suffix; .txt = legacy)")
     p.set_defaults(run=run)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.errors import RmdslError
 
 
@@ -27,7 +28,7 @@ def register(sub) -> None:
             "machine transitions, rewards and episode ends."
         ),
     )
-    p.add_argument("task", metavar="TASK_OR_ID", help="a task file (.rm) or a registered id such as rmdsl/Ant-Task3-v0")
+    p.add_argument("task", type=nonempty, metavar="TASK_OR_ID", help="a task file (.rm) or a registered id such as rmdsl/Ant-Task3-v0")
     p.add_argument("--steps", default="2000", help="number of environment steps, e.g. 2000 or 1e4 (default 2000)")
     p.add_argument("--seed", default="0", help="seed of the first reset and of the actions, 0 to 2147483647 (default 0)")
     p.add_argument("--env-id", metavar="OVERRIDE", help="run on another environment, e.g. rmdsl/PointMass1D-v0")

@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.errors import RmdslError
 
 
@@ -17,10 +18,10 @@ def register(sub) -> None:
         help="evaluate a trained run",
         description="Run deterministic episodes with a run's final (or latest checkpointed) model and report returns.",
     )
-    p.add_argument("run_dir", metavar="RUN", help="a run directory written by rmc train")
+    p.add_argument("run_dir", type=nonempty, metavar="RUN", help="a run directory written by rmc train")
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode, 0 to 2147483647 (default: 12345)")
-    p.add_argument("--video", metavar="OUT.mp4", help="record the first episode to an MP4 file")
+    p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
     p.set_defaults(run=run)
 
 

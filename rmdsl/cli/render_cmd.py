@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.cli.loading import load_machine
 from rmdsl.errors import RmdslError
 
@@ -17,8 +18,8 @@ def register(sub) -> None:
         help="draw a reward machine (svg, png, pdf, dot)",
         description="Draw the reward machine of a task file or legacy machine. .dot needs no Graphviz binary.",
     )
-    p.add_argument("file", metavar="FILE", help="task file (.rm) or legacy machine (.txt)")
-    p.add_argument("-o", "--output", metavar="OUT", help="output file; the suffix picks the format (default: FILE's name + .svg)")
+    p.add_argument("file", type=nonempty, metavar="FILE", help="task file (.rm) or legacy machine (.txt)")
+    p.add_argument("-o", "--output", type=nonempty, metavar="OUT", help="output file; the suffix picks the format (default: FILE's name + .svg)")
     p.add_argument("--title", help="diagram title (default: the task name)")
     p.set_defaults(run=run)
 

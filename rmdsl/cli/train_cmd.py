@@ -8,6 +8,7 @@ import re
 import sys
 from pathlib import Path
 
+from rmdsl.cli.argtypes import nonempty
 from rmdsl.errors import RmdslError
 
 
@@ -24,18 +25,18 @@ def register(sub) -> None:
             "--resume RUN continues a killed run from its last checkpoint."
         ),
     )
-    p.add_argument("task", nargs="?", help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
+    p.add_argument("task", nargs="?", type=nonempty, help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
     p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm)")
     p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
     p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
     p.add_argument("--seed", help="random seed, 0 to 2147483647 (default: 0)")
     p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
-    p.add_argument("--out", help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
-    p.add_argument("--preset", help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
+    p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
+    p.add_argument("--preset", type=nonempty, help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
     p.add_argument("--list-presets", action="store_true", help="list the shipped presets: what each reproduces, its settings")
-    p.add_argument("--config", help="YAML file of settings")
-    p.add_argument("--resume", metavar="RUN", help="continue the run in RUN from its last checkpoint")
+    p.add_argument("--config", type=nonempty, help="YAML file of settings")
+    p.add_argument("--resume", type=nonempty, metavar="RUN", help="continue the run in RUN from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config key")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)

@@ -99,6 +99,8 @@ LEGACY_REWARDS: dict[str, Reward] = {
     "RewardForward": Reward.of(0.0, {"reward_forward": 1.0, "reward_ctrl": 1.0}),
     "RewardBackwards": Reward.of(0.0, {"reward_forward": -1.0, "reward_ctrl": 1.0}),
 }
+#: State ids are small integers; longer literals are refused before ``int()``.
+_MAX_STATE_DIGITS = 9
 _CONSTANT = "ConstantRewardFunction"
 _SUPPORTED = "ConstantRewardFunction(c), RewardControl(), RewardForward(), RewardBackwards()"
 
@@ -194,6 +196,12 @@ class _Reader:
         if node.data == "number":
             raw = str(node.children[0])
             if re.fullmatch(r"[0-9]+", raw):
+                if len(raw) > _MAX_STATE_DIGITS:
+                    # int() of a huge literal is slow and, past 4300 digits, a ValueError.
+                    shown = raw if len(raw) <= 12 else f"{raw[:12]}..."
+                    raise self.error(
+                        span, f"{what} {shown} ({len(raw)} digits): state ids have at most {_MAX_STATE_DIGITS} digits"
+                    )
                 if len(raw) > 1 and raw[0] == "0":
                     raise self.error(span, f"{what} {raw}: leading zeros are not allowed in integers")
                 return int(raw)

@@ -217,3 +217,18 @@ def test_a_proposition_that_can_never_hold_is_a_finding(tmp_path, capsys):
     assert main(["check", str(f)]) == 1
     out = capsys.readouterr().out
     assert "never.rm:3:6: warning: proposition between can never hold" in out and "[never-holds]" in out
+
+
+def test_many_overlapping_edges_are_reported_briefly_and_fast(tmp_path, capsys):
+    import time
+
+    lines = ["task t", 'env "HalfCheetah-v5"', "prop p = x >= 1", "machine {", " initial u0", " terminal u1"]
+    lines += [f" u0 -> u1 : p reward {i}" for i in range(2000)] + [" u0 -> u0 : else", "}"]
+    f = tmp_path / "overlaps.rm"
+    f.write_text("\n".join(lines) + "\n")
+    t0 = time.process_time()
+    assert main(["check", str(f)]) == 1
+    assert time.process_time() - t0 < 10
+    out = capsys.readouterr().out
+    assert out.count("[nondeterministic]") == 21  # 20 listed, then one line counting the rest
+    assert "1979 more edges overlap earlier ones" in out

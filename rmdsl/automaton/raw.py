@@ -62,6 +62,10 @@ class Finding:
     span: Span | None = None
 
 
+#: Overlapping edges reported one by one per state; the rest are counted.
+MAX_OVERLAP_FINDINGS = 20
+
+
 def _fmt(labels: frozenset[str] | None) -> str:
     return "{" + ", ".join(sorted(labels or ())) + "}"
 
@@ -82,24 +86,39 @@ def lint(raw: RawMachine) -> list[Finding]:
             continue
         # Each edge against the union of the earlier ones: linear in the edges
         # when they are disjoint; the earlier edges are searched only on overlap.
+        # Each overlapping edge is reported once, against the first earlier edge
+        # it overlaps, and at most MAX_OVERLAP_FINDINGS per state (then one
+        # summary): a file of n copies of one edge must not print n²/2 findings.
         so_far = Guard.false()
+        reported = skipped = 0
+        first_skipped = None
         for j, e2 in enumerate(edges):
             mine = e2.guard & raw.domain
             if not (so_far & mine).is_false():
-                for e1 in edges[:j]:
-                    overlap = e1.guard & mine
-                    if not overlap.is_false():
-                        where = f" (line {e1.span.line})" if e1.span else ""
-                        findings.append(
-                            Finding(
-                                "nondeterministic",
-                                "error",
-                                f"state {s}: edges to {e1.target}{where} and {e2.target} overlap, "
-                                f"e.g. on valuation {_fmt(overlap.witness())}",
-                                e2.span,
+                if reported >= MAX_OVERLAP_FINDINGS:
+                    skipped += 1
+                    first_skipped = first_skipped or e2.span
+                else:
+                    for e1 in edges[:j]:
+                        overlap = e1.guard & mine
+                        if not overlap.is_false():
+                            where = f" (line {e1.span.line})" if e1.span else ""
+                            findings.append(
+                                Finding(
+                                    "nondeterministic",
+                                    "error",
+                                    f"state {s}: edges to {e1.target}{where} and {e2.target} overlap, "
+                                    f"e.g. on valuation {_fmt(overlap.witness())}",
+                                    e2.span,
+                                )
                             )
-                        )
+                            reported += 1
+                            break
             so_far = so_far | mine
+        if skipped:
+            findings.append(
+                Finding("nondeterministic", "error", f"state {s}: {skipped} more edges overlap earlier ones (not listed)", first_skipped)
+            )
         covered = Guard.any_of(e.guard for e in edges)
         gap = raw.domain & ~covered
         if not gap.is_false():

@@ -270,20 +270,26 @@ class RewardMachine:
             states.append(u)
         return states
 
-    def accepts(self, trace: Sequence[Iterable[str]]) -> bool:
+    def accepts(self, trace: Iterable[Iterable[str]]) -> bool:
         """Whether the finite, non-empty ``trace`` ends in an accepting state.
 
         For machines compiled from LTLf formulas this is LTLf satisfaction.
 
+        ``trace`` may be any iterable of label sets (an iterator is read once).
+
         Raises:
-            TypeError: ``trace`` is a string, or a step is not a set of
-                proposition names (e.g. the string ``"ab"``).
+            TypeError: ``trace`` is a string, dict, set or not iterable, or a
+                step is not a set of proposition names (e.g. the string
+                ``"ab"`` or a dict ``{"a": True}``).
         """
+        example = "e.g. [{'a'}, set(), {'a', 'b'}]"
         if isinstance(trace, (str, bytes)):
+            raise TypeError(f"a trace is a sequence of label sets, not the string {trace!r}; {example}")
+        if isinstance(trace, (Mapping, set, frozenset)) or not isinstance(trace, Iterable):
             raise TypeError(
-                f"a trace is a sequence of label sets, not the string {trace!r}; "
-                "e.g. [{'a'}, set(), {'a', 'b'}]"
+                f"a trace is a sequence (list or tuple) of label sets, not {type(trace).__name__} {trace!r}; {example}"
             )
+        trace = list(trace)  # iterators and generators are read once
         if len(trace) == 0:
             raise ValueError("LTLf traces are non-empty: accepts() needs at least one step")
         return self.run(trace)[-1] in self.accepting
@@ -366,13 +372,19 @@ def label_set(labels: Iterable[str]) -> frozenset[str]:
     otherwise silently mean ``{"a", "b"}``, and a proposition ``"ab"`` false.
 
     Raises:
-        TypeError: ``labels`` is a string or bytes, not iterable, or holds
+        TypeError: ``labels`` is a string, bytes or a mapping, not iterable, or holds
             something other than strings.
     """
     if isinstance(labels, (str, bytes)):
         raise TypeError(
             f"labels must be a set of proposition names, not the string {labels!r}: "
             f"pass {{{labels!r}}} for the one proposition, or a set of names"
+        )
+    if isinstance(labels, Mapping):
+        # A dict would be read as its keys, silently ignoring {"b": False}'s value.
+        raise TypeError(
+            f"labels must be a set of proposition names, not a {type(labels).__name__} {labels!r}: "
+            "pass the set of the true propositions, e.g. {'a'}"
         )
     try:
         out = frozenset(labels)

@@ -39,7 +39,12 @@ def compile_formula(
 
     Raises:
         SourceError: Syntax errors or misnamed propositions, located in ``text``.
+        TypeError: ``text`` is not a string.
     """
+    if not isinstance(text, str):
+        raise TypeError(
+            f"compile_formula() takes the formula as a string, e.g. \"F(a & X F b)\", not {type(text).__name__} {text!r}"
+        )
     f = parse_formula(text)
     for p in ast.prop_nodes(f):
         if not _PROP_RE.match(p.name) or p.name in KEYWORDS:

@@ -127,6 +127,19 @@ def test_garbled_manifest_falls_back(run, capsys):
     _assert_fell_back(run, err, MANIFEST, "unparseable (")
 
 
+@pytest.mark.parametrize("target", ["/dev/zero", "fifo"])
+def test_manifest_that_is_no_regular_file_is_never_read(run, capsys, target):
+    manifest = run / "checkpoints" / NEW / MANIFEST
+    manifest.unlink()
+    if target == "fifo":
+        os.mkfifo(manifest)
+    else:
+        manifest.symlink_to(target)  # reading it would never end
+    code, err = _resume(run, capsys)
+    assert code == 0
+    _assert_fell_back(run, err, MANIFEST, "not a regular file")
+
+
 @pytest.mark.parametrize("content", ["", "\n", "garbage\n", "step-000000999\n"])
 def test_empty_or_wrong_latest_does_not_hide_the_checkpoints(run, capsys, content):
     (run / "checkpoints" / "LATEST").write_text(content)

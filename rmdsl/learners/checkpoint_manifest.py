@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -88,10 +89,20 @@ def write(directory: Path) -> None:
     write_text_atomic(directory / MANIFEST, json.dumps({"format": FORMAT, "files": files}, indent=1) + "\n")
 
 
+#: A manifest lists a handful of files; a larger one is damaged.
+MAX_MANIFEST_BYTES = 1 << 20
+
+
 def _read(directory: Path) -> dict[str, dict]:
     """The manifest's file table; raises :class:`CheckpointDamaged` when it is unusable."""
     path = directory / MANIFEST
     try:
+        st = path.stat()
+        # A manifest is a small regular file; anything else (a link to /dev/zero, a FIFO) must not be read.
+        if not stat.S_ISREG(st.st_mode):
+            raise CheckpointDamaged(directory, [(MANIFEST, "not a regular file")])
+        if st.st_size > MAX_MANIFEST_BYTES:
+            raise CheckpointDamaged(directory, [(MANIFEST, f"unparseable ({st.st_size} bytes, more than a manifest can be)")])
         data = json.loads(path.read_bytes())
     except (OSError, ValueError) as exc:  # ValueError covers JSON and UTF-8 errors
         raise CheckpointDamaged(directory, [(MANIFEST, f"unparseable ({exc})")]) from None

@@ -55,11 +55,9 @@ def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
 
 def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
     """Loads a run's model and evaluates it; optionally records the first episode."""
-    from rmdsl.envs.factory import resolve_task
-
     run = RunDir(path)
     config = make_config(run.read_config(), {"progress": False})
-    task = resolve_task(config.task)
+    task = run.read_task()  # the task text stored with the run, not the task file
     env = build_env(config, task, shaped=False)
     model, model_path = _load_best_model(run, config, env, task)
     report = evaluate(model, env, episodes, seed=seed)

@@ -143,6 +143,11 @@ def check_batch_size(config: TrainConfig, task: Task) -> None:
     Raises:
         RmdslError: Naming the limit and how it is computed.
     """
+    if config.method == "hrm" and config.hrm_controller_batch_size > config.hrm_controller_buffer_size:
+        raise RmdslError(
+            f"hrm_controller_batch_size must be at most hrm_controller_buffer_size "
+            f"({config.hrm_controller_buffer_size}) SMDP transitions, got {config.hrm_controller_batch_size}"
+        )
     if config.batch_size is None:
         return
     k = expansion(config, task)
@@ -197,6 +202,18 @@ def memory_estimate(config: TrainConfig, task: Task, env: gym.Env, batch: int) -
     # A batch: observations (twice), and each hidden layer's activations and
     # their gradients in the actor and a critic.
     parts["training batch"] = batch * 4 * (2 * obs_dim + 4 * sum(config.net_arch))
+    if config.method == "hrm":
+        # HRM's controller (rmdsl.learners.hrm.Controller): its SMDP replay
+        # allocates every slot up front (observation and next observation as
+        # float32, option and next machine state as int64, reward, done and
+        # discount as float32), and a Q network with its target, gradients and
+        # two Adam moments (5 copies) over the options.
+        options = expansion(config, task)
+        parts["controller replay"] = config.hrm_controller_buffer_size * (2 * obs_dim * 4 + 28)
+        arch = list(config.hrm_controller_net_arch or config.net_arch)
+        widths = [obs_dim, *arch, options]
+        parts["controller networks"] = 5 * 4 * sum(a * b + b for a, b in zip(widths, widths[1:]))
+        parts["controller batch"] = config.hrm_controller_batch_size * 4 * (2 * obs_dim + 4 * sum(arch))
     return parts
 
 
@@ -213,10 +230,15 @@ def check_memory(config: TrainConfig, task: Task, env: gym.Env, batch: int) -> N
     need = sum(parts.values())
     if need > total:
         gib = 1024**3
+        hrm_keys = (
+            " (or hrm_controller_buffer_size, hrm_controller_batch_size, hrm_controller_net_arch)"
+            if config.method == "hrm"
+            else ""
+        )
         detail = ", ".join(f"{name} {v / gib:.1f} GiB" for name, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v >= gib / 10)
         raise RmdslError(
             f"this configuration needs at least {need / gib:.1f} GiB of memory ({detail}), more than this "
-            f"machine's {total / gib:.1f} GiB; lower buffer_size, batch_size, n_steps or net_arch"
+            f"machine's {total / gib:.1f} GiB; lower buffer_size, batch_size, n_steps or net_arch{hrm_keys}"
         )
 
 
@@ -239,9 +261,15 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
     return 64 if config.algo == "ppo" else 100
 
 
-def build(config: TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
-    """Creates the task, the training environment and the model."""
-    task = resolve_task(config.task)
+def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task | None = None) -> Setup:
+    """Creates the task, the training environment and the model.
+
+    ``task``, when given, is used instead of compiling ``config.task`` (a
+    resumed run passes the task text it stored); ``config.task`` still
+    names a registered id's environment (:func:`env_override`).
+    """
+    if task is None:
+        task = resolve_task(config.task)
     check_device(config.device)
     check_batch_size(config, task)
     if config.torch_threads:

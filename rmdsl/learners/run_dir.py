@@ -99,6 +99,9 @@ class RunDir:
         """
         if (self.path / CONFIG).exists():
             raise RmdslError(f"{self.path} already holds a run; use --resume {self.path} to continue it or pick another --out")
+        if self.path.is_dir() and any(self.path.iterdir()):
+            # Not a run, yet not empty: writing task.rm, logs and models here would overwrite someone's files.
+            raise RmdslError(f"{self.path} is a folder with other files in it, not a run; pick an empty or new --out")
         self.path.mkdir(parents=True, exist_ok=True)
         write_text_atomic(self.path / CONFIG, config_yaml)
         write_text_atomic(self.path / TASK, task_text)
@@ -119,6 +122,33 @@ class RunDir:
         if not isinstance(data, dict):
             raise RmdslError(f"{p}: unparseable (not a mapping of settings)")
         return data
+
+    def read_task(self):
+        """The run's task, compiled from ``RUN/task.rm`` (the text saved when the run started).
+
+        A run is self-contained: it does not depend on its task file still
+        existing, being unchanged or being reachable from the current folder.
+        Runs written before ``task.rm`` was stored (none known) fall back to
+        the configuration's ``task``.
+
+        Raises:
+            RmdslError: ``task.rm`` cannot be read.
+            SourceError: ``task.rm`` does not compile.
+        """
+        from rmdsl.compiler.task import parse_and_compile
+        from rmdsl.envs.factory import resolve_task
+
+        p = self.path / TASK
+        if not p.exists():
+            task = self.read_config().get("task")
+            if not isinstance(task, str) or not task:
+                raise RmdslError(f"{self.path} has no {TASK} and its {CONFIG} names no task")
+            return resolve_task(task)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, ValueError) as exc:  # ValueError: bad UTF-8
+            raise RmdslError(f"{p}: cannot read the run's task ({exc})") from None
+        return parse_and_compile(text, filename=str(p))
 
     # -- checkpoints -----------------------------------------------------------
     def checkpoint_dirs(self) -> list[Path]:

@@ -122,7 +122,9 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
         stored["total_steps"] = config.total_steps
         stored["progress"] = config.progress
         config = make_config(stored)
-    setup = build(config, tensorboard_log=None)
+    # A resumed run rebuilds its task from the text it stored, not from the
+    # task file (which may have moved, changed or be relative to another folder).
+    setup = build(config, tensorboard_log=None, task=run.read_task() if resume else None)
     task = setup.task
     if not resume:
         run.create(config.to_yaml(), task.source, config.seed)

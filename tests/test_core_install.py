@@ -20,9 +20,6 @@ import pytest
 
 from tests.conftest import ROOT
 
-pytestmark = pytest.mark.skipif(shutil.which("git") is None, reason="needs git to copy the tracked tree")
-
-
 def _run(cmd, cwd, **kwargs):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600, env=env, **kwargs)

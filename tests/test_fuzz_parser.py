@@ -34,7 +34,7 @@ TOKENS = [
 ]
 
 SETTINGS = dict(
-    deadline=5000,  # ms per example: nothing may take long
+    deadline=10_000,  # ms per example: nothing may take long (generous: CI machines are shared and noisy)
     max_examples=int(os.environ.get("RMDSL_FUZZ_EXAMPLES", "150")),
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )

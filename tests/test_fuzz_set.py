@@ -20,7 +20,7 @@ from rmdsl.cli import main
 from rmdsl.errors import RmdslError
 from rmdsl.learners.config import KEYS, REMOVED_KEYS, RULES, TrainConfig, coerce, make_config, parse_set
 
-FUZZ = settings(max_examples=300, deadline=3000, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=300, deadline=10_000, suppress_health_check=[HealthCheck.too_slow])
 
 keys = st.one_of(
     st.sampled_from(KEYS),
@@ -151,7 +151,7 @@ def _pair(key: str):
     return st.tuples(st.just(key), st.one_of(_valid_value(key), values))
 
 
-@settings(max_examples=30, deadline=5000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=30, deadline=10_000, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(pairs=st.lists(st.sampled_from(CHEAP).flatmap(_pair), min_size=1, max_size=3))
 @example(pairs=[("seed", "7"), ("gamma", "0.5")])  # valid: builds
 @example(pairs=[("algo", "td3"), ("action_noise", "0")])

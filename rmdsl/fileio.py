@@ -152,3 +152,55 @@ def write_text(path: str | os.PathLike[str], text: str) -> Path:
 # The names the first version exported; regular files are still written atomically.
 write_bytes_atomic = write_bytes
 write_text_atomic = write_text
+
+
+#: How non-regular files are named in messages, by ``stat`` test.
+NOT_REGULAR = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe) or pipe"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+class NotRegularFileError(OSError):
+    """An input path that is not a regular file; ``what`` names its kind (e.g. ``"a directory"``)."""
+
+    def __init__(self, path: str, what: str) -> None:
+        super().__init__(f"{path} is {what}")
+        self.what = what
+
+
+def read_bounded(path: str | os.PathLike[str], limit: int) -> tuple[bytes, int]:
+    """Reads at most ``limit + 1`` bytes of a regular file; returns them and the size it reports.
+
+    Only regular files are read (symlinks are followed): a FIFO could block
+    forever waiting for a writer, a device such as ``/dev/zero`` never ends.
+    The file is opened non-blocking (a FIFO is refused right after, not
+    waited on), and the read is bounded whatever size the file reports (files
+    in ``/proc`` report 0, files may grow meanwhile). A result longer than
+    ``limit`` means the file is over the limit.
+
+    Raises:
+        NotRegularFileError: Not a regular file.
+        OSError: It cannot be opened or read.
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    fd = os.open(path, flags)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            what = next((w for test, w in NOT_REGULAR if test(info.st_mode)), "an unknown kind of file")
+            raise NotRegularFileError(str(path), what)
+        chunks: list[bytes] = []
+        left = limit + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 16))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks), info.st_size
+    finally:
+        os.close(fd)

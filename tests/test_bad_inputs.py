@@ -148,7 +148,7 @@ def test_read_is_bounded_whatever_the_reported_size(tmp_path, monkeypatch):
     f.write_text("# " + "x" * 200 + "\n")
     monkeypatch.setattr(parser, "MAX_SOURCE_BYTES", 100)
     real_fstat = os.fstat
-    monkeypatch.setattr(parser.os, "fstat", lambda fd: os.stat_result(real_fstat(fd)[:6] + (0,) + real_fstat(fd)[7:]))
+    monkeypatch.setattr(os, "fstat", lambda fd: os.stat_result(real_fstat(fd)[:6] + (0,) + real_fstat(fd)[7:]))
     with pytest.raises(InputLimitError, match="limit"):
         parser.read_source(f)
 

@@ -30,9 +30,7 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
 import re
-import stat
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -42,6 +40,7 @@ import yaml
 
 from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
+from rmdsl.fileio import NotRegularFileError, read_bounded
 
 ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn")
 METHODS = ("crm", "hrm", "cross")
@@ -518,15 +517,6 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-_NOT_REGULAR = (
-    (stat.S_ISDIR, "a directory"),
-    (stat.S_ISFIFO, "a FIFO (named pipe) or pipe"),
-    (stat.S_ISCHR, "a character device"),
-    (stat.S_ISBLK, "a block device"),
-    (stat.S_ISSOCK, "a socket"),
-)
-
-
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Reads a YAML config file (a mapping of known keys).
 
@@ -537,26 +527,12 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
             :data:`MAX_CONFIG_BYTES`, is not UTF-8 YAML, is not a mapping or
             names an unknown key.
     """
-    # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused
-    # right after by fstat, like every non-regular file (a device never ends).
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
-        fd = os.open(path, flags)
+        data, _ = read_bounded(path, MAX_CONFIG_BYTES)
+    except NotRegularFileError as exc:
+        raise RmdslError(f"cannot read config {path}: it is {exc.what}; config files must be regular files") from None
     except OSError as exc:
         raise RmdslError(f"cannot read config {path}: {exc.strerror or exc}") from None
-    try:
-        mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            what = next((w for test, w in _NOT_REGULAR if test(mode)), "not a regular file")
-            raise RmdslError(f"cannot read config {path}: it is {what}; config files must be regular files")
-        with os.fdopen(fd, "rb") as f:
-            fd = -1
-            data = f.read(MAX_CONFIG_BYTES + 1)  # bounded: a growing file must not read forever
-    except OSError as exc:
-        raise RmdslError(f"cannot read config {path}: {exc.strerror or exc}") from None
-    finally:
-        if fd >= 0:
-            os.close(fd)
     if len(data) > MAX_CONFIG_BYTES:
         raise RmdslError(f"{path}: config files are limited to {MAX_CONFIG_BYTES // 1024} KiB")
     try:

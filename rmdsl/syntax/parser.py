@@ -19,14 +19,13 @@ from __future__ import annotations
 import codecs
 import functools
 import math
-import os
-import stat
 from pathlib import Path
 
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 from lark.visitors import Transformer_NonRecursive
 
 from rmdsl.errors import InputLimitError, SourceError, Span
+from rmdsl.fileio import NotRegularFileError, read_bounded
 from rmdsl.resources import data_path
 from rmdsl.syntax import ast
 
@@ -557,15 +556,6 @@ def decode_source(data: bytes, filename: str | None = None) -> str:
         ) from None
 
 
-_NOT_REGULAR = (
-    (stat.S_ISDIR, "a directory"),
-    (stat.S_ISFIFO, "a FIFO (named pipe) or pipe"),
-    (stat.S_ISCHR, "a character device"),
-    (stat.S_ISBLK, "a block device"),
-    (stat.S_ISSOCK, "a socket"),
-)
-
-
 def read_source(path: str | Path) -> str:
     """Reads a source file as text, with the checks of :func:`decode_source`.
 
@@ -581,41 +571,16 @@ def read_source(path: str | Path) -> str:
         InputLimitError: The file is larger than :data:`MAX_SOURCE_BYTES`.
     """
     name = str(path)
-    # O_NONBLOCK: opening a FIFO for reading must not wait for a writer (it is
-    # refused right after); on regular files the flag changes nothing.
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
-        fd = os.open(name, flags)
+        data, size = read_bounded(name, MAX_SOURCE_BYTES)
+    except NotRegularFileError as exc:
+        hint = None if exc.what == "a directory" else "task files must be regular files; save the text to a file first"
+        raise SourceError(f"is {exc.what}, not a task file", filename=name, hint=hint) from None
     except OSError as exc:
         raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
-    try:
-        info = os.fstat(fd)
-    except OSError as exc:  # pragma: no cover - fstat of an open descriptor does not fail
-        os.close(fd)
-        raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
-    if not stat.S_ISREG(info.st_mode):
-        os.close(fd)
-        what = next((w for test, w in _NOT_REGULAR if test(info.st_mode)), "an unknown kind of file")
-        hint = None if what == "a directory" else "task files must be regular files; save the text to a file first"
-        raise SourceError(f"is {what}, not a task file", filename=name, hint=hint)
-    with os.fdopen(fd, "rb", buffering=0) as f:
-        size = info.st_size
-        if size > MAX_SOURCE_BYTES:
-            raise InputLimitError(
-                f"{name}: file is {size / 1e6:.1f} MB; the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB"
-            )
-        chunks: list[bytes] = []
-        left = MAX_SOURCE_BYTES + 1
-        try:
-            while left > 0:
-                chunk = f.read(min(left, 1 << 16))
-                if not chunk:
-                    break
-                chunks.append(chunk)
-                left -= len(chunk)
-        except OSError as exc:
-            raise SourceError(f"cannot read file: {exc.strerror}", filename=name) from None
-    return decode_source(b"".join(chunks), name)
+    if size > MAX_SOURCE_BYTES:
+        raise InputLimitError(f"{name}: file is {size / 1e6:.1f} MB; the limit for task files is {MAX_SOURCE_BYTES // 1024} KiB")
+    return decode_source(data, name)
 
 
 def parse_task_file(text: str, filename: str | None = None) -> ast.TaskFile:

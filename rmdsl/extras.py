@@ -18,7 +18,14 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "tensorboard": "rl",
     "tqdm": "rl",
     "imageio_ffmpeg": "rl",
-    "matplotlib": "bench",
+    "sb3_contrib": "rl",
+    "jax": "jax",
+    "jaxlib": "jax",
+    "sbx": "jax",
+    "flax": "jax",
+    "optax": "jax",
+    "ray": "ray",
+    "matplotlib": "report",
 }
 
 

@@ -51,14 +51,25 @@ DIRECT = {
     "render": frozenset({"compiler"}),
     "envs": frozenset({"compiler"}),
     "learners": frozenset({"render", "envs"}),
-    "cli": frozenset({"learners", "rmdsl"}),
+    "report": frozenset({"learners"}),  # reads run directories; no torch
+    "sweep": frozenset({"learners"}),
+    "cli": frozenset({"sweep", "report", "rmdsl"}),
     "rmdsl": frozenset({"render", "envs"}),  # the façade: rmdsl/__init__.py
     "__main__": frozenset({"cli"}),
 }
 HEAVY = {"torch", "stable_baselines3", "mujoco", "gymnasium"}
-HEAVY_ALLOWED = {"envs", "learners", "cli"}
+HEAVY_ALLOWED = {"envs", "learners", "sweep", "cli"}
 #: Third-party package -> the units that may import it (and single modules, by name).
-CONFINED = {"graphviz": {"render"}, "lark": {"syntax", "rmdsl.compiler.legacy"}}
+CONFINED = {
+    "graphviz": {"render"},
+    "lark": {"syntax", "rmdsl.compiler.legacy"},
+    "ray": {"sweep"},
+    "matplotlib": {"report"},
+    "jax": {"learners"},
+    "sbx": {"learners"},
+    "flax": {"learners"},
+    "optax": {"learners"},
+}
 
 #: Violations in the tree that are known, each with the reason it stays for now.
 #: An entry that no longer matches fails the test too, so the list only shrinks.

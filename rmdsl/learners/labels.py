@@ -1,0 +1,98 @@
+"""Names of runs: method labels (``sac-crm``, ``ddpg-crm-shaping``) and task labels.
+
+These names are shared by study files (``rmc sweep``), sweep directories
+(``OUT/<task>/<method>/seed<k>``), reports (``rmc report``) and the reference
+CSVs of the original study, so they have one owner: this module. It is plain
+text handling over :mod:`rmdsl.learners.config`'s choices and needs no torch.
+
+A method label is ``ALGO-METHOD`` with ``-shaping`` appended when automated
+reward shaping is on, e.g. ``sac-crm``, ``ddpg-hrm``, ``td3-cross-shaping``.
+:func:`parse_method` also reads the original code's ``METHOD-ALGO`` order
+(``hrm-ddpg``, as in the reference CSVs); :func:`method_label` always writes
+``ALGO-METHOD``.
+A task label is what the reference data calls a task: ``half_cheetah_task1``
+for ``tasks/half_cheetah/task1.rm`` and for ``rmdsl/HalfCheetah-Task1-v0``
+(the same task on its own environment); an id that runs a task on another
+environment keeps its own name (``Point1D-Task1-v0``), and a run whose
+``env_id`` overrides the task's environment gets ``-on-<env>`` appended.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import PurePath
+
+from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import ALGOS, METHODS
+
+__all__ = ["MethodSpec", "method_label", "parse_method", "task_label"]
+
+SHAPING_SUFFIX = "shaping"
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """The settings a method label stands for."""
+
+    algo: str
+    method: str
+    shaping: bool = False
+
+    @property
+    def label(self) -> str:
+        """The label, e.g. ``ddpg-crm-shaping``."""
+        return method_label(self.algo, self.method, self.shaping)
+
+    def settings(self) -> dict:
+        """The configuration keys this method sets."""
+        return {"algo": self.algo, "method": self.method, "shaping": self.shaping}
+
+
+def method_label(algo: str, method: str, shaping: bool = False) -> str:
+    """``ALGO-METHOD`` plus ``-shaping`` when shaping is on."""
+    return f"{algo}-{method}" + (f"-{SHAPING_SUFFIX}" if shaping else "")
+
+
+def parse_method(text: str) -> MethodSpec:
+    """The algorithm, method and shaping flag of a label such as ``ddpg-crm-shaping``.
+
+    Raises:
+        RmdslError: The label is not ``ALGO-METHOD[-shaping]`` with a known
+            algorithm and method (the message lists the valid parts).
+    """
+    parts = str(text).strip().lower().split("-")
+    if len(parts) >= 2 and parts[0] in METHODS and parts[1] in ALGOS:
+        parts[0], parts[1] = parts[1], parts[0]  # the original code's order: hrm-ddpg
+    shaping = len(parts) == 3 and parts[2] == SHAPING_SUFFIX
+    if len(parts) not in (2, 3) or (len(parts) == 3 and not shaping) or parts[0] not in ALGOS or parts[1] not in METHODS:
+        raise RmdslError(
+            f"unknown method {text!r}: write ALGO-METHOD or ALGO-METHOD-shaping with ALGO one of "
+            f"{', '.join(ALGOS)} and METHOD one of {', '.join(METHODS)} (e.g. sac-crm, ddpg-hrm, ddpg-crm-shaping)"
+        )
+    return MethodSpec(parts[0], parts[1], shaping)
+
+
+def task_label(task: str, env_id: str | None = None) -> str:
+    """The name of a task (a file path or a registered id), as the reference data names tasks.
+
+    Args:
+        task: A task file path or a registered ``rmdsl/...`` id.
+        env_id: The run's ``env_id`` override, if any.
+    """
+    if is_task_id(task) and task in SHIPPED_TASKS:
+        entry = SHIPPED_TASKS[task]
+        base = _file_label(entry.task_file) if entry.env_id is None else task.split("/", 1)[1]
+    else:
+        base = _file_label(task)
+    if env_id:
+        base += "-on-" + env_id.split("/", 1)[-1]
+    return _UNSAFE.sub("-", base)
+
+
+def _file_label(path: str) -> str:
+    p = PurePath(path)
+    stem = p.name[: -len(p.suffix)] if p.suffix else p.name
+    return f"{p.parent.name}_{stem}" if p.parent.name else stem

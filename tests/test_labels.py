@@ -1,0 +1,50 @@
+"""Method and task labels: labels round-trip, bad labels are refused, tasks match the reference's names."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rmdsl.compiler.shipped import SHIPPED_TASKS
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import ALGOS, METHODS
+from rmdsl.learners.labels import MethodSpec, method_label, parse_method, task_label
+
+REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
+
+
+@given(st.sampled_from(ALGOS), st.sampled_from(METHODS), st.booleans())
+def test_labels_round_trip(algo, method, shaping):
+    label = method_label(algo, method, shaping)
+    assert parse_method(label) == MethodSpec(algo, method, shaping)
+    assert parse_method(label.upper()).label == label
+    assert parse_method(f"{method}-{algo}" + ("-shaping" if shaping else "")).label == label
+
+
+@pytest.mark.parametrize("bad", ["sac", "crm-sac", "sac-crm-rs", "sac-crm-shaping-x", "", "a2c-crm", "sac-hrm-", "crm-crm"])
+def test_bad_method_labels_name_the_valid_parts(bad):
+    with pytest.raises(RmdslError, match="ALGO-METHOD"):
+        parse_method(bad)
+
+
+def test_task_labels():
+    assert task_label("tasks/half_cheetah/task1.rm") == "half_cheetah_task1"
+    assert task_label("rmdsl/HalfCheetah-Task1-v0") == "half_cheetah_task1"
+    assert task_label("rmdsl/Ant-Task3-v0") == "ant_task3"
+    assert task_label("rmdsl/Point1D-Task2-v0") == "Point1D-Task2-v0"
+    assert task_label("x.rm", env_id="rmdsl/PointMass1D-v0") == "x-on-PointMass1D-v0"
+    labels = {task_label(t) for t in SHIPPED_TASKS}
+    assert len(labels) == len(SHIPPED_TASKS)
+
+
+@pytest.mark.skipif(not REFERENCE.is_file(), reason="needs ../shared/reference")
+def test_reference_names_are_labels():
+    with REFERENCE.open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["task"] for r in rows} <= {task_label(t) for t in SHIPPED_TASKS}
+    for r in rows:
+        parse_method(r["method"])

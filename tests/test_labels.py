@@ -25,7 +25,7 @@ def test_labels_round_trip(algo, method, shaping):
     assert parse_method(f"{method}-{algo}" + ("-shaping" if shaping else "")).label == label
 
 
-@pytest.mark.parametrize("bad", ["sac", "crm-sac", "sac-crm-rs", "sac-crm-shaping-x", "", "a2c-crm", "sac-hrm-", "crm-crm"])
+@pytest.mark.parametrize("bad", ["sac", "crm", "sac-crm-rs", "sac-crm-shaping-x", "", "a2c-crm", "sac-hrm-", "crm-crm"])
 def test_bad_method_labels_name_the_valid_parts(bad):
     with pytest.raises(RmdslError, match="ALGO-METHOD"):
         parse_method(bad)

@@ -165,3 +165,38 @@ def test_shaping_potentials_from_value_iteration():
     np.testing.assert_allclose(values, [1000 * 0.9**k for k in range(4, -1, -1)], rtol=1e-6)
     assert all(phi[u] == 0 for u in task.machine.terminal)
     np.testing.assert_allclose(potentials(tables, 0.9, sign=1), -phi)
+
+
+def test_buffer_runs_replay_buffers_constructor_and_drops_only_its_arrays():
+    """The expanding buffers build on SB3's ReplayBuffer through its constructor.
+
+    Every attribute a plain ReplayBuffer has is there, except the full-size
+    arrays this storage replaces; if a later SB3 renames or adds arrays, this
+    fails and DROPPED_ARRAYS must be revisited.
+    """
+    from rmdsl.learners.expanding_buffer import DROPPED_ARRAYS
+
+    _, _, buf, _, _ = _setup(size=16)
+    plain = ReplayBuffer(16, buf.observation_space, buf.action_space, device="cpu", n_envs=2)
+    ours, theirs = set(vars(buf)), set(vars(plain))
+    assert theirs - ours == set(DROPPED_ARRAYS)
+    big = {k for k, v in vars(plain).items() if isinstance(v, np.ndarray) and v.shape[:2] == (8, 2)}
+    assert big - {"actions"} == set(DROPPED_ARRAYS)  # our storage keeps its own actions array
+    assert buf.buffer_size == plain.buffer_size == 8 and buf.handle_timeout_termination == plain.handle_timeout_termination
+
+
+def test_reachable_after_matches_its_definition():
+    from rmdsl.learners.expanding_buffer import reachable_after
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n, v = rng.integers(1, 6), rng.integers(1, 9)
+        table = rng.integers(-1, n, size=(n, v))
+        sources = rng.choice(n, size=rng.integers(1, n + 1), replace=False)
+        got = reachable_after(table, sources)
+        want = np.zeros((v, n), dtype=bool)
+        for k in range(v):
+            for u in sources:
+                if table[u, k] >= 0:
+                    want[k, table[u, k]] = True
+        assert np.array_equal(got, want)

@@ -29,7 +29,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from rmdsl.automaton.tables import MachineTables
-from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
+from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer, reachable_after
 
 
 class CounterfactualMachine:
@@ -53,12 +53,7 @@ class CounterfactualMachine:
         self.potentials = None if potentials is None else np.asarray(potentials, dtype=np.float64)
         self.gamma = float(gamma)
         # reachable_after[v, k]: non-terminal state k can follow some state on valuation v.
-        reach = np.zeros((self.next_state.shape[1], self.num_states), dtype=bool)
-        nxt = self.next_state[self.states]  # [K, V]
-        for v in range(nxt.shape[1]):
-            targets = nxt[:, v]
-            reach[v, targets[targets >= 0]] = True
-        self.reachable_after = reach[:, self.states]
+        self.reachable_after = reachable_after(self.next_state, self.states)[:, self.states]
 
     def step(self, u: np.ndarray, vid: np.ndarray, terms: np.ndarray, env_terminated: np.ndarray):
         """Counterfactual next states, rewards and dones for a batch."""

@@ -26,6 +26,30 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 
+#: The arrays of SB3's ``ReplayBuffer`` that this storage replaces (tests pin the list).
+DROPPED_ARRAYS = ("observations", "next_observations", "rewards", "dones", "timeouts")
+
+
+def reachable_after(next_state: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """Which states can follow a step, given its labels: the pruning rule of CRM and HRM.
+
+    Args:
+        next_state: ``int [num_states, num_valuations]``, the machine's
+            transition table (``-1`` where a valuation is impossible).
+        sources: The states the step may have started from.
+
+    Returns:
+        ``bool [num_valuations, num_states]``: ``[v, k]`` is true when ``k =
+        δ(u, v)`` for some ``u`` in ``sources``.
+    """
+    nxt = np.asarray(next_state)[np.asarray(sources, dtype=np.int64)]  # [S, V]
+    reach = np.zeros((nxt.shape[1], next_state.shape[0]), dtype=bool)
+    ok = nxt >= 0
+    valuations = np.broadcast_to(np.arange(nxt.shape[1]), nxt.shape)
+    reach[valuations[ok], nxt[ok]] = True
+    return reach
+
+
 class ExpandingReplayBuffer(ReplayBuffer):
     """Stores real transitions once; subclasses expand them when sampling.
 
@@ -67,11 +91,17 @@ class ExpandingReplayBuffer(ReplayBuffer):
             raise ValueError(f"{name} does not support optimize_memory_usage")
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(f"{name} needs flat Box observations (obs_mode='flat')")
-        # Skip ReplayBuffer.__init__: it would allocate full observation arrays.
-        super(ReplayBuffer, self).__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        # ReplayBuffer's own constructor runs (so every attribute a later SB3
+        # adds is set), but for one row: its full-size arrays are what this
+        # class replaces. The arrays it made are then dropped (DROPPED_ARRAYS),
+        # so that code reading them fails loudly instead of reading a stale row.
+        super().__init__(
+            n_envs, observation_space, action_space, device, n_envs=n_envs,
+            optimize_memory_usage=False, handle_timeout_termination=handle_timeout_termination,
+        )
+        for name in DROPPED_ARRAYS:
+            delattr(self, name)
         self.buffer_size = max(buffer_size // n_envs, 1)
-        self.optimize_memory_usage = False
-        self.handle_timeout_termination = handle_timeout_termination
         self.prune = prune
         self.num_choices = int(num_choices)
         self.num_terms = int(num_terms)

@@ -1,66 +1,10 @@
-"""Hierarchical RL for reward machines (HRM): one option per machine edge.
+"""The HRM learner: the controller picks options, the options act, both learn.
 
-HRM (Toro Icarte et al., "Reward Machines: Exploiting Reward Function
-Structure in Reinforcement Learning", 2022) turns every edge ``u1 -> u2`` of
-the reward machine that changes the state into an *option*: a low-level policy
-whose goal is to make the machine take that edge. A high-level *controller*
-picks, in the current machine state ``u``, one of the options leaving ``u``;
-the option acts until the machine state changes or the episode ends, and the
-controller picks again.
-
-Option policies
-    All options share ONE stable-baselines3 off-policy model (DDPG by default,
-    SAC or TD3 per ``config.algo``) over the observation ``env_obs ⊕
-    one_hot(option)``. Every real step is relevant to every option, so the
-    replay buffer (:class:`OptionReplayBuffer`) stores each real transition
-    once and expands it at sample time to ``(transition, option)`` pairs, the
-    pattern of the CRM buffer. The reward of option ``(u1, u2)`` for a step
-    with labels ``L`` is the original code's::
-
-        un = δ(u1, L)
-        done = env_terminated or un != u1
-        r = machine reward of (u1, L)          # plus shaping, if configured
-            + r_max   if u1 != u2 == un        # the option reached its target
-            + r_min   elif done                # it ended any other way
-
-    As in the original, option ``(u1, u2)`` is only used for a step when
-    ``u1`` is reachable given the previous step of the same episode: ``u1 ∈
-    valid_states = {δ(u, L_prev) : u the source of some option}`` (every
-    state is valid at an episode's first step). Sampling is uniform over the
-    valid pairs, the same distribution as the original's buffer that holds
-    each relevant experience explicitly. Time-limit truncation is never done.
-
-Controller
-    A small DQN written here in torch: a Q-network over the wrapped
-    observation (``env_obs ⊕ one_hot(machine state)``) with one output per
-    option, a target network, Adam, ε-greedy acting and a replay of
-    option-level (SMDP) transitions ``(s, o, R, s', done, k)`` with ``R =
-    Σ_{i<k} γ^i r_i`` (the rewards the env returns, so shaped when shaping is
-    on) and the target ``R + γ^k (1 - done) max_{o' valid in s'} Q'(s', o')``.
-    Options not leaving the current machine state are masked out both when
-    acting and in the target's max.
-
-Dead ends
-    Every non-terminal state of a minimal machine has an edge that changes the
-    state, unless it is a *dead end* (a non-terminal sink, e.g. after a safety
-    violation). Without self-loop options such a state would have no option to
-    run, so HRM adds the self-loop ``(u, u)`` of every dead end as an extra
-    option (:func:`hrm_options`). Its reward is the machine reward of the step
-    (never ``r_max``), i.e. it learns to do the best the machine still allows.
-    :func:`option_edges` (the count behind the default batch size) does not
-    include these extras; none of the eight benchmark machines has a dead end.
-
-Differences from the original code (deliberate)
-    * An option also ends when the episode ends: the original kept the
-      running option (and its start state) across a time-limit reset. A
-      truncated option's SMDP transition bootstraps (``done = False``).
-    * Option policies use Gaussian action noise (``config.action_noise``)
-      rather than the original DDPG's adaptive parameter noise, and train
-      every ``train_freq`` steps with ``gradient_steps`` updates (SB3's
-      scheme) instead of 50 updates every 100 steps.
-    * The controller's Q-target is the plain (not double) DQN target with a
-      hard target-network copy; its TD loss is the Huber loss with gradient
-      norm clipping at 10, as in the original.
+:class:`HRM` has an SB3-like API (``learn``, ``predict``, ``save``, ``load``,
+``save_replay_buffer``, ``load_replay_buffer``) so that training, checkpoints,
+resume and evaluation treat it like an SB3 model. The semantics, and where
+they deliberately differ from the original code, are in the docstring of
+:mod:`rmdsl.learners.hrm`.
 """
 
 from __future__ import annotations
@@ -69,7 +13,6 @@ import io
 import json
 import pathlib
 import zipfile
-from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -80,403 +23,23 @@ from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file, recursive_setattr, save_to_pkl
-from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import configure_logger, get_device, set_random_seed
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv
 
-from rmdsl.automaton.tables import MachineTables
 from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
-from rmdsl.learners.crm_buffer import CounterfactualMachine
-from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer
+from rmdsl.learners.hrm.controller import Controller
+from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, hrm_options
 from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
+
+__all__ = ["FORMAT_VERSION", "HRM", "OPTION_ALGOS"]
 
 OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3}
 _ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
 FORMAT_VERSION = 1
 
 
-# -- options -------------------------------------------------------------------
-def option_edges(machine, self_loops: bool = False) -> list[tuple[int, int]]:
-    """The options of a reward machine: its edges ``(source, target)``.
-
-    One option per pair of states joined by an edge that can be taken (its
-    guard holds for some valuation of the domain), however many edges join
-    the pair. Edges that keep the state (self-loops) count only with
-    ``self_loops``. Terminal states have no edges, hence no options.
-
-    Args:
-        machine: A :class:`~rmdsl.automaton.machine.RewardMachine`.
-        self_loops: Also make options of self-loops.
-
-    Returns:
-        The ``(source, target)`` pairs, sorted.
-    """
-    tables = machine.tables
-    possible = tables.possible
-    pairs: set[tuple[int, int]] = set()
-    for u in range(tables.num_states):
-        if tables.terminal[u]:
-            continue
-        for v in np.unique(tables.next_state[u, possible]):
-            v = int(v)
-            if v != u or self_loops:
-                pairs.add((u, v))
-    return sorted(pairs)
-
-
-def hrm_options(machine, self_loops: bool = False) -> list[tuple[int, int]]:
-    """The options HRM runs: :func:`option_edges` plus the self-loop of every dead end.
-
-    A dead end is a non-terminal state without an edge to another state; its
-    self-loop is added (when ``self_loops`` is off) so that the controller has
-    an option to run in every non-terminal state.
-    """
-    options = option_edges(machine, self_loops)
-    sources = {u for u, _ in options}
-    extra = [(u, u) for u in machine.states if u not in machine.terminal and u not in sources]
-    return sorted(options + extra)
-
-
-class OptionMachine:
-    """The parts of a machine and its options that the option buffer needs (picklable numpy).
-
-    Args:
-        tables: The machine's tables.
-        options: The options ``(source, target)``, in option-id order.
-        r_min: Added to an option's reward when it ends without reaching its target.
-        r_max: Added to an option's reward when it reaches its target.
-        potentials: Optional shaping potentials ``Φ[u]`` (see :class:`CounterfactualMachine`).
-        gamma: Discount used by the shaping term.
-    """
-
-    def __init__(
-        self,
-        tables: MachineTables,
-        options: Sequence[tuple[int, int]],
-        r_min: float = 0.0,
-        r_max: float = 1.0,
-        potentials: np.ndarray | None = None,
-        gamma: float = 0.99,
-    ) -> None:
-        if not options:
-            raise RmdslError("the machine has no options (no edges leave its non-terminal states)")
-        self.machine = CounterfactualMachine(tables, potentials, gamma)
-        self.options = tuple((int(a), int(b)) for a, b in options)
-        self.num_options = len(self.options)
-        self.num_states = tables.num_states
-        self.num_terms = self.machine.num_terms
-        self.source = np.array([a for a, _ in self.options], dtype=np.int64)
-        self.target = np.array([b for _, b in self.options], dtype=np.int64)
-        self.r_min = float(r_min)
-        self.r_max = float(r_max)
-        self.sources = np.unique(self.source)
-        # valid_after[v, o]: the source of option o is δ(u, v) for some option source u.
-        nxt = tables.next_state[self.sources]  # [S, V]
-        reach = np.zeros((nxt.shape[1], self.num_states), dtype=bool)
-        for v in range(nxt.shape[1]):
-            t = nxt[:, v]
-            reach[v, t[t >= 0]] = True
-        self.reachable_after = reach
-        self.valid_after = reach[:, self.source]
-        # in_state[u, o]: option o leaves state u (the controller's mask).
-        self.in_state = np.zeros((self.num_states, self.num_options), dtype=bool)
-        self.in_state[self.source, np.arange(self.num_options)] = True
-
-    def valid_states(self, prev_vid: int) -> frozenset[int] | None:
-        """The states an option may start from given the previous step's valuation.
-
-        ``None`` (every state) at an episode's first step (``prev_vid < 0``).
-        """
-        if prev_vid < 0:
-            return None
-        return frozenset(int(u) for u in np.flatnonzero(self.reachable_after[prev_vid]))
-
-    def step(
-        self, option: np.ndarray, vid: np.ndarray, terms: np.ndarray, env_terminated: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Option rewards and dones of a batch of ``(step, option)`` pairs.
-
-        Args:
-            option: ``int [batch]`` option ids.
-            vid: ``int [batch]`` valuation ids of the steps.
-            terms: ``float [batch, num_terms]`` env reward terms.
-            env_terminated: ``bool [batch]`` the environment's own termination.
-
-        Returns:
-            ``(rewards, dones)``.
-        """
-        u1 = self.source[option]
-        u2 = self.target[option]
-        un, r, _ = self.machine.step(u1, vid, terms, env_terminated)
-        done = env_terminated | (un != u1)
-        reached = (u1 != u2) & (un == u2)
-        r = r + np.where(reached, self.r_max, np.where(done, self.r_min, 0.0))
-        return r, done
-
-
-class OptionReplayBuffer(ExpandingReplayBuffer):
-    """Replay buffer of real steps, expanded at sample time to every relevant option.
-
-    Stores per real step the env observation, next env observation, action,
-    valuation id, env reward terms, the env's own termination and the previous
-    step's valuation (``-1`` at an episode start, for pruning). Samples are
-    ``(env_obs ⊕ one_hot(o), a, r_o, next_env_obs ⊕ one_hot(o), done_o)``
-    with the option reward of :class:`OptionMachine`.
-
-    ``add`` takes the wrapped observations of :class:`RewardMachineEnv` (or
-    option observations): only their first ``env_dim`` entries, the env
-    observation, are kept. Infos must carry ``rm_valuation``, ``rm_terms``
-    and ``rm_env_terminated``.
-
-    Args:
-        buffer_size: Number of real transitions kept.
-        observation_space: The option observation space (``env_dim + num_options``).
-        action_space: The action space.
-        device: Torch device.
-        n_envs: Number of parallel envs.
-        machine: The :class:`OptionMachine`.
-        prune: Use an option only when its source is reachable given the
-            previous step (the original code always does).
-        optimize_memory_usage: Not supported (must be ``False``).
-        handle_timeout_termination: Accepted for SB3 compatibility; truncation
-            is never termination here in any case.
-    """
-
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        machine: OptionMachine | None = None,
-        prune: bool = True,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ) -> None:
-        if machine is None:
-            raise ValueError("OptionReplayBuffer needs replay_buffer_kwargs={'machine': OptionMachine(...)}")
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device,
-            n_envs,
-            onehot_width=machine.num_options,
-            num_choices=machine.num_options,
-            num_terms=machine.num_terms,
-            valid_after=machine.valid_after,
-            prune=prune,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self.machine = machine
-
-    def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        return self._expand(t, e, j, env)
-
-    def _expand(
-        self, t: np.ndarray, e: np.ndarray, o: np.ndarray, env: VecNormalize | None = None
-    ) -> ReplayBufferSamples:
-        """The option experiences of stored transitions ``(t, e)`` for options ``o``."""
-        vid = self.valuations[t, e]
-        r, done = self.machine.step(o, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e])
-        onehot = self._eye[o]
-        obs = np.concatenate((self.env_obs[t, e], onehot), axis=1)
-        next_obs = np.concatenate((self.next_env_obs[t, e], onehot), axis=1)
-        return self._samples(obs, self.actions[t, e], next_obs, done, r, env)
-
-
-# -- controller ------------------------------------------------------------------
-def _mlp(in_dim: int, out_dim: int, net_arch: Sequence[int], activation: type[th.nn.Module]) -> th.nn.Sequential:
-    layers: list[th.nn.Module] = []
-    last = in_dim
-    for width in net_arch:
-        layers += [th.nn.Linear(last, int(width)), activation()]
-        last = int(width)
-    layers.append(th.nn.Linear(last, out_dim))
-    return th.nn.Sequential(*layers)
-
-
-class SMDPReplay:
-    """A ring buffer of option-level transitions ``(s, o, R, s', done, γ^k, u')``."""
-
-    def __init__(self, size: int, obs_dim: int) -> None:
-        self.size = int(size)
-        self.obs = np.zeros((self.size, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.size, obs_dim), dtype=np.float32)
-        self.option = np.zeros(self.size, dtype=np.int64)
-        self.reward = np.zeros(self.size, dtype=np.float32)
-        self.done = np.zeros(self.size, dtype=np.float32)
-        self.discount = np.zeros(self.size, dtype=np.float32)
-        self.next_state = np.zeros(self.size, dtype=np.int64)
-        self.pos = 0
-        self.full = False
-
-    def __len__(self) -> int:
-        return self.size if self.full else self.pos
-
-    def add(self, obs, option: int, reward: float, next_obs, done: bool, discount: float, next_state: int) -> None:
-        """Stores one option-level transition."""
-        i = self.pos
-        self.obs[i] = obs
-        self.option[i] = option
-        self.reward[i] = reward
-        self.next_obs[i] = next_obs
-        self.done[i] = float(done)
-        self.discount[i] = discount
-        self.next_state[i] = next_state
-        self.pos = (i + 1) % self.size
-        self.full = self.full or self.pos == 0
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """A uniform batch (with replacement)."""
-        idx = rng.integers(0, len(self), size=batch_size)
-        return {
-            "obs": self.obs[idx],
-            "option": self.option[idx],
-            "reward": self.reward[idx],
-            "next_obs": self.next_obs[idx],
-            "done": self.done[idx],
-            "discount": self.discount[idx],
-            "next_state": self.next_state[idx],
-        }
-
-
-class Controller:
-    """The high-level DQN: Q-values of the options over the wrapped observation.
-
-    Args:
-        obs_dim: Size of the wrapped observation (``env_obs ⊕ one_hot(u)``).
-        in_state: ``bool [num_states, num_options]``: the options valid in each state.
-        net_arch: Hidden layer widths.
-        activation: Hidden activation.
-        lr: Adam learning rate.
-        batch_size: Batch size of an update.
-        exploration: ε of ε-greedy acting.
-        buffer_size: SMDP transitions kept.
-        learning_starts: SMDP transitions collected before the first update.
-        target_update_interval: SMDP transitions between target-network copies.
-        device: Torch device.
-        seed: Seed of the ε-greedy and replay-sampling generator.
-    """
-
-    def __init__(
-        self,
-        obs_dim: int,
-        in_state: np.ndarray,
-        net_arch: Sequence[int],
-        activation: type[th.nn.Module],
-        lr: float,
-        batch_size: int,
-        exploration: float,
-        buffer_size: int,
-        learning_starts: int,
-        target_update_interval: int,
-        device: th.device,
-        seed: int | None = None,
-    ) -> None:
-        self.in_state = np.asarray(in_state, dtype=bool)
-        self.num_options = self.in_state.shape[1]
-        self.device = device
-        self.q = _mlp(obs_dim, self.num_options, net_arch, activation).to(device)
-        self.q_target = _mlp(obs_dim, self.num_options, net_arch, activation).to(device)
-        self.q_target.load_state_dict(self.q.state_dict())
-        self.q_target.requires_grad_(False)
-        self.optimizer = th.optim.Adam(self.q.parameters(), lr=lr)
-        self.batch_size = int(batch_size)
-        self.exploration = float(exploration)
-        self.learning_starts = int(learning_starts)
-        self.target_update_interval = max(int(target_update_interval), 1)
-        self.replay = SMDPReplay(buffer_size, obs_dim)
-        self.rng = np.random.default_rng(seed)
-        self.steps = 0  # SMDP transitions seen
-        self.n_updates = 0
-        self._mask_t = th.as_tensor(self.in_state, device=device)
-
-    def valid(self, state: int) -> np.ndarray:
-        """Ids of the options valid in machine state ``state``.
-
-        Every non-terminal state has one (dead ends get their self-loop, see
-        :func:`hrm_options`); for a terminal state, where no action is ever
-        taken, all options are returned so that :meth:`act` stays total.
-        """
-        ids = np.flatnonzero(self.in_state[state])
-        return ids if len(ids) else np.arange(self.num_options)
-
-    def q_values(self, obs: np.ndarray) -> np.ndarray:
-        """Q-values ``[num_options]`` of one wrapped observation."""
-        with th.no_grad():
-            x = th.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device).reshape(1, -1)
-            return self.q(x)[0].cpu().numpy()
-
-    def act(self, obs: np.ndarray, state: int, explore: bool) -> int:
-        """An option valid in ``state``: ε-greedy when exploring, else greedy."""
-        valid = self.valid(state)
-        if explore and self.rng.random() < self.exploration:
-            return int(self.rng.choice(valid))
-        q = self.q_values(obs)
-        return int(valid[np.argmax(q[valid])])
-
-    def add(self, obs, option: int, reward: float, next_obs, done: bool, discount: float, next_state: int) -> None:
-        """Stores an SMDP transition and counts it."""
-        self.replay.add(obs, option, reward, next_obs, done, discount, next_state)
-        self.steps += 1
-
-    def target(self, batch: dict[str, np.ndarray]) -> th.Tensor:
-        """``R + γ^k (1 - done) max_{o' valid in s'} Q'(s', o')`` of a batch."""
-        next_obs = th.as_tensor(batch["next_obs"], device=self.device)
-        with th.no_grad():
-            q_next = self.q_target(next_obs)
-            mask = self._mask_t[th.as_tensor(batch["next_state"], device=self.device)]
-            best = q_next.masked_fill(~mask, -th.inf).max(dim=1).values
-            best = th.where(mask.any(dim=1), best, th.zeros_like(best))
-            reward = th.as_tensor(batch["reward"], device=self.device)
-            discount = th.as_tensor(batch["discount"], device=self.device)
-            done = th.as_tensor(batch["done"], device=self.device)
-            return reward + discount * (1.0 - done) * best
-
-    def train_step(self) -> float | None:
-        """One update after ``learning_starts`` SMDP transitions; returns the loss (or ``None``)."""
-        if self.steps <= self.learning_starts or len(self.replay) == 0:
-            return None
-        batch = self.replay.sample(self.batch_size, self.rng)
-        target = self.target(batch)
-        obs = th.as_tensor(batch["obs"], device=self.device)
-        option = th.as_tensor(batch["option"], device=self.device)
-        q = self.q(obs).gather(1, option.reshape(-1, 1)).squeeze(1)
-        loss = th.nn.functional.smooth_l1_loss(q, target)
-        self.optimizer.zero_grad()
-        loss.backward()
-        th.nn.utils.clip_grad_norm_(self.q.parameters(), 10.0)
-        self.optimizer.step()
-        self.n_updates += 1
-        if self.steps % self.target_update_interval == 0:
-            self.q_target.load_state_dict(self.q.state_dict())
-        return float(loss.item())
-
-    def state_dict(self) -> dict[str, Any]:
-        """Networks, optimizer and counters."""
-        return {
-            "q": self.q.state_dict(),
-            "q_target": self.q_target.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "steps": self.steps,
-            "n_updates": self.n_updates,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Inverse of :meth:`state_dict`."""
-        self.q.load_state_dict(state["q"])
-        self.q_target.load_state_dict(state["q_target"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.steps = int(state["steps"])
-        self.n_updates = int(state["n_updates"])
-
-
-# -- the learner -------------------------------------------------------------------
 class _OptionSpaceEnv(gym.Env):
     """A never-stepped env that only carries the option observation and action spaces.
 
@@ -976,14 +539,11 @@ class HRM:
         model = cls(env, task, config, batch_size=meta["batch_size"], **kwargs)
         if [list(o) for o in model.options] != meta["options"]:
             raise RmdslError(f"{path} was trained with options {meta['options']}, this task has {model.options}")
-        data, params, variables = load_from_zip_file(io.BytesIO(option_bytes), device=model.device)
-        model.option_model.set_parameters(params, exact_match=True, device=model.device)
-        for name, value in (variables or {}).items():
-            if value is not None:  # e.g. SAC's log_ent_coef
-                recursive_setattr(model.option_model, f"{name}.data", value.data)
-        model.option_model._n_updates = int((data or {}).get("_n_updates", 0))
-        if (data or {}).get("param_noise") is not None:  # the adapted stddev, not the initial one
-            model.option_model.param_noise = data["param_noise"]
+        # SB3's own load restores everything its save wrote (weights, optimizers,
+        # entropy coefficients, update counts, BaselinesDDPG's adapted noise)
+        # onto the option-space env, and checks the spaces match.
+        option_cls = type(model.option_model)
+        model.option_model = option_cls.load(io.BytesIO(option_bytes), env=model._option_space_env, device=model.device)
         model.controller.load_state_dict(
             th.load(io.BytesIO(controller_bytes), map_location=model.device, weights_only=True)
         )

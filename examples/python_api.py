@@ -33,4 +33,4 @@ obs, info = env.reset(seed=0)
 obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 print("obs", obs.round(2), "machine state", info["rm_next_state"], "reward", round(reward, 3))
 
-print(task.machine.to_dot()[:200], "...")
+print(rmdsl.render.to_dot(task.machine)[:200], "...")

@@ -7,8 +7,13 @@ The public API::
     m.accepts([{"a"}, set(), {"b"}])
     task = rmdsl.load_task("tasks/half_cheetah/task1.rm")
     rmdsl.equivalent(task.machine, rmdsl.load_legacy("legacy.txt"), rename={"c": "at_b"})
+
+``import rmdsl`` imports :mod:`rmdsl.render`, so in a Jupyter notebook a
+machine or compiled task shows as its diagram (needs Graphviz's ``dot``;
+without it, the text ``repr``).
 """
 
+import rmdsl.render  # noqa: F401  # installs the notebook display: machines show as diagrams in Jupyter
 from rmdsl.automaton.equivalence import Difference, equivalent, find_difference, rename_machine
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine

@@ -62,7 +62,7 @@ SCRIPT = textwrap.dedent(
     task = rmdsl.load_task(task_file)
     m = task.machine
     print(m.to_json())
-    print(m.to_dot())
+    print(rmdsl.render.to_dot(m))
     print(to_legacy(m))
     print(m.domain.to_formula(order=m.propositions), m.domain, [e.guard.witness() for e in m.edges])
     sys.stdout.flush()

@@ -5,18 +5,16 @@ from __future__ import annotations
 import os
 import re
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 import rmdsl
-from rmdsl.automaton.dot import escape_html, escape_string, to_dot
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.raw import RawEdge, RawMachine, to_machine
 from rmdsl.errors import OutputError, RmdslError
 from rmdsl.render import SUPPORTED_FORMATS, graphviz_render, have_dot, render
+from rmdsl.render.dot import escape_html, escape_string, to_dot
 
 needs_dot = pytest.mark.skipif(not have_dot(), reason="Graphviz 'dot' is not installed")
 
@@ -24,12 +22,13 @@ AMO = "!(a&b) & !(a&c) & !(a&d) & !(b&c) & !(b&d) & !(c&d)"
 V = Guard.var
 
 
+# graphviz writes one statement per line: a tab, then `s0 [a=b c="d e"]` (no commas, no `;`).
 def node_lines(text: str) -> dict[str, str]:
-    return {m.group(1): m.group(0) for m in re.finditer(r"^  (s\d+) \[.*\];$", text, re.M)}
+    return {m.group(1): m.group(0) for m in re.finditer(r"^\t(s\d+) \[.*\]$", text, re.M)}
 
 
 def edge_lines(text: str) -> dict[tuple[str, str], str]:
-    return {(m.group(1), m.group(2)): m.group(0) for m in re.finditer(r"^  (s\d+) -> (s\d+) \[.*\];$", text, re.M)}
+    return {(m.group(1), m.group(2)): m.group(0) for m in re.finditer(r"^\t(s\d+) -> (s\d+) \[.*\]$", text, re.M)}
 
 
 def edge_label(line: str) -> str:
@@ -70,13 +69,13 @@ def weird() -> RewardMachine:
 
 def test_dot_marks_initial_state(safety):
     text = to_dot(safety)
-    assert re.search(r"^  __start \[shape=point", text, re.M)
+    assert re.search(r"^\t__start \[shape=point", text, re.M)
     assert f"__start -> s{safety.initial} [" in text
     assert text.startswith("digraph ") and text.rstrip().endswith("}")
 
 
 def test_dot_has_every_state_with_its_label(safety):
-    text = safety.to_dot()
+    text = to_dot(safety)
     nodes = node_lines(text)
     assert sorted(nodes) == sorted(f"s{u}" for u in safety.states)
     for u in safety.states:
@@ -159,7 +158,7 @@ def test_dot_guards_use_the_domain_as_dont_cares():
 def test_dot_one_arrow_per_pair_with_a_line_per_reward(weird):
     text = to_dot(weird)
     edges = edge_lines(text)
-    assert len(re.findall(r"^  s0 -> s1 ", text, re.M)) == 1
+    assert len(re.findall(r"^\ts0 -> s1 ", text, re.M)) == 1
     label = edge_label(edges[("s0", "s1")])
     assert label.split("\\l")[:2] == ["a & !c / 1", "a & c / 5 + reward_ctrl"]
     assert label.endswith("\\l")  # several lines are left-aligned
@@ -182,7 +181,7 @@ def test_dot_merges_parallel_edges_with_equal_rewards():
 def test_dot_one_self_loop_per_state(safety):
     text = to_dot(safety)
     for u in safety.states:
-        assert len(re.findall(rf"^  s{u} -> s{u} ", text, re.M)) == (0 if u in safety.terminal else 1)
+        assert len(re.findall(rf"^\ts{u} -> s{u} ", text, re.M)) == (0 if u in safety.terminal else 1)
 
 
 def test_dot_long_guards_are_wrapped():
@@ -217,10 +216,10 @@ def test_dot_options(safety, weird):
 
 
 def test_dot_is_deterministic():
-    texts = {rmdsl.compile_formula("(!b U a) & F c & G !d").to_dot() for _ in range(3)}
+    texts = {to_dot(rmdsl.compile_formula("(!b U a) & F c & G !d")) for _ in range(3)}
     assert len(texts) == 1
     m = rmdsl.compile_formula("F a & F b & F c", domain="!(a&b) & !(a&c) & !(b&c)")
-    assert to_dot(m) == to_dot(m) == m.to_dot()
+    assert to_dot(m) == to_dot(m)
 
 
 def test_dot_escapes_names(weird):
@@ -245,14 +244,15 @@ def test_escape_helpers():
     assert escape_html("<&>\"'") == "&lt;&amp;&gt;&quot;&#39;"
 
 
-def test_dot_module_does_not_import_graphviz():
-    code = (
-        "import sys, rmdsl; rmdsl.compile_formula('F a').to_dot(); import rmdsl.render; "
-        "print('graphviz' in sys.modules)"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         cwd=Path(__file__).resolve().parents[1])  # fmt: skip
-    assert out.stdout.strip() == "False"
+def test_dot_text_runs_no_graphviz_program(monkeypatch, safety, tmp_path):
+    # The DOT text is built in Python (the graphviz package); only laying it out runs `dot`.
+    def no_process(*args, **kwargs):
+        raise AssertionError(f"a process was started: {args}")
+
+    monkeypatch.setattr(subprocess, "Popen", no_process)
+    text = to_dot(safety)
+    assert text.startswith("digraph ") and "s0 -> s1" in text
+    assert render(safety, tmp_path / "m.dot").read_text(encoding="utf-8") == text
 
 
 # -- rendering to files -----------------------------------------------------

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from rmdsl.automaton.guards import Guard
@@ -347,11 +347,15 @@ class RewardMachine:
         """The machine as JSON text (see :meth:`to_dict`)."""
         return json.dumps(self.to_dict(), indent=indent)
 
-    def to_dot(self, **options: object) -> str:
-        """The machine in Graphviz DOT (see :func:`rmdsl.automaton.dot.to_dot`)."""
-        from rmdsl.automaton.dot import to_dot
+    def _repr_svg_(self) -> str | None:
+        """The machine's diagram as an SVG document, for Jupyter's rich display.
 
-        return to_dot(self, **options)  # type: ignore[arg-type]
+        Drawn by the renderer installed with :func:`set_display_renderer`
+        (``import rmdsl`` installs :mod:`rmdsl.render`'s). ``None`` (IPython
+        then shows the text ``repr``) when none is installed or it cannot
+        draw, e.g. without Graphviz's ``dot`` program.
+        """
+        return None if _display_renderer is None else _display_renderer(self)
 
     @property
     def non_terminal_count(self) -> int:
@@ -363,6 +367,28 @@ class RewardMachine:
             f"RewardMachine(name={self.name!r}, states={self.num_states}, "
             f"terminal={sorted(self.terminal)}, propositions={list(self.propositions)})"
         )
+
+
+#: Draws a machine as an SVG document for :meth:`RewardMachine._repr_svg_`, or
+#: ``None`` when no renderer is installed (see :func:`set_display_renderer`).
+_display_renderer: "Callable[[RewardMachine], str | None] | None" = None
+
+
+def set_display_renderer(
+    renderer: "Callable[[RewardMachine], str | None] | None",
+) -> "Callable[[RewardMachine], str | None] | None":
+    """Installs the function that draws machines in notebooks; returns the previous one.
+
+    The automaton layer cannot draw (drawing sits above it, in
+    :mod:`rmdsl.render`, which fills this slot when it is imported), so a
+    machine's rich display goes through this hook. ``renderer(machine)``
+    returns an SVG document, or ``None`` when it cannot draw; it must not
+    raise, since notebooks call it on every displayed machine. ``None``
+    uninstalls it.
+    """
+    global _display_renderer
+    previous, _display_renderer = _display_renderer, renderer
+    return previous
 
 
 def label_set(labels: Iterable[str]) -> frozenset[str]:

@@ -38,7 +38,9 @@ def export_text(machine, fmt: str) -> str:
         from rmdsl.compiler.legacy import to_legacy
 
         return to_legacy(machine)
-    return machine.to_dot()
+    from rmdsl.render import to_dot
+
+    return to_dot(machine)
 
 
 #: Export format of each suffix -o understands; no suffix (e.g. /dev/stdout) means JSON.

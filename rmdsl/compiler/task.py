@@ -48,10 +48,10 @@ from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
-from rmdsl.compiler.guards import guard_from_ast
-from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.domain import derive_domain
+from rmdsl.compiler.guards import guard_from_ast
 from rmdsl.compiler.label_plan import LabelPlan, plan_labels
+from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
@@ -164,6 +164,13 @@ class Task:
     def labels(self, values) -> frozenset[str]:
         """The set of true propositions for one set of quantity values."""
         return frozenset(n for n, p in self.predicates.items() if p.evaluate(values))
+
+    def _repr_svg_(self) -> str | None:
+        """The machine's diagram, for Jupyter's rich display (``None``: show the text ``repr``).
+
+        See :meth:`rmdsl.automaton.machine.RewardMachine._repr_svg_`.
+        """
+        return self.machine._repr_svg_()
 
     # A task is the meaning of its source text: two compilations of one text are
     # equal, and pickling sends the text (the compiled predicates are closures,

@@ -2,13 +2,20 @@
 
 ::
 
-    from rmdsl.render import render
+    from rmdsl.render import render, to_dot
     render(machine, "task1.svg")            # needs Graphviz's ``dot`` binary
     render(machine, "task1.dot")            # plain text, needs nothing
+    text = to_dot(machine)                  # the DOT text itself
 
-See :func:`rmdsl.automaton.dot.to_dot` for what the diagrams show.
+See :func:`rmdsl.render.dot.to_dot` for what the diagrams show. Importing this
+package also makes machines and compiled tasks show as their diagram in
+Jupyter notebooks (:mod:`rmdsl.render.notebook`).
 """
 
-from rmdsl.render.graphviz_render import SUPPORTED_FORMATS, have_dot, render
+from rmdsl.render import notebook
+from rmdsl.render.dot import to_digraph, to_dot
+from rmdsl.render.graphviz_render import SUPPORTED_FORMATS, have_dot, render, render_bytes
 
-__all__ = ["SUPPORTED_FORMATS", "have_dot", "render"]
+notebook.install()
+
+__all__ = ["SUPPORTED_FORMATS", "have_dot", "render", "render_bytes", "to_digraph", "to_dot"]

@@ -2,25 +2,31 @@
 
 ``.dot`` (or ``.gv``) files are the DOT text itself and need nothing else;
 ``.svg``, ``.png`` and ``.pdf`` are laid out by Graphviz's ``dot`` program,
-run as a subprocess. This is the only module that runs Graphviz.
+which the ``graphviz`` package runs (:func:`graphviz.pipe`). This is the only
+module that runs Graphviz.
+
+Deliberate deviation: ``graphviz.pipe`` takes no timeout, so a ``dot`` run
+is not cut off (the project's own machines lay out in well under a second;
+an enormous machine may take long, but it ends).
 """
 
 from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rmdsl.automaton.dot import to_dot
+import graphviz
+
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_bytes
+from rmdsl.render.dot import to_digraph
 
 if TYPE_CHECKING:  # pragma: no cover
     from rmdsl.automaton.machine import RewardMachine
 
-__all__ = ["SUPPORTED_FORMATS", "DOT_NOT_FOUND", "have_dot", "render"]
+__all__ = ["SUPPORTED_FORMATS", "DOT_NOT_FOUND", "have_dot", "render", "render_bytes"]
 
 #: Output formats :func:`render` writes.
 SUPPORTED_FORMATS = ("dot", "svg", "png", "pdf")
@@ -34,7 +40,6 @@ DOT_NOT_FOUND = (
 )
 
 _PNG_DPI = 144  # crisp on high-density screens, still small files
-_DOT_TIMEOUT_S = 120
 
 
 def _find_dot() -> str | None:
@@ -70,24 +75,50 @@ def _resolve_format(path: Path, format: str | None) -> str:
 
 
 def _run_dot(text: str, fmt: str) -> bytes:
-    exe = _find_dot()
-    if exe is None:
+    """Lays out the DOT ``text`` with ``dot -T<fmt>``; its output.
+
+    Raises:
+        RmdslError: ``dot`` is missing (:data:`DOT_NOT_FOUND`) or failed.
+    """
+    if _find_dot() is None:  # checked first: a clear message before any work
         raise RmdslError(DOT_NOT_FOUND)
-    args = [exe, f"-T{fmt}"]
-    if fmt == "png":
-        args.append(f"-Gdpi={_PNG_DPI}")
     try:
-        done = subprocess.run(
-            args, input=text.encode("utf-8"), capture_output=True, timeout=_DOT_TIMEOUT_S, check=False
-        )
-    except (FileNotFoundError, PermissionError) as exc:
+        data = graphviz.pipe("dot", fmt, text.encode("utf-8"), quiet=True)
+    except graphviz.ExecutableNotFound as exc:  # removed between the check and the run
         raise RmdslError(DOT_NOT_FOUND) from exc
-    except subprocess.TimeoutExpired as exc:
-        raise RmdslError(f"Graphviz 'dot' did not finish within {_DOT_TIMEOUT_S} s") from exc
-    if done.returncode != 0 or not done.stdout:
-        detail = done.stderr.decode("utf-8", "replace").strip() or "no output"
-        raise RmdslError(f"Graphviz 'dot' failed to render {fmt} (exit status {done.returncode}): {detail}")
-    return done.stdout
+    except PermissionError as exc:
+        raise RmdslError(DOT_NOT_FOUND) from exc
+    except graphviz.CalledProcessError as exc:
+        stderr = exc.stderr or b""
+        detail = (stderr.decode("utf-8", "replace") if isinstance(stderr, bytes) else stderr).strip() or "no output"
+        raise RmdslError(f"Graphviz 'dot' failed to render {fmt} (exit status {exc.returncode}): {detail}") from exc
+    if not data:
+        raise RmdslError(f"Graphviz 'dot' failed to render {fmt} (exit status 0): no output")
+    return data
+
+
+def render_bytes(machine: "RewardMachine", format: str, **dot_options: object) -> bytes:
+    """The diagram of ``machine`` in ``format`` (``"dot"``, ``"svg"``, ``"png"`` or ``"pdf"``).
+
+    Args:
+        machine: The reward machine.
+        format: The output format; ``"dot"`` needs nothing, the others need
+            Graphviz's ``dot`` program.
+        **dot_options: Passed to :func:`rmdsl.render.dot.to_dot`
+            (``title``, ``rankdir``, ``show_state_names``).
+
+    Raises:
+        ValueError: The format is unknown, or a ``dot_options`` value is invalid.
+        RmdslError: ``dot`` is needed but not installed, or it failed.
+    """
+    fmt = _resolve_format(Path(), format)
+    graph = to_digraph(machine, **dot_options)  # type: ignore[arg-type]
+    if fmt == "dot":
+        return graph.source.encode("utf-8")
+    if fmt == "png":
+        # What `dot -Gdpi=...` would set; graphviz.pipe takes no extra arguments.
+        graph.attr("graph", dpi=str(_PNG_DPI))
+    return _run_dot(graph.source, fmt)
 
 
 def render(
@@ -106,7 +137,7 @@ def render(
             ``.png`` or ``.pdf`` (need Graphviz's ``dot`` program).
         format: ``"dot"``, ``"svg"``, ``"png"`` or ``"pdf"``, overriding the
             suffix.
-        **dot_options: Passed to :func:`rmdsl.automaton.dot.to_dot`
+        **dot_options: Passed to :func:`rmdsl.render.dot.to_dot`
             (``title``, ``rankdir``, ``show_state_names``).
 
     Returns:
@@ -123,6 +154,4 @@ def render(
     """
     path = Path(path).expanduser()
     fmt = _resolve_format(path, format)
-    text = to_dot(machine, **dot_options)  # type: ignore[arg-type]
-    data = text.encode("utf-8") if fmt == "dot" else _run_dot(text, fmt)
-    return write_bytes(path, data)
+    return write_bytes(path, render_bytes(machine, fmt, **dot_options))

@@ -1,4 +1,9 @@
-"""Reward machines as Graphviz DOT text (pure string building, no Graphviz needed).
+"""Reward machines as Graphviz DOT text, built with the ``graphviz`` package.
+
+:func:`to_digraph` builds a :class:`graphviz.Digraph` (which quotes the
+attribute values), :func:`to_dot` is its DOT text. Neither runs Graphviz's
+``dot`` program: only laying the graph out (``rmdsl.render.graphviz_render``)
+needs it.
 
 The diagram follows automata conventions, with a few cues so that it reads
 without a legend:
@@ -21,6 +26,14 @@ Guards are simplified using the machine's domain as don't-cares, so an edge
 label may omit literals that the domain makes redundant.
 
 Render the text with :func:`rmdsl.render.render` or any Graphviz tool.
+
+Escaping: ``graphviz`` quotes values that are not DOT identifiers and escapes
+their double quotes, and :func:`graphviz.escape` makes backslashes literal and
+keeps ``<...>`` from being read as an HTML-like label. What it leaves to us,
+and :func:`escape_string` adds: Graphviz decodes HTML entities (``&amp;``) even
+in plain strings, line breaks must become DOT's ``\\n`` and other control
+characters would end up in the drawing. HTML-like labels (the state names)
+have no helper in ``graphviz``; :func:`escape_html` escapes their text.
 """
 
 from __future__ import annotations
@@ -29,13 +42,15 @@ import re
 import textwrap
 from typing import TYPE_CHECKING
 
+import graphviz
+
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Reward
 
 if TYPE_CHECKING:  # pragma: no cover
     from rmdsl.automaton.machine import RewardMachine
 
-__all__ = ["to_dot", "escape_string", "escape_html"]
+__all__ = ["RANKDIRS", "to_digraph", "to_dot", "escape_string", "escape_html"]
 
 #: The Graphviz ``rankdir`` values.
 RANKDIRS = ("LR", "RL", "TB", "BT")
@@ -90,19 +105,22 @@ _ENTITY = re.compile(r"&(?=#?[A-Za-z0-9]+;)")
 def escape_string(text: str) -> str:
     """``text`` as the inside of a DOT double-quoted string, shown literally.
 
-    Backslashes and quotes are escaped (so Graphviz's ``\\n``/``\\N``-style
-    escapes in the text are not interpreted), the ``&`` of anything that looks
-    like an HTML entity (``&amp;``) becomes ``&amp;`` (Graphviz decodes entities
-    in plain strings too), line breaks become centred DOT line breaks and
-    other control characters become spaces.
+    Backslashes are made literal with :func:`graphviz.escape` (so Graphviz's
+    ``\\n``/``\\N``-style escapes in the text are not interpreted) and quotes
+    are escaped; the ``&`` of anything that looks like an HTML entity
+    (``&amp;``) becomes ``&amp;`` (Graphviz decodes entities in plain strings
+    too), line breaks become centred DOT line breaks and other control
+    characters become spaces. The result is marked as not HTML
+    (:func:`graphviz.nohtml`), so ``graphviz`` quotes it as it stands (its
+    quoting leaves escaped quotes alone).
     """
     out: list[str] = []
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     for line in lines:
         line = "".join(" " if ord(ch) < 32 or ord(ch) == 127 else ch for ch in line)
         line = _ENTITY.sub("&amp;", line)  # Graphviz decodes entities like &amp; even here
-        out.append(line.replace("\\", "\\\\").replace('"', '\\"'))
-    return "\\n".join(out)
+        out.append(graphviz.escape(line).replace('"', '\\"'))
+    return graphviz.nohtml("\\n".join(out))
 
 
 def escape_html(text: str) -> str:
@@ -117,20 +135,11 @@ def escape_html(text: str) -> str:
     )
 
 
-def _quote(text: str) -> str:
-    return '"' + escape_string(text) + '"'
-
-
 def _label(lines: list[str]) -> str:
-    """A quoted edge label: one line centred, several lines left-aligned."""
+    """An edge label: one line centred, several lines left-aligned (DOT's ``\\l``)."""
     if len(lines) == 1:
-        return _quote(lines[0])
-    return '"' + "".join(escape_string(line) + "\\l" for line in lines) + '"'
-
-
-def _attrs(pairs: list[tuple[str, str]]) -> str:
-    """``[k=v, ...]``; values are emitted as given (quote them beforehand)."""
-    return "[" + ", ".join(f"{k}={v}" for k, v in pairs) + "]"
+        return escape_string(lines[0])
+    return graphviz.nohtml("".join(escape_string(line) + "\\l" for line in lines))
 
 
 def _wrap_guard(formula: str) -> list[str]:
@@ -162,26 +171,17 @@ def _state_kind(machine: "RewardMachine", u: int) -> str | None:
     return "end"
 
 
-def to_dot(
+def to_digraph(
     machine: "RewardMachine",
     *,
     title: str | None = None,
     rankdir: str = "LR",
     show_state_names: bool = True,
-) -> str:
-    """The machine as Graphviz DOT text.
+) -> graphviz.Digraph:
+    """The machine as a :class:`graphviz.Digraph` (see :func:`to_dot` for the arguments).
 
-    The output is deterministic: the same machine gives the same text.
-
-    Args:
-        machine: The reward machine to draw.
-        title: Caption above the diagram; defaults to the machine's name, and
-            ``""`` draws none.
-        rankdir: Graphviz layout direction: ``"LR"`` (default), ``"RL"``,
-            ``"TB"`` or ``"BT"``.
-        show_state_names: Label states with their descriptive names
-            (:meth:`~rmdsl.automaton.machine.RewardMachine.state_label`); when
-            false, states are labelled ``u0``, ``u1``, ... by index.
+    The graph can be changed before it is laid out (e.g.
+    ``graph.graph_attr["dpi"] = "144"``); its ``source`` is :func:`to_dot`'s text.
 
     Raises:
         ValueError: ``rankdir`` is not a Graphviz layout direction.
@@ -194,12 +194,13 @@ def to_dot(
     boxes = any(len(label) > _LONG_STATE_LABEL for label in labels)
     kinds = [_state_kind(machine, u) for u in machine.states]
 
-    lines = ["digraph reward_machine {"]
+    # Attributes go in as lists of pairs: graphviz keeps their order (it sorts plain dicts).
+    dot = graphviz.Digraph("reward_machine")
     graph = [
         ("rankdir", rankdir),
-        ("fontname", _quote(_FONT)),
+        ("fontname", _FONT),
         ("fontsize", "14"),
-        ("fontcolor", _quote(_INK)),
+        ("fontcolor", _INK),
         ("nodesep", "0.35"),
         ("ranksep", "0.5"),
         ("pad", "0.25"),
@@ -209,39 +210,33 @@ def to_dot(
         wrapped = "\n".join(
             "\n".join(textwrap.wrap(line, _TITLE_WIDTH, break_on_hyphens=False)) for line in caption.splitlines()
         )
-        graph += [("label", _quote(wrapped)), ("labelloc", "t"), ("labeljust", "c")]
-    lines.append(f"  graph {_attrs(graph)};")
-    node_shape = ("box", '"rounded,filled"') if boxes else ("circle", "filled")
-    lines.append(
-        "  node "
-        + _attrs(
-            [
-                ("shape", node_shape[0]),
-                ("style", node_shape[1]),
-                ("fillcolor", "white"),
-                ("color", _quote(_INK)),
-                ("fontcolor", _quote(_INK)),
-                ("fontname", _quote(_FONT)),
-                ("fontsize", "12"),
-                ("penwidth", "1.2"),
-                ("margin", '"0.06,0.04"' if boxes else "0.04"),
-            ]
-        )
-        + ";"
+        graph += [("label", escape_string(wrapped)), ("labelloc", "t"), ("labeljust", "c")]
+    dot.attr("graph", _attributes=graph)
+    node_shape = ("box", "rounded,filled") if boxes else ("circle", "filled")
+    dot.attr(
+        "node",
+        _attributes=[
+            ("shape", node_shape[0]),
+            ("style", node_shape[1]),
+            ("fillcolor", "white"),
+            ("color", _INK),
+            ("fontcolor", _INK),
+            ("fontname", _FONT),
+            ("fontsize", "12"),
+            ("penwidth", "1.2"),
+            ("margin", "0.06,0.04" if boxes else "0.04"),
+        ],
     )
-    lines.append(
-        "  edge "
-        + _attrs(
-            [
-                ("color", _quote(_EDGE)),
-                ("fontcolor", _quote(_INK)),
-                ("fontname", _quote(_FONT)),
-                ("fontsize", str(_EDGE_FONTSIZE)),
-                ("arrowsize", "0.7"),
-                ("penwidth", "1.0"),
-            ]
-        )
-        + ";"
+    dot.attr(
+        "edge",
+        _attributes=[
+            ("color", _EDGE),
+            ("fontcolor", _INK),
+            ("fontname", _FONT),
+            ("fontsize", str(_EDGE_FONTSIZE)),
+            ("arrowsize", "0.7"),
+            ("penwidth", "1.0"),
+        ],
     )
 
     # Edge labels: one arrow per (source, target), one line per distinct reward.
@@ -271,11 +266,21 @@ def to_dot(
     sideways = rankdir in ("LR", "RL")
 
     # Initial marker: a small dot with an arrow into the initial state.
-    lines.append(
-        '  __start [shape=point, width=0.09, height=0.09, style=filled, fillcolor="#333333", '
-        'label="", tooltip="start"];'
+    dot.node(
+        "__start",
+        _attributes=[
+            ("shape", "point"),
+            ("width", "0.09"),
+            ("height", "0.09"),
+            ("style", "filled"),
+            ("fillcolor", _INK),
+            ("label", ""),
+            ("tooltip", "start"),
+        ],
     )
-    lines.append(f'  __start -> s{machine.initial} [penwidth=1.4, arrowsize=0.8, tooltip="start"];')
+    dot.edge(
+        "__start", f"s{machine.initial}", _attributes=[("penwidth", "1.4"), ("arrowsize", "0.8"), ("tooltip", "start")]
+    )
 
     for u in machine.states:
         kind = kinds[u]
@@ -283,7 +288,7 @@ def to_dot(
         attrs: list[tuple[str, str]] = []
         if kind is not None and kind != labels[u]:
             text += f'<BR/><FONT POINT-SIZE="9">{kind}</FONT>'
-        attrs.append(("label", f"<{text}>"))
+        attrs.append(("label", f"<{text}>"))  # graphviz passes <...> through as an HTML-like label
         loop = edge_labels.get((u, u))
         if sideways and loop is not None:
             # Left to right, Graphviz puts a self-loop's label above the state
@@ -295,28 +300,49 @@ def to_dot(
                 attrs += [("shape", "box" if boxes else "ellipse"), ("width", f"{need:.2f}")]
         if kind is not None:
             fill, border, ink = {"success": _SUCCESS, "fail": _FAIL, "end": _END}[kind]
-            attrs += [
-                ("fillcolor", _quote(fill)),
-                ("color", _quote(border)),
-                ("fontcolor", _quote(ink)),
-                ("penwidth", "1.6"),
-            ]
+            attrs += [("fillcolor", fill), ("color", border), ("fontcolor", ink), ("penwidth", "1.6")]
         elif u in machine.accepting:
-            attrs.append(("color", _quote(_ACCEPTING_BORDER)))
+            attrs.append(("color", _ACCEPTING_BORDER))
         if u in machine.accepting:
             attrs.append(("peripheries", "2"))
-        attrs.append(("tooltip", _quote(labels[u] + (f" ({kind})" if kind else ""))))
-        lines.append(f"  s{u} {_attrs(attrs)};")
+        attrs.append(("tooltip", escape_string(labels[u] + (f" ({kind})" if kind else ""))))
+        dot.node(f"s{u}", _attributes=attrs)
 
     for (s, t), (label_lines, pays) in edge_labels.items():
         if s == t and not sideways:
             label_lines = [" " + line for line in label_lines]  # keep clear of the loop's arrowhead
         attrs = [("label", _label(label_lines))]
         if kinds[t] == "fail" and s != t:
-            attrs += [("color", _quote(_FAIL_EDGE)), ("fontcolor", _quote(_FAIL_EDGE)), ("style", "dashed")]
+            attrs += [("color", _FAIL_EDGE), ("fontcolor", _FAIL_EDGE), ("style", "dashed")]
         elif pays:
-            attrs += [("color", _quote(_REWARD_EDGE)), ("fontcolor", _quote(_REWARD_EDGE)), ("penwidth", "1.5")]
-        attrs.append(("tooltip", _quote(f"{labels[s]} -> {labels[t]}")))
-        lines.append(f"  s{s} -> s{t} {_attrs(attrs)};")
-    lines.append("}")
-    return "\n".join(lines) + "\n"
+            attrs += [("color", _REWARD_EDGE), ("fontcolor", _REWARD_EDGE), ("penwidth", "1.5")]
+        attrs.append(("tooltip", escape_string(f"{labels[s]} -> {labels[t]}")))
+        dot.edge(f"s{s}", f"s{t}", _attributes=attrs)
+    return dot
+
+
+def to_dot(
+    machine: "RewardMachine",
+    *,
+    title: str | None = None,
+    rankdir: str = "LR",
+    show_state_names: bool = True,
+) -> str:
+    """The machine as Graphviz DOT text.
+
+    The output is deterministic: the same machine gives the same text.
+
+    Args:
+        machine: The reward machine to draw.
+        title: Caption above the diagram; defaults to the machine's name, and
+            ``""`` draws none.
+        rankdir: Graphviz layout direction: ``"LR"`` (default), ``"RL"``,
+            ``"TB"`` or ``"BT"``.
+        show_state_names: Label states with their descriptive names
+            (:meth:`~rmdsl.automaton.machine.RewardMachine.state_label`); when
+            false, states are labelled ``u0``, ``u1``, ... by index.
+
+    Raises:
+        ValueError: ``rankdir`` is not a Graphviz layout direction.
+    """
+    return to_digraph(machine, title=title, rankdir=rankdir, show_state_names=show_state_names).source

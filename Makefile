@@ -35,7 +35,7 @@ demo: setup
 	mkdir -p out
 	$(VENV)/bin/rmc check tasks/half_cheetah/*.rm tasks/ant/*.rm
 	$(VENV)/bin/rmc compile tasks/half_cheetah/task1.rm --summary
-	$(VENV)/bin/rmc check --equiv tasks/half_cheetah/task1.rm examples/legacy/half_cheetah_t1.txt --rename c=at_b,d=at_a
+	$(VENV)/bin/rmc check --equiv tasks/half_cheetah/task1.rm examples/reference/legacy_rm/half_cheetah_t1.txt --rename c=at_b,d=at_a
 	for f in tasks/half_cheetah/*.rm tasks/ant/*.rm; do \
 	  d=$$(basename $$(dirname $$f)); n=$$(basename $$f .rm); \
 	  $(VENV)/bin/rmc render $$f -o out/$${d}_$${n}.png || exit 1; done

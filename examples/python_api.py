@@ -18,7 +18,7 @@ task = rmdsl.load_task(ROOT / "tasks/half_cheetah/task1.rm")
 print(task.name, task.env_id, task.propositions, task.machine.non_terminal_count, "non-terminal states")
 
 # The same machine as the original code's file, under a renaming.
-ref = rmdsl.load_legacy(ROOT / "examples/legacy/half_cheetah_t1.txt")
+ref = rmdsl.load_legacy(ROOT / "examples/reference/legacy_rm/half_cheetah_t1.txt")
 print("equivalent to the reference:", rmdsl.equivalent(task.machine, ref, rename={"c": "at_b", "d": "at_a"}))
 
 # Step the machine by hand: labels of the new state, env info for reward terms.

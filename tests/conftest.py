@@ -9,8 +9,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ROOT / "tasks"
-SHARED = (ROOT / ".." / "shared").resolve()
-LEGACY_DIR = SHARED / "reference" / "legacy_rm"
+#: Data from outside the project, copied into the repository (see its README).
+REFERENCE_DIR = ROOT / "examples" / "reference"
+LEGACY_DIR = REFERENCE_DIR / "legacy_rm"
+REFERENCE_CURVES = REFERENCE_DIR / "ddpg_crm_halfcheetah.csv"
 
 # Keep torch from oversubscribing the 2 CI cores when learner tests run.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -18,7 +20,5 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 @pytest.fixture
 def legacy_dir() -> Path:
-    """The reference legacy machines (skips when ../shared is absent)."""
-    if not LEGACY_DIR.is_dir():
-        pytest.skip("../shared/reference/legacy_rm not available")
+    """The reference legacy machines (the original code's files)."""
     return LEGACY_DIR

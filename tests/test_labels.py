@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -14,7 +13,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.config import ALGOS, METHODS
 from rmdsl.learners.labels import MethodSpec, method_label, parse_method, task_label
 
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
+from tests.conftest import REFERENCE_CURVES as REFERENCE
 
 
 @given(st.sampled_from(ALGOS), st.sampled_from(METHODS), st.booleans())
@@ -41,7 +40,6 @@ def test_task_labels():
     assert len(labels) == len(SHIPPED_TASKS)
 
 
-@pytest.mark.skipif(not REFERENCE.is_file(), reason="needs ../shared/reference")
 def test_reference_names_are_labels():
     with REFERENCE.open() as f:
         rows = list(csv.DictReader(f))

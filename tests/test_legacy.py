@@ -1,7 +1,7 @@
 """Tests for the legacy reward-machine format (rmdsl.compiler.legacy).
 
 The reference files are the ones of the original code (Toro Icarte et al.),
-kept in the shared reference folder next to the repository. Some checks run
+copied into ``examples/reference/legacy_rm`` (see its README). Some checks run
 the files through an independent re-implementation of the original code's
 transition logic (``_Original`` below: the dict keyed by guard string,
 ``evaluate_dnf`` on a string of event letters, first match, fall-off to -1 with
@@ -19,13 +19,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import rmdsl
+from tests.conftest import LEGACY_DIR
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.raw import FALL_OFF_STATE, RawEdge, RawMachine, to_machine
 from rmdsl.compiler.legacy import LEGACY_REWARDS, lint_legacy, load_legacy, parse_legacy, to_legacy
 from rmdsl.errors import InputLimitError, RmdslError, SourceError
 
-REFERENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "legacy_rm"
+REFERENCE = LEGACY_DIR
 NAMES = [
     "craft_t1",
     "craft_t10",
@@ -36,7 +37,6 @@ NAMES = [
     "office_t3",
     "office_t4",
 ]
-needs_reference = pytest.mark.skipif(not REFERENCE.is_dir(), reason=f"reference files not found at {REFERENCE}")
 
 CTRL = Reward.of(0.0, {"reward_ctrl": 1.0})
 INFO_V5 = {"reward_ctrl": -0.25, "reward_forward": 1.5, "x_position": 3.0}
@@ -138,12 +138,10 @@ def _random_traces(props: list[str], n: int, length: int, seed: int) -> list[lis
 
 
 # ---------------------------------------------------------------- reference files
-@needs_reference
 def test_all_reference_files_are_there():
     assert sorted(p.stem for p in REFERENCE.glob("*.txt")) == sorted(NAMES)
 
 
-@needs_reference
 @pytest.mark.parametrize("name", NAMES)
 def test_reference_files_load(name):
     m = load_legacy(ref(name))
@@ -154,7 +152,6 @@ def test_reference_files_load(name):
     assert m.state_names[m.initial] == "0"
 
 
-@needs_reference
 def test_half_cheetah_t1():
     m = rmdsl.load_legacy(ref("half_cheetah_t1"))
     assert m.num_states == 2
@@ -166,7 +163,6 @@ def test_half_cheetah_t1():
     assert m.step(0, set(), INFO_V5) == (0, -0.25)
 
 
-@needs_reference
 def test_half_cheetah_t2():
     m = load_legacy(ref("half_cheetah_t2"))
     assert m.num_states == 6
@@ -176,7 +172,6 @@ def test_half_cheetah_t2():
     assert m.run([{"c"}, {"c", "e"}, {"c", "e", "f"}, {"c", "e", "f", "g"}, {"a"}]) == [0, 1, 2, 3, 4, 5]
 
 
-@needs_reference
 @pytest.mark.parametrize("name", ["office_t1", "office_t2", "office_t3", "office_t4"])
 def test_office_lint_reports_fall_off_on_n(name):
     findings = lint_legacy(ref(name))
@@ -197,7 +192,6 @@ def test_office_lint_reports_fall_off_on_n(name):
             assert m.transition(u, {"n"}) == (sink, Reward())
 
 
-@needs_reference
 def test_office_t3_state_0():
     findings = lint_legacy(ref("office_t3"))
     at_0 = [f for f in findings if f.message.startswith("state 0:")]
@@ -207,7 +201,6 @@ def test_office_t3_state_0():
     assert at_0[0].span.line == 3
 
 
-@needs_reference
 def test_craft_t10_overlaps_resolved_by_first_match():
     findings = lint_legacy(ref("craft_t10"))
     overlaps = [f for f in findings if f.code == "nondeterministic"]
@@ -219,14 +212,12 @@ def test_craft_t10_overlaps_resolved_by_first_match():
     assert FALL_OFF_STATE not in m.state_names  # complete, so nothing falls off
 
 
-@needs_reference
 @pytest.mark.parametrize("name", ["craft_t1", "half_cheetah_t1", "half_cheetah_t2"])
 def test_complete_files_lint_clean(name):
     codes = {f.code for f in lint_legacy(ref(name))}
     assert not codes & {"nondeterministic", "incomplete", "duplicate-guard", "legacy-incompatible"}
 
 
-@needs_reference
 @pytest.mark.parametrize("name", NAMES)
 def test_reference_round_trip(name):
     m = load_legacy(ref(name))
@@ -238,7 +229,6 @@ def test_reference_round_trip(name):
     assert "fall-off" not in text
 
 
-@needs_reference
 @pytest.mark.parametrize("name", NAMES)
 def test_reference_files_match_original_code(name):
     text = ref(name).read_text()
@@ -248,7 +238,6 @@ def test_reference_files_match_original_code(name):
     _assert_same_as_original(to_legacy(load_legacy(ref(name))), _random_traces(props, 100, 12, seed=1))
 
 
-@needs_reference
 def test_fall_off_is_regenerated_not_exported():
     m = load_legacy(ref("office_t1"))
     assert m.state_names == ("0", "1", "2", FALL_OFF_STATE)

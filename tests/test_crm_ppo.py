@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -352,17 +351,28 @@ def test_bad_setups():
 
 # (5) cost grows linearly with the number of copies --------------------------------------
 def test_cost_is_linear_in_the_number_of_copies():
-    timings = {}
+    """The work, counted in network rows, not wall-clock time (which a loaded machine distorts).
+
+    Each copy costs one evaluation of every recorded step; the value network
+    also sees each column's last observation and the bootstrapped
+    truncations, at most one row per step and column.
+    """
+    n_steps, n_envs = 256, 2
     for k in (1, 2, 4):
-        _, model = _model(TASK5, max_counterfactuals=k, n_envs=2, n_steps=256, policy_kwargs={"net_arch": [64, 64]})
+        _, model = _model(TASK5, max_counterfactuals=k, n_envs=n_envs, n_steps=n_steps, policy_kwargs={"net_arch": [64, 64]})
         _rollout(model)
-        best = np.inf
-        for _ in range(7):
-            t0 = time.perf_counter()
-            model._fill_augmented(model.rollout_buffer)
-            best = min(best, time.perf_counter() - t0)
-        timings[k] = best
-    assert timings[4] < 8 * timings[1], timings
+        rows = {"evaluate_actions": 0, "predict_values": 0}
+        for name in rows:
+            inner = getattr(model.policy, name)
+
+            def counted(obs, *args, _inner=inner, _name=name):
+                rows[_name] += len(obs)
+                return _inner(obs, *args)
+
+            setattr(model.policy, name, counted)
+        model._fill_augmented(model.rollout_buffer)
+        assert rows["evaluate_actions"] == k * n_steps * n_envs, (k, rows)
+        assert (1 + k) * n_envs <= rows["predict_values"] <= (1 + k) * n_envs * (n_steps + 1), (k, rows)
 
 
 # (6) learning ---------------------------------------------------------------------------

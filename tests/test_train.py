@@ -179,8 +179,12 @@ def test_shaping_runs_and_logs_unshaped_returns(tmp_path):
                  "--out", str(out), "--no-progress", *FAST, "--set", "eval_every=0"])
     assert code == 0
     rows = RunDir(out).read_rows("episodes.csv")
-    # Unshaped machine returns: the control penalty only, no 1000s yet, never the shaping terms.
-    assert rows and all(-100 <= float(r["return"]) <= 0 or int(r["completions"]) > 0 for r in rows)
+    # Unshaped machine returns: 1000 per completion plus the control penalty (the point
+    # mass charges 0.1·|a|² <= 0.1 per step), never the shaping terms (hundreds per step).
+    assert rows
+    for r in rows:
+        penalty = float(r["return"]) - 1000 * int(r["completions"])
+        assert -0.1 * int(r["length"]) - 1e-6 <= penalty <= 0, r
 
 
 def test_eval_records_a_video(tmp_path, capsys):

@@ -14,7 +14,7 @@ layers below ``learners``, which the CLI may import back for
 
 Third-party packages: torch, stable-baselines3, MuJoCo and Gymnasium appear
 only in the env, learner and CLI layers, graphviz only in ``render``, lark
-only in ``syntax`` (and, until it moves there, the legacy-format reader).
+only in ``syntax``.
 
 Private names: no module imports a ``_name`` (or a ``_module``) of another
 package, and no module reads ``obj._name`` where ``_name`` is defined only in
@@ -62,7 +62,7 @@ HEAVY_ALLOWED = {"envs", "learners", "sweep", "cli"}
 #: Third-party package -> the units that may import it (and single modules, by name).
 CONFINED = {
     "graphviz": {"render"},
-    "lark": {"syntax", "rmdsl.compiler.legacy"},
+    "lark": {"syntax"},
     "ray": {"sweep"},
     "matplotlib": {"report"},
     "jax": {"learners"},

@@ -10,8 +10,8 @@ one reward machine per text file::
     (0,1,'e&!n',ConstantRewardFunction(0))
     (1,2,'g&!n',ConstantRewardFunction(1))
 
-This module reads such files with a real grammar (``grammar/legacy.lark``) and
-never evaluates them, and writes machines back in the same format.
+This module builds machines from such files, parsed (never evaluated) by
+:mod:`rmdsl.syntax.legacy_parser`, and writes machines back in the same format.
 
 What the original code does (what this module reproduces)
 ---------------------------------------------------------
@@ -70,19 +70,17 @@ the functions map to the linear rewards ``c``, ``reward_ctrl``,
 
 from __future__ import annotations
 
-import functools
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
-
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.raw import FALL_OFF_STATE, Finding, RawEdge, RawMachine, lint, to_machine
-from rmdsl.errors import InputLimitError, RmdslError, SourceError, Span
-from rmdsl.syntax.parser import MAX_SOURCE_BYTES, accepted_terminals, describe_expected, grammar_path, read_source
+from rmdsl.errors import RmdslError, SourceError, Span
+from rmdsl.syntax.legacy_parser import LegacyFile, LegacyValue, parse_legacy_file, parse_legacy_guard
+from rmdsl.syntax.parser import read_source
 
 __all__ = [
     "LEGACY_REWARDS",
@@ -105,68 +103,6 @@ _CONSTANT = "ConstantRewardFunction"
 _SUPPORTED = "ConstantRewardFunction(c), RewardControl(), RewardForward(), RewardBackwards()"
 
 
-@functools.cache
-def _lark(start: str) -> Lark:
-    # One parser per start symbol, so each has only its own terminals.
-    return Lark(
-        grammar_path("legacy.lark").read_text(encoding="utf-8"),
-        parser="lalr",
-        start=start,
-        propagate_positions=True,
-        maybe_placeholders=False,
-    )
-
-
-# ---------------------------------------------------------------- errors
-_FRIENDLY = {
-    "NUMBER": "a number",
-    "STRING": "a quoted string",
-    "NAME": "a name",
-    "_NL": "end of line",
-    "$END": "end of input",
-    "PROP": "a proposition (one letter)",
-}
-
-
-def _describe_expected(expected: set[str], start: str) -> str:
-    return describe_expected(_lark(start), expected, _FRIENDLY)
-
-
-def _syntax_error(exc: UnexpectedInput, text: str, filename: str | None) -> SourceError:
-    expected = accepted_terminals(exc)
-    hint = f"expected {_describe_expected(expected, 'legacy_file')}" if expected else None
-    if isinstance(exc, UnexpectedCharacters):
-        ch = text[exc.pos_in_stream] if 0 <= exc.pos_in_stream < len(text) else "?"
-        what = "unterminated or malformed string" if ch in "'\"" else f"unexpected character {ch!r}"
-        return SourceError(what, text=text, filename=filename, span=Span(exc.line, exc.column), hint=hint)
-    if isinstance(exc, UnexpectedToken) and exc.token.type != "$END":
-        tok = exc.token
-        if tok.type == "_NL":
-            what = "unexpected end of line"
-            span = Span(tok.line, tok.column)
-        else:
-            kind = {"NUMBER": "number", "STRING": "string", "NAME": "name"}.get(tok.type, "token")
-            what = f"unexpected {kind} {str(tok)!r}"
-            span = Span(tok.line, tok.column, tok.end_line, tok.end_column)
-        return SourceError(what, text=text, filename=filename, span=span, hint=hint)
-    lines = text.splitlines() or [""]
-    expected.discard("$END")
-    return SourceError(
-        "unexpected end of input",
-        text=text,
-        filename=filename,
-        span=Span(len(lines), len(lines[-1]) + 1),
-        hint=f"expected {_describe_expected(expected, 'legacy_file')}" if expected else None,
-    )
-
-
-def _span(item: Tree | Token) -> Span:
-    if isinstance(item, Token):
-        return Span(item.line, item.column, item.end_line, item.end_column)
-    m = item.meta
-    return Span(m.line, m.column, m.end_line, m.end_column)
-
-
 # ---------------------------------------------------------------- reading
 @dataclass
 class _Written:
@@ -182,19 +118,22 @@ class _Written:
 
 
 class _Reader:
-    def __init__(self, text: str, filename: str | None) -> None:
-        self.text = text
-        self.filename = filename
+    """Builds the raw machine of one parsed file, checking what its values mean."""
+
+    def __init__(self, parsed: LegacyFile) -> None:
+        self.parsed = parsed
+        self.text = parsed.text
+        self.filename = parsed.filename
         self.letters: set[str] = set()
 
     def error(self, span: Span | None, message: str, hint: str | None = None) -> SourceError:
         return SourceError(message, text=self.text, filename=self.filename, span=span, hint=hint)
 
     # -- values
-    def state_id(self, node: Tree, what: str) -> int:
-        span = _span(node)
-        if node.data == "number":
-            raw = str(node.children[0])
+    def state_id(self, value: LegacyValue, what: str) -> int:
+        span = value.span
+        if value.kind == "number":
+            raw = value.text
             if re.fullmatch(r"[0-9]+", raw):
                 if len(raw) > _MAX_STATE_DIGITS:
                     # int() of a huge literal is slow and, past 4300 digits, a ValueError.
@@ -212,114 +151,56 @@ class _Reader:
                     hint="the original code reserves -1 for its terminal state",
                 )
             raise self.error(span, f"{what} {raw}: state ids must be integers")
-        shown = str(node.children[0]) if node.data in ("string", "name") else "a call"
+        shown = value.text if value.kind in ("string", "name") else "a call"
         raise self.error(span, f"{what} {shown}: state ids must be integers")
 
-    def guard(self, node: Tree) -> tuple[str, Guard]:
-        span = _span(node)
-        if node.data != "string":
-            raise self.error(span, "the guard must be a quoted string, such as 'a&!b'")
-        tok: Token = node.children[0]
-        body = str(tok)[1:-1]
-        line, col0 = tok.line, tok.column + 1  # column of the body's first character
-
-        def at(i: int, width: int = 1) -> Span:
-            return Span(line, col0 + i, line, col0 + i + width)
-
-        if not body:
-            raise self.error(span, "empty guard", hint="the original code would treat '' as always true; write 'True'")
-        for i, ch in enumerate(body):
-            if ch == "\\":
-                raise self.error(at(i), "escape sequences are not supported in guards")
-            if ch.isspace():
-                raise self.error(
-                    at(i),
-                    "whitespace in a guard",
-                    hint="the original code does not strip it: ' a' is compared literally and never holds",
-                )
-            if ch == "#":
-                raise self.error(at(i), "unexpected character '#' in guard")
-        try:
-            tree = _lark("dnf").parse(body)
-        except UnexpectedInput as exc:
-            raise self._guard_error(exc, body, at) from None
+    def guard(self, value: LegacyValue) -> tuple[str, Guard]:
+        if value.kind != "string":
+            raise self.error(value.span, "the guard must be a quoted string, such as 'a&!b'")
         cubes: list[Guard] = []
-        for conj in tree.children:
+        for conj in parse_legacy_guard(value, self.text, self.filename):
             lits: list[Guard] = []
-            for lit in conj.children:
-                *nots, atom = lit.children
-                if atom.data == "prop":
-                    letter = str(atom.children[0])
-                    self.letters.add(letter)
-                    g = Guard.var(letter)
+            for lit in conj:
+                if lit.atom in ("True", "False"):
+                    g = Guard.true() if lit.atom == "True" else Guard.false()
                 else:
-                    g = Guard.true() if atom.data == "true" else Guard.false()
-                if len(nots) % 2:
-                    g = ~g
-                lits.append(g)
+                    self.letters.add(lit.atom)
+                    g = Guard.var(lit.atom)
+                lits.append(~g if lit.negated else g)
             cubes.append(Guard.all_of(lits))
-        return body, Guard.any_of(cubes)
+        return value.text[1:-1], Guard.any_of(cubes)
 
-    def _guard_error(self, exc: UnexpectedInput, body: str, at) -> SourceError:
-        expected = accepted_terminals(exc)
-        hint = f"expected {_describe_expected(expected - {'$END'}, 'dnf')}" if expected - {"$END"} else None
-        if isinstance(exc, UnexpectedCharacters):
-            i = exc.pos_in_stream
-            ch = body[i] if 0 <= i < len(body) else "?"
-            if ch in "()":
-                return self.error(
-                    at(i),
-                    "parentheses are not supported in guards",
-                    hint="the original evaluate_dnf has no grouping; write the guard in DNF, e.g. 'a&b|a&c'",
-                )
-            return self.error(at(i), f"unexpected character {ch!r} in guard", hint=hint)
-        if isinstance(exc, UnexpectedToken) and exc.token.type != "$END":
-            tok = exc.token
-            i = tok.start_pos
-            if tok.type in ("PROP", "TRUE", "FALSE") and i > 0 and body[i - 1].isalpha():
-                return self.error(
-                    at(i),
-                    f"unexpected {str(tok)!r} in guard: propositions are single letters",
-                    hint="join literals with & or |; the original tests each letter with `in` on a string of events",
-                )
-            return self.error(at(i, len(tok)), f"unexpected {str(tok)!r} in guard", hint=hint)
-        return self.error(at(len(body)), "the guard ends too early", hint=hint)
-
-    def reward(self, node: Tree) -> Reward:
-        span = _span(node)
-        if node.data != "call":
-            raise self.error(span, f"the reward must be a reward function call, one of {_SUPPORTED}")
-        name_tok, *args = node.children
-        name = str(name_tok)
+    def reward(self, value: LegacyValue) -> Reward:
+        if value.kind != "call":
+            raise self.error(value.span, f"the reward must be a reward function call, one of {_SUPPORTED}")
+        name, args = value.text, value.args
         if name == _CONSTANT:
-            if len(args) != 1 or args[0].data != "number":
-                raise self.error(span, f"{_CONSTANT} takes exactly one number, e.g. {_CONSTANT}(1)")
-            value = float(str(args[0].children[0]))
-            if not math.isfinite(value):
-                raise self.error(_span(args[0]), "the reward constant is not a finite number")
-            return Reward.of(value)
+            if len(args) != 1 or args[0].kind != "number":
+                raise self.error(value.span, f"{_CONSTANT} takes exactly one number, e.g. {_CONSTANT}(1)")
+            number = float(args[0].text)
+            if not math.isfinite(number):
+                raise self.error(args[0].span, "the reward constant is not a finite number")
+            return Reward.of(number)
         if name in LEGACY_REWARDS:
             if args:
-                raise self.error(_span(args[0]), f"{name}() takes no arguments")
+                raise self.error(args[0].span, f"{name}() takes no arguments")
             return LEGACY_REWARDS[name]
-        raise self.error(_span(name_tok), f"unknown reward function {name!r}", hint=f"supported: {_SUPPORTED}")
+        raise self.error(value.name_span, f"unknown reward function {name!r}", hint=f"supported: {_SUPPORTED}")
 
     # -- the file
-    def read(self, tree: Tree) -> tuple[RawMachine, list[Finding]]:
-        initial_node, terminals_node, *edge_nodes = tree.children
-        initial_value = initial_node.children[0]
-        initial = self.state_id(initial_value, "initial state")
+    def read(self) -> tuple[RawMachine, list[Finding]]:
+        parsed = self.parsed
+        initial = self.state_id(parsed.initial, "initial state")
         terminal: set[int] = set()
-        for v in terminals_node.children:
+        for v in parsed.terminals:
             terminal.add(self.state_id(v, "terminal state"))
         written: list[_Written] = []
-        for e in edge_nodes:
-            src, tgt, guard_node, reward_node = e.children
-            u1 = self.state_id(src, "state")
-            u2 = self.state_id(tgt, "state")
-            text, guard = self.guard(guard_node)
-            reward = self.reward(reward_node)
-            written.append(_Written(u1, u2, text, guard, reward, _span(e), _span(tgt)))
+        for e in parsed.edges:
+            u1 = self.state_id(e.source, "state")
+            u2 = self.state_id(e.target, "state")
+            text, guard = self.guard(e.guard)
+            reward = self.reward(e.reward)
+            written.append(_Written(u1, u2, text, guard, reward, e.span, e.target.span))
 
         # The original's dict: a repeated (u1, guard string) replaces the
         # earlier entry's target and reward in the earlier entry's place.
@@ -348,12 +229,12 @@ class _Reader:
 
         if initial in terminal:
             raise self.error(
-                _span(initial_value),
+                parsed.initial.span,
                 f"the initial state {initial} is listed as terminal",
                 hint="the original code fails on such a file (KeyError on the first step)",
             )
         has_edges = {w.source for w in effective if w.source not in terminal}
-        references: list[tuple[int, Span]] = [(initial, _span(initial_value))]
+        references: list[tuple[int, Span]] = [(initial, parsed.initial.span)]
         references += [(w.target, w.target_span) for w in effective if w.source not in terminal]
         for u, where in references:
             if u not in terminal and u not in has_edges:
@@ -377,17 +258,7 @@ class _Reader:
 
 
 def _read(text: str, filename: str | None) -> tuple[RawMachine, list[Finding]]:
-    if len(text) > MAX_SOURCE_BYTES:
-        raise InputLimitError(
-            f"{filename or '<input>'}: input is {len(text) / 1e6:.1f} MB; the limit is {MAX_SOURCE_BYTES // 1024} KiB"
-        )
-    if "\x00" in text:
-        raise SourceError("input contains NUL bytes: this is not a text file", filename=filename)
-    try:
-        tree = _lark("legacy_file").parse(text)
-    except UnexpectedInput as exc:
-        raise _syntax_error(exc, text, filename) from None
-    return _Reader(text, filename).read(tree)
+    return _Reader(parse_legacy_file(text, filename)).read()
 
 
 def parse_legacy(text: str, filename: str | None = None) -> RawMachine:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import codecs
 import functools
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
@@ -411,34 +412,57 @@ def accepted_terminals(exc: UnexpectedInput) -> set[str]:
     return set(getattr(exc, "expected", None) or getattr(exc, "allowed", None) or ())
 
 
-def _to_source_error(exc: UnexpectedInput, text: str, filename: str | None) -> SourceError:
+def syntax_error(
+    exc: UnexpectedInput,
+    text: str,
+    filename: str | None,
+    describe: Callable[[set[str]], str],
+    *,
+    newline: str | None = None,
+    quotes: str = "",
+) -> SourceError:
+    """The located :class:`SourceError` for a failed lark parse of ``text``.
+
+    One builder for every grammar of the syntax layer (task files here, legacy
+    machine files in :mod:`rmdsl.syntax.legacy_parser`): "unexpected
+    character", "unexpected name/number/string/token" or "unexpected end of
+    input", at the failing position, with a hint listing what the parser
+    state accepts.
+
+    Args:
+        exc: lark's error.
+        text: The text that was parsed.
+        filename: Where it came from (for the message).
+        describe: Terminal names -> readable list (e.g. a partial
+            :func:`describe_expected`).
+        newline: The grammar's line-break terminal, if it has one: a break
+            where something else was due is "unexpected end of line".
+        quotes: Characters that open strings: an unexpected one is reported
+            as an unterminated or malformed string.
+    """
+    expected = accepted_terminals(exc)
+    hint = f"expected {describe(expected)}" if expected else None
     if isinstance(exc, UnexpectedCharacters):
         ch = text[exc.pos_in_stream] if 0 <= exc.pos_in_stream < len(text) else "?"
-        return SourceError(
-            f"unexpected character {ch!r}",
-            text=text,
-            filename=filename,
-            span=Span(exc.line, exc.column),
-            hint=f"expected {_describe_expected(accepted_terminals(exc))}" if accepted_terminals(exc) else None,
-        )
+        what = "unterminated or malformed string" if ch in quotes else f"unexpected character {ch!r}"
+        return SourceError(what, text=text, filename=filename, span=Span(exc.line, exc.column), hint=hint)
     if isinstance(exc, UnexpectedToken) and exc.token.type != "$END":
         tok = exc.token
-        return SourceError(
-            f"unexpected {tok.type.lower() if tok.type in ('NAME', 'NUMBER', 'STRING') else 'token'} {str(tok)!r}",
-            text=text,
-            filename=filename,
-            span=Span(tok.line, tok.column, tok.end_line, tok.end_column),
-            hint=f"expected {_describe_expected(accepted_terminals(exc))}",
-        )
-    expected = accepted_terminals(exc) - {"$END"}
+        if newline is not None and tok.type == newline:
+            what, span = "unexpected end of line", Span(tok.line, tok.column)
+        else:
+            kind = {"NAME": "name", "NUMBER": "number", "STRING": "string"}.get(tok.type, "token")
+            what = f"unexpected {kind} {str(tok)!r}"
+            span = Span(tok.line, tok.column, tok.end_line, tok.end_column)
+        return SourceError(what, text=text, filename=filename, span=span, hint=hint)
+    expected.discard("$END")
     lines = text.splitlines() or [""]
-    last_line = len(lines)
     return SourceError(
         "unexpected end of input",
         text=text,
         filename=filename,
-        span=Span(last_line, len(lines[-1]) + 1),
-        hint=f"expected {_describe_expected(expected)}" if expected else None,
+        span=Span(len(lines), len(lines[-1]) + 1),
+        hint=f"expected {describe(expected)}" if expected else None,
     )
 
 
@@ -515,7 +539,7 @@ def _parse(text: str, start: str, filename: str | None):
     try:
         tree = _lark(start).parse(text)
     except UnexpectedInput as exc:
-        error = _to_source_error(exc, text, filename)
+        error = syntax_error(exc, text, filename, _describe_expected)
         if start == "task_file":
             pos = getattr(exc, "pos_in_stream", None)
             token = getattr(exc, "token", None)

@@ -14,7 +14,7 @@ from rmdsl.errors import RmdslError
 
 def register(sub) -> None:
     """Adds the ``train`` subcommand."""
-    from rmdsl.learners.config import ALGOS, METHODS
+    from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
 
     p = sub.add_parser(
         "train",
@@ -27,6 +27,9 @@ def register(sub) -> None:
     )
     p.add_argument("task", nargs="?", type=nonempty, help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
     p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm)")
+    p.add_argument("--backend", choices=BACKENDS,
+                   help="sb3: stable-baselines3/sb3-contrib on torch (default); sbx: the same learners on JAX "
+                        "(sac, td3, ddpg, tqc, crossq; needs pip install \"rmdsl[jax]\")")
     p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
     p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
     p.add_argument("--seed", help="random seed, 0 to 2147483647 (default: 0)")
@@ -69,12 +72,13 @@ def check_out_dir(path: Path, flag: str = "--out") -> None:
         raise RmdslError(f"{flag} {path}: cannot create or write in {parent} (permission denied)")
 
 
-def default_out(task: str, algo: str, method: str, seed: int, shaping: bool) -> Path:
-    """``runs/<task>-<algo>-<method>[-rs]-<seed>``."""
+def default_out(task: str, algo: str, method: str, seed: int, shaping: bool, backend: str = "sb3") -> Path:
+    """``runs/<task>-<algo>-<method>[-rs][-sbx]-<seed>`` (``-sbx``: the JAX backend's runs stay apart)."""
     name = Path(task).stem if not task.startswith("rmdsl/") else task.split("/", 1)[1]
     parent = Path(task).parent.name if not task.startswith("rmdsl/") else ""
     stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{parent}-{name}" if parent else name)
-    return Path("runs") / f"{stem}-{algo}-{method}{'-rs' if shaping else ''}-{seed}"
+    tail = ("-rs" if shaping else "") + ("" if backend == "sb3" else f"-{backend}")
+    return Path("runs") / f"{stem}-{algo}-{method}{tail}-{seed}"
 
 
 def coerce_key(key: str, value):
@@ -110,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         given = [name for name, value in (
             ("a task", args.task), ("--preset", args.preset), ("--config", args.config), ("--out", args.out),
-            ("--algo", args.algo), ("--method", args.method), ("--shaping", args.shaping), ("--env-id", args.env_id),
+            ("--algo", args.algo), ("--backend", args.backend), ("--method", args.method), ("--shaping", args.shaping),
+            ("--env-id", args.env_id),
             ("--seed", args.seed), ("--set", args.set),
         ) if value]
         if given:
@@ -133,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     flags: dict = {}
     if args.task:
         flags["task"] = args.task
-    for key in ("algo", "method", "shaping", "env_id"):
+    for key in ("algo", "backend", "method", "shaping", "env_id"):
         value = getattr(args, key)
         if value is not None:
             flags[key] = value
@@ -155,12 +160,15 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.resume)
     else:
         config = make_config(*layers)
-        out = Path(args.out) if args.out else default_out(config.task, config.algo, config.method, config.seed, config.shaping)
+        out = Path(args.out) if args.out else default_out(
+            config.task, config.algo, config.method, config.seed, config.shaping, config.backend
+        )
         check_out_dir(out)
         if config.learning_starts is not None and config.learning_starts >= config.total_steps:
             print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "
                   f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
-    print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''} on {config.task}, "
+    print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''}"
+          f"{'' if config.backend == 'sb3' else f' ({config.backend})'} on {config.task}, "
           f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
     try:
         result = train(config, out, resume=bool(args.resume))

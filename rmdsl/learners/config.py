@@ -42,10 +42,20 @@ from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import NotRegularFileError, read_bounded
 
-ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn")
+ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn", "tqc", "crossq")
 METHODS = ("crm", "hrm", "cross")
-OFF_POLICY = ("sac", "td3", "ddpg", "dqn")
+OFF_POLICY = ("sac", "td3", "ddpg", "dqn", "tqc", "crossq")
 ACTIVATIONS = ("relu", "tanh")
+#: Who implements the learners: stable-baselines3 (and sb3-contrib) on torch,
+#: or SBX, the JAX port of SB3 (the ``jax`` extra).
+BACKENDS = ("sb3", "sbx")
+#: The algorithms SBX provides for ``backend: sbx`` (SBX's DQN and PPO are
+#: left out: CRM uses its own PPO, and DQN's discrete tasks are cheap anyway).
+SBX_ALGOS = ("sac", "td3", "ddpg", "tqc", "crossq")
+#: How CRM's derived batch size is chosen (see ``TrainConfig.crm_batch``).
+CRM_BATCHES = ("per_state", "fixed")
+#: The batch of ``crm_batch: fixed`` (the cross-product baselines' batch).
+FIXED_CRM_BATCH = 100
 
 #: The largest step count any key takes (total steps, time limits, intervals).
 #: Far beyond any real run; it keeps a 400-digit number from reaching the learners.
@@ -61,7 +71,7 @@ MAX_LAYERS = 64
 #: Largest config file read (a config is a few dozen lines).
 MAX_CONFIG_BYTES = 1 << 20
 
-_DEVICE = re.compile(r"(cpu|cuda|cuda:\d{1,4}|mps|auto)")
+_DEVICE = re.compile(r"(cpu|cuda|cuda:\d{1,4}|gpu|gpu:\d{1,4}|mps|auto)")
 
 
 @dataclass
@@ -69,16 +79,30 @@ class TrainConfig:
     """Everything that defines a training run (defaults: the study's setup, TASKS.md).
 
     ``None`` means "derived": ``batch_size`` becomes 100·n for CRM (n =
-    non-terminal machine states) and for HRM (n = options), 100 for the
-    cross-product baselines and 64 for PPO; ``learning_starts`` and the
-    remaining algorithm settings fall back to stable-baselines3's defaults.
-    The valid values of each key are in :data:`RULES`.
+    non-terminal machine states; 100 with ``crm_batch: fixed``) and for HRM
+    (n = options), 100 for the cross-product baselines and 64 for PPO;
+    ``learning_starts`` and the remaining algorithm settings fall back to
+    stable-baselines3's defaults. The valid values of each key are in
+    :data:`RULES`.
     """
 
     task: str = ""
     env_id: str | None = None
     algo: str | None = None  # sac, or ddpg for HRM (the study's option learner)
     method: str = "crm"
+    # sb3: stable-baselines3 / sb3-contrib on torch; sbx: the same algorithms
+    # from SBX on JAX (rmdsl.learners.sbx_backend), same buffer and run files.
+    backend: str = "sb3"
+    # CRM's derived batch (batch_size null), a trade-off between cost and data:
+    # * per_state (the study): 100 samples per non-terminal machine state, so
+    #   each state's values get as much data per update as a one-state task;
+    #   an update costs ~n times a plain update (Ant task 3, n = 7: a 700-sample
+    #   batch, ~3x slower than plain SAC per step).
+    # * fixed: 100 samples whatever n, drawn uniformly from the same
+    #   counterfactual expansion; an update costs what plain SAC's does, but
+    #   each machine state gets ~100/n samples per update (noisier gradients,
+    #   possibly more steps to learn). An explicit batch_size wins in both.
+    crm_batch: str = "per_state"
     shaping: bool = False
     rs_gamma: float = 0.9
     rs_sign: int = -1  # potential = rs_sign * V; -1 is the original code's choice (see learners/shaping.py)
@@ -125,7 +149,7 @@ class TrainConfig:
     exploration_fraction: float = 0.1
     target_update_interval: int = 1000
     # running
-    device: str = "cpu"
+    device: str = "cpu"  # torch device; with backend sbx: cpu, gpu[:N] or auto (JAX's default device)
     torch_threads: int = 1
     checkpoint_every: int = 50_000
     eval_every: int = 50_000
@@ -155,6 +179,9 @@ class TrainConfig:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
         if self.normalize_obs and self.method != "hrm" and self.algo not in OFF_POLICY:
             raise RmdslError(f"normalize_obs applies to the off-policy learners and HRM, not {self.algo}")
+        if self.crm_batch == "fixed" and (self.method == "hrm" or self.algo not in OFF_POLICY):
+            what = "HRM (its batch is 100 per option)" if self.method == "hrm" else f"{self.algo} (its minibatches divide the rollout)"
+            raise RmdslError(f"crm_batch=fixed applies to the off-policy learners with crm or cross, not {what}")
         baselines = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
         if baselines and self.algo != "ddpg":
             verb = "applies" if len(baselines) == 1 else "apply"
@@ -165,7 +192,35 @@ class TrainConfig:
                 raise RmdslError(f"n_steps must be at least 2 for ppo (advantages are normalised over the rollout), got {self.n_steps}")
             if self.batch_size is not None and self.batch_size < 2:
                 raise RmdslError(f"batch_size must be at least 2 for ppo (advantages are normalised per minibatch), got {self.batch_size}")
+        if self.algo == "crossq" and self.batch_size == 1:
+            # Batch renormalisation over one sample divides by a zero variance.
+            raise RmdslError("batch_size must be at least 2 for crossq (its critics normalise over the batch), got 1")
+        if self.backend == "sbx":
+            self._check_sbx()
+        elif self.device.startswith("gpu"):
+            raise RmdslError(f"device {self.device!r} names a JAX device (backend sbx); torch (backend sb3) takes cuda or cuda:N")
         return self
+
+    def _check_sbx(self) -> None:
+        """The rules of ``backend: sbx``: what SBX implements, and the keys it cannot honour."""
+        if self.method == "hrm":
+            raise RmdslError("backend sbx runs crm and cross; HRM's option learners are torch-only (backend sb3)")
+        if self.algo not in SBX_ALGOS:
+            raise RmdslError(f"backend sbx runs {', '.join(SBX_ALGOS)}, not {self.algo} (use backend sb3)")
+        # Never silently ignored: each of these would change what is learned.
+        refused = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
+        if refused:
+            raise RmdslError(
+                f"{', '.join(refused)}: DDPG as baselines ran it is torch-only; backend sbx cannot honour "
+                f"{'it' if len(refused) == 1 else 'them'} (use backend sb3)"
+            )
+        if self.normalize_obs:
+            raise RmdslError(
+                "normalize_obs: the observation normaliser lives in torch networks; backend sbx cannot honour it "
+                "(use backend sb3, or normalize_obs=false)"
+            )
+        if self.device.startswith("cuda") or self.device == "mps":
+            raise RmdslError(f"device {self.device!r} is a torch device; backend sbx takes cpu, gpu, gpu:N or auto (JAX's default)")
 
     def to_dict(self) -> dict[str, Any]:
         """The configuration as a plain dict (YAML-ready)."""
@@ -255,6 +310,8 @@ RULES: dict[str, Rule] = {
     "env_id": Rule("str", optional=True, pattern=re.compile(r"\S+"), shown="a Gymnasium id such as rmdsl/PointMass1D-v0"),
     "algo": Rule("str", optional=True, choices=ALGOS),
     "method": Rule("str", choices=METHODS),
+    "backend": Rule("str", choices=BACKENDS, why="sbx needs the jax extra"),
+    "crm_batch": Rule("str", choices=CRM_BATCHES, why="per_state: 100 per machine state; fixed: 100"),
     "shaping": Rule("bool"),
     "rs_gamma": Rule("float", low=0.0, high=1.0, low_open=True),
     "rs_sign": Rule("int", choices=(-1, 1), why="-1: potential -V as in the original code; 1: potential V"),
@@ -295,7 +352,7 @@ RULES: dict[str, Rule] = {
     "hrm_controller_target_update_interval": _count(),
     "exploration_fraction": Rule("float", low=0.0, high=1.0, low_open=True, why="SB3 divides by it"),
     "target_update_interval": _count(),
-    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto"),
+    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto (backend sbx: cpu, gpu, gpu:N or auto)"),
     "torch_threads": _count(0, 1024, why="0 keeps torch's own choice"),
     "checkpoint_every": _count(0, why="0 never checkpoints before the end"),
     "eval_every": _count(0, why="0 never evaluates"),

@@ -7,7 +7,14 @@
   off-policy algorithms, :class:`CRMPPO` for PPO);
 * ``hrm``: options per machine edge with a DQN controller (:class:`HRM`).
 
-Every algorithm uses SB3's own policies with 2×256 ReLU networks by default.
+``backend`` picks who implements the algorithm: ``sb3`` (stable-baselines3,
+and sb3-contrib for TQC and CrossQ, on torch) or ``sbx`` (SBX on JAX, see
+:mod:`rmdsl.learners.sbx_backend`, imported only then). Both get the same
+replay buffer, shaping and settings; :func:`algo_class` is the one place
+that chooses between them.
+
+Every algorithm uses its library's own policies with 2×256 ReLU networks by
+default (for CrossQ too: sb3-contrib's own default critic is 1024 wide).
 
 :func:`build` checks what :mod:`rmdsl.learners.config` cannot check alone,
 before any model exists: that the algorithm fits the environment's action
@@ -19,26 +26,35 @@ memory (:func:`memory_estimate`).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
+from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import DDPG, DQN, PPO, SAC, TD3
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
 from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
-from rmdsl.learners.config import OFF_POLICY, TrainConfig
+from rmdsl.learners.config import FIXED_CRM_BATCH, OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
 from rmdsl.learners.shaping import ShapedRewardEnv, potentials
 
-ALGO_CLASSES = {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO, "dqn": DQN}
+#: The torch learner of each ``algo`` (backend sb3); the JAX ones are in
+#: :data:`rmdsl.learners.sbx_backend.ALGO_CLASSES`.
+ALGO_CLASSES = {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO, "dqn": DQN, "tqc": TQC, "crossq": CrossQ}
 ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
+#: Algorithms whose policies act in continuous (Box) action spaces only.
+CONTINUOUS = ("sac", "td3", "ddpg", "tqc", "crossq")
+#: Algorithms without target networks (``tau`` does not apply).
+NO_TARGET_NETWORKS = ("crossq",)
 
 
 @dataclass
@@ -49,6 +65,63 @@ class Setup:
     env: gym.Env
     model: object
     batch_size: int
+
+
+@dataclass(frozen=True)
+class Backend:
+    """What differs between the torch (``sb3``) and the JAX (``sbx``) learners.
+
+    Attributes:
+        classes: The learner class of each ``algo``.
+        activations: ``activation`` -> what the policies take as ``activation_fn``.
+        device: The torch device of the learner (SBX keeps torch on the CPU;
+            its JAX device is chosen by :func:`backend`).
+        extra_kwargs: Constructor settings every learner of the backend gets.
+    """
+
+    classes: Mapping[str, type]
+    activations: Mapping[str, Any]
+    device: str
+    extra_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+
+def backend(config: TrainConfig, strict: bool = True) -> Backend:
+    """The learners of ``config.backend``: the one place that picks by backend.
+
+    For ``sbx`` this imports JAX (a missing ``jax`` extra fails here with a
+    ``ModuleNotFoundError``, before any environment or run file exists) and
+    makes the device ``config.device`` names JAX's default.
+
+    Args:
+        config: The configuration.
+        strict: Fail when the device does not exist here (training). Loading
+            a model to evaluate it (``strict=False``) takes what there is, as
+            SB3's loader does for a missing CUDA device: a run trained on a
+            GPU can be evaluated on a laptop.
+
+    Raises:
+        RmdslError: ``strict`` and the device does not exist here.
+    """
+    if config.backend == "sbx":
+        from rmdsl.learners import sbx_backend
+
+        try:
+            sbx_backend.select_device(config.device)
+        except RmdslError:
+            if strict:
+                raise
+            sbx_backend.select_device("auto")
+        return Backend(sbx_backend.ALGO_CLASSES, sbx_backend.ACTIVATIONS, "cpu", sbx_backend.MATCH_SB3)
+    if strict:
+        check_device(config.device)
+    return Backend(ALGO_CLASSES, ACTIVATIONS, config.device)
+
+
+def algo_class(config: TrainConfig, parts: Backend) -> type:
+    """The class that learns ``config`` (off-policy and plain PPO; CRM-PPO and HRM have their own)."""
+    if uses_baselines_ddpg(config):  # torch only (TrainConfig refuses it with sbx)
+        return BaselinesDDPG
+    return parts.classes[config.algo]
 
 
 def env_override(config: TrainConfig) -> str | None:
@@ -82,7 +155,7 @@ def check_action_space(config: TrainConfig, env: gym.Env) -> None:
     if config.algo == "dqn":
         if not isinstance(space, gym.spaces.Discrete):
             raise RmdslError(f"dqn needs a discrete action space; {name} has {space}")
-    elif config.algo in ("sac", "td3", "ddpg"):
+    elif config.algo in CONTINUOUS:
         if not isinstance(space, gym.spaces.Box):
             raise RmdslError(f"{config.algo} needs a continuous (Box) action space; {name} has {space} (use --algo dqn or ppo)")
     elif not isinstance(space, (gym.spaces.Box, gym.spaces.Discrete)):
@@ -243,7 +316,11 @@ def check_memory(config: TrainConfig, task: Task, env: gym.Env, batch: int) -> N
 
 
 def default_batch_size(config: TrainConfig, task: Task) -> int:
-    """The study's batch sizes: 100·n for CRM and HRM, 100 otherwise (64 for PPO)."""
+    """The study's batch sizes: 100·n for CRM and HRM, 100 otherwise (64 for PPO).
+
+    With ``crm_batch: fixed``, off-policy CRM uses 100 too, whatever the
+    number of machine states (the trade-off is in :class:`TrainConfig`).
+    """
     if config.batch_size is not None:
         return config.batch_size
     n = task.machine.non_terminal_count
@@ -253,7 +330,7 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
             # per machine state), so minibatches divide it evenly.
             copies = n if config.crm_max_counterfactuals is None else min(n, config.crm_max_counterfactuals)
             return 64 * (1 + copies)
-        return 100 * n
+        return FIXED_CRM_BATCH if config.crm_batch == "fixed" else 100 * n
     if config.method == "hrm":
         from rmdsl.learners.hrm import option_edges
 
@@ -270,7 +347,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
     """
     if task is None:
         task = resolve_task(config.task)
-    check_device(config.device)
+    parts = backend(config)
     check_batch_size(config, task)
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)
@@ -281,7 +358,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
     except RmdslError:
         env.close()
         raise
-    policy_kwargs = {"net_arch": list(config.net_arch), "activation_fn": ACTIVATIONS[config.activation]}
+    policy_kwargs = {"net_arch": list(config.net_arch), "activation_fn": parts.activations[config.activation]}
     if config.normalize_obs and config.method != "hrm":  # HRM builds its option model's own
         env_dim = env.observation_space.shape[0] - task.machine.num_states
         policy_kwargs.update(normalizing_policy_kwargs(env_dim, config.normalize_obs_clip))
@@ -289,7 +366,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
         learning_rate=config.learning_rate,
         gamma=config.gamma,
         seed=config.seed,
-        device=config.device,
+        device=parts.device,
         verbose=0,
         tensorboard_log=tensorboard_log,
         policy_kwargs=policy_kwargs,
@@ -299,12 +376,13 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
 
         model = HRM(env, task, config, batch_size=batch, tensorboard_log=tensorboard_log)
         return Setup(task, env, model, batch)
-    cls = ALGO_CLASSES[config.algo]
+    cls = algo_class(config, parts)
     if config.algo in OFF_POLICY:
         kwargs = dict(common, batch_size=batch, buffer_size=config.buffer_size, train_freq=config.train_freq, gradient_steps=config.gradient_steps)
+        kwargs.update(parts.extra_kwargs)
         if config.learning_starts is not None:
             kwargs["learning_starts"] = config.learning_starts
-        if config.algo != "dqn":
+        if config.algo != "dqn" and config.algo not in NO_TARGET_NETWORKS:
             kwargs["tau"] = config.tau
         if config.algo in ("td3", "ddpg") and config.action_noise > 0:
             dim = env.action_space.shape[0]
@@ -320,7 +398,6 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
                 "prune": config.crm_prune,
             }
         if uses_baselines_ddpg(config):
-            cls = BaselinesDDPG
             kwargs.update(baselines_ddpg_kwargs(config))
         model = cls("MlpPolicy", env, **kwargs)
     else:
@@ -342,7 +419,8 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
 
 
 def load_model(config: TrainConfig, path, env: gym.Env, task: Task):
-    """Loads a saved model of this configuration onto ``env``."""
+    """Loads a saved model of this configuration onto ``env`` (with the learners of its backend)."""
+    parts = backend(config, strict=False)
     if config.method == "hrm":
         from rmdsl.learners.hrm import HRM
 
@@ -350,6 +428,5 @@ def load_model(config: TrainConfig, path, env: gym.Env, task: Task):
     if config.method == "crm" and config.algo == "ppo":
         from rmdsl.learners.crm_ppo import CRMPPO
 
-        return CRMPPO.load(path, env=env, device=config.device)
-    cls = BaselinesDDPG if uses_baselines_ddpg(config) else ALGO_CLASSES[config.algo]
-    return cls.load(path, env=env, device=config.device)
+        return CRMPPO.load(path, env=env, device=parts.device)
+    return algo_class(config, parts).load(path, env=env, device=parts.device)

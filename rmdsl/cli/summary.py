@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from rmdsl.automaton.machine import RewardMachine
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 
 
 def _fmt_value(v: float) -> str:

@@ -1,5 +1,11 @@
 """Compiling task files: parse tree -> checked :class:`Task` with a minimal machine.
 
+The :class:`Task` value itself lives in :mod:`rmdsl.compiler.task_data`
+(re-exported here). This module stays one unit of about 600 lines on
+purpose: it is the one pass from a checked parse tree to a task (scope,
+predicates, domain, spec or machine block, rewards), each step feeding the
+next, and splitting it would scatter the error-location logic they share.
+
 A task file binds an environment, names points, defines propositions by
 predicates over environment quantities, states domain constraints, and gives
 either a temporal specification (``spec``) with rewards or an explicit machine
@@ -38,10 +44,8 @@ error (exit 2), never a hang, a ``RecursionError`` or an internal error:
 from __future__ import annotations
 
 import difflib
-import functools
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from rmdsl.automaton.guards import Guard
@@ -50,10 +54,10 @@ from rmdsl.automaton.minimize import minimize
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.compiler.domain import derive_domain
 from rmdsl.compiler.guards import guard_from_ast
-from rmdsl.compiler.label_plan import LabelPlan, plan_labels
 from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
+from rmdsl.compiler.task_data import Constraint, StartSpec, Task
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
 from rmdsl.syntax import ast, parse_task_file, read_source
 from rmdsl.syntax.parser import RESERVED_NAMES, reserved_name_error
@@ -74,126 +78,6 @@ REWARD_KINDS = {
     "forever": ("cycle", "step", "fail"),
     "machine": ("step",),
 }
-
-
-@dataclass(frozen=True)
-class StartSpec:
-    """How one position quantity is drawn at reset.
-
-    Attributes:
-        quantity: ``x`` or ``y``.
-        distribution: ``"uniform"`` (``low``..``high``) or ``"fixed"`` (``low``).
-    """
-
-    quantity: str
-    distribution: str
-    low: float
-    high: float
-
-
-@dataclass(frozen=True)
-class Constraint:
-    """A domain constraint, declared in the file or derived from geometry."""
-
-    origin: str  # "declared" or "derived"
-    description: str
-    guard: Guard
-
-
-@dataclass(frozen=True, eq=False)
-class Task:
-    """A compiled task: environment binding, labelling predicates and machine.
-
-    Attributes:
-        name: Task name.
-        description: One-line description.
-        env_id: Gymnasium environment id.
-        env_kwargs: Keyword arguments for ``gymnasium.make``.
-        max_episode_steps: The time limit (truncation).
-        start: Start-state distribution, one entry per position quantity.
-        points: Named points (coordinates).
-        predicates: Proposition -> compiled predicate, in proposition order.
-        machine: The minimal reward machine.
-        raw_machine: The explicit machine as written (``None`` for specs).
-        constraints: Domain constraints (declared and derived).
-        quantity_keys: Quantity -> ``info`` key (for known environments).
-        findings: Warnings found while compiling (e.g. unused propositions).
-        source: The task file text.
-        filename: Where it was read from.
-    """
-
-    name: str
-    description: str
-    env_id: str
-    env_kwargs: dict
-    max_episode_steps: int
-    start: tuple[StartSpec, ...]
-    points: dict[str, tuple[float, ...]]
-    predicates: dict[str, Predicate]
-    machine: RewardMachine
-    raw_machine: RawMachine | None
-    constraints: tuple[Constraint, ...]
-    quantity_keys: dict[str, str]
-    env_info: EnvQuantities | None
-    findings: tuple[Finding, ...] = ()
-    source: str = field(default="", repr=False)
-    filename: str | None = None
-
-    @property
-    def propositions(self) -> tuple[str, ...]:
-        """The propositions, in the machine's order."""
-        return self.machine.propositions
-
-    @property
-    def quantities(self) -> frozenset[str]:
-        """Every environment quantity the propositions read."""
-        out: set[str] = set()
-        for p in self.predicates.values():
-            out |= p.quantities
-        return frozenset(out)
-
-    @functools.cached_property
-    def label_plan(self) -> LabelPlan:
-        """How each proposition is computed from the quantities (:mod:`rmdsl.compiler.label_plan`).
-
-        What the environment layer evaluates; planned on first use, once per task.
-        """
-        position = self.env_info.position if self.env_info else ("x", "y")
-        return plan_labels(self.machine.propositions, self.predicates, self.points, position)
-
-    def labels(self, values) -> frozenset[str]:
-        """The set of true propositions for one set of quantity values."""
-        return frozenset(n for n, p in self.predicates.items() if p.evaluate(values))
-
-    def _repr_svg_(self) -> str | None:
-        """The machine's diagram, for Jupyter's rich display (``None``: show the text ``repr``).
-
-        See :meth:`rmdsl.automaton.machine.RewardMachine._repr_svg_`.
-        """
-        return self.machine._repr_svg_()
-
-    # A task is the meaning of its source text: two compilations of one text are
-    # equal, and pickling sends the text (the compiled predicates are closures,
-    # which pickle cannot carry) and compiles it again on the other side.
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Task):
-            return NotImplemented
-        if self is other:
-            return True
-        return bool(self.source) and (self.source, self._strict) == (other.source, other._strict)
-
-    def __hash__(self) -> int:
-        return hash(self.source) if self.source else id(self)
-
-    @property
-    def _strict(self) -> bool:
-        # Only a lenient compile (``strict=False``) lets error findings through.
-        return not any(f.severity == "error" for f in self.findings)
-
-    def __reduce__(self):
-        if not self.source:
-            raise TypeError("a Task built without its source text cannot be pickled")
-        return (parse_and_compile, (self.source, self.filename, self._strict))
 
 
 class _Compiler:

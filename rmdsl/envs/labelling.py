@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from rmdsl.compiler.label_plan import Disc, Threshold
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 from rmdsl.errors import RmdslError
 
 

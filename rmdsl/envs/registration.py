@@ -17,7 +17,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped, shipped_task
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 from rmdsl.errors import RmdslError
 
 POINT_MASS_IDS = {"rmdsl/PointMass1D-v0": 1, "rmdsl/PointMass2D-v0": 2}

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
-from rmdsl.compiler.task import StartSpec, Task
+from rmdsl.compiler.task_data import StartSpec, Task
 from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
 from rmdsl.errors import RmdslError
 

@@ -24,7 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 from rmdsl.envs.adapters import task_quantity_keys
 from rmdsl.envs.factory import env_settings, make_base_env, resolve
 from rmdsl.envs.labelling import Labeller

@@ -32,7 +32,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rmdsl.compiler.task import Task
+from rmdsl.compiler.task_data import Task
 from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.start import check_placeable, reset_to_start

@@ -1,0 +1,93 @@
+"""``rmc sweep``: make every run of a study (tasks × methods × seeds), locally or on a Ray cluster.
+
+Exit codes: 0 when every run is finished; 1 when some runs failed (each is
+listed with the tail of its log; the others were made); 2 for a bad study
+file, existing runs made with other settings, or a missing extra; 130 when
+interrupted by Ctrl-C (every running run saved a checkpoint: run the same
+command again to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from rmdsl.cli.argtypes import nonempty
+from rmdsl.errors import RmdslError
+
+
+def register(sub) -> None:
+    """Adds the ``sweep`` subcommand."""
+    p = sub.add_parser(
+        "sweep",
+        help="make every run of a study (tasks x methods x seeds)",
+        description=(
+            "Train every run of a study file: OUT/<task>/<method>/seed<k>, each an ordinary rmc train run. "
+            "Finished runs are skipped, interrupted ones resumed from their checkpoint; a run made with other "
+            "settings than the study's is an error. Ctrl-C checkpoints every running run and stops."
+        ),
+    )
+    p.add_argument("study", type=nonempty, help="the study file (YAML: tasks, methods, seeds, steps, set, out)")
+    p.add_argument("--status", action="store_true",
+                   help="print each run's state, steps, last return and steps/s, and exit (works while a sweep runs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local worker processes (default) or Ray tasks (pip install \"rmdsl[ray]\")")
+    p.add_argument("--workers", help="runs at once: local worker processes, or CPUs of a local Ray instance "
+                                     "(default: the number of cores)")
+    p.add_argument("--address", type=nonempty, metavar="ADDR",
+                   help="with --backend ray: the cluster to use (auto: the one this node is in); "
+                        "default: start a local Ray instance")
+    p.add_argument("--gpus-per-run", metavar="G", help="with --backend ray: GPUs per run (default: 1 for runs "
+                                                        "with device cuda, else 0)")
+    p.add_argument("--retries", help="attempts after a crash, per run (default: the study's retries, else 2)")
+    p.add_argument("--out", type=nonempty, help="the sweep directory (default: the study's out)")
+    p.add_argument("--no-progress", action="store_true", help="no live progress bar (plain lines)")
+    p.set_defaults(run=run)
+
+
+def _int(text: str | None, flag: str, low: int, high: int) -> int | None:
+    from rmdsl.learners.config import Rule, check_value
+
+    if text is None:
+        return None
+    return check_value(text, Rule("int", low=low, high=high), flag)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rmdsl.learners.config import Rule, check_value
+    from rmdsl.sweep.study import MAX_RETRIES, load_study
+
+    workers = _int(args.workers, "--workers", 1, 4096)
+    retries = _int(args.retries, "--retries", 0, MAX_RETRIES)
+    gpus = None
+    if args.gpus_per_run is not None:
+        gpus = check_value(args.gpus_per_run, Rule("float", low=0.0, high=1024.0), "--gpus-per-run")
+    if args.backend != "ray":
+        given = [f for f, v in (("--address", args.address), ("--gpus-per-run", args.gpus_per_run)) if v is not None]
+        if given:
+            raise RmdslError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} to --backend ray only")
+    study = load_study(args.study, out=args.out)
+    if args.status:
+        from rmdsl.sweep.status import format_table, sweep_status
+
+        print(format_table(sweep_status(study)))
+        return 0
+    if args.backend == "ray":
+        from rmdsl.sweep.ray_backend import require_ray
+
+        require_ray()  # a missing extra is reported before anything runs
+    from rmdsl.sweep.runner import run_sweep
+
+    live = False if args.no_progress else None
+    result = run_sweep(study, backend=args.backend, workers=workers, address=args.address, gpus_per_run=gpus,
+                       retries=retries, live=live)
+    total = len(study.runs)
+    finished = len(result.done) + len(result.skipped)
+    print(f"rmc sweep: {finished}/{total} runs finished ({len(result.done)} by this sweep), {len(result.failed)} failed, "
+          f"{len(result.pending)} left; {result.seconds:.1f} s; runs in {study.out}", file=sys.stderr)
+    for run_id, why in result.failed.items():
+        print(f"  failed {run_id}: {why.splitlines()[0]} (log: {study.out}/.sweep/logs/{run_id}.log)", file=sys.stderr)
+    if result.interrupted:
+        print(f"  resume with: rmc sweep {args.study}" + (f" --out {args.out}" if args.out else ""), file=sys.stderr)
+        return 130
+    return 1 if result.failed else 0

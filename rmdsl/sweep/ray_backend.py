@@ -1,0 +1,130 @@
+"""The Ray backend: each run is a Ray task, on an existing cluster or a local Ray instance.
+
+``--address ADDR`` (or ``auto``) connects to a running cluster; without it
+the sweep starts a local instance on 127.0.0.1 with ``--workers`` CPUs and
+no dashboard, and shuts it down at the end. When Ray is already initialised
+in this process (a library user, a test), that instance is used and left
+running.
+
+Each run asks Ray for ``max(1, torch_threads)`` CPUs and, with
+``--gpus-per-run G`` or a run whose ``device`` is ``cuda``, for GPUs (G, or
+1). The task body is :func:`rmdsl.sweep.worker.execute`, as in the local
+backend.
+
+**Storage.** Run directories are written in place, on a path that every
+node sees at the same name: a shared filesystem (NFS, Lustre, a cloud
+file store mounted on every node), which is the sweep directory itself.
+There is no copying to Ray's object store and back: a checkpoint written
+by one node is where the next attempt, on any node, resumes it from.
+
+**Lost workers.** A task whose worker process or node dies is retried by
+Ray (``max_retries``: the study's ``retries``); the retry's
+:func:`~rmdsl.sweep.worker.execute` finds the run's last checkpoint and
+resumes from it. A failure *inside* the run (an exception) comes back as an
+outcome and is retried by the sweep, like in the local backend.
+"""
+
+from __future__ import annotations
+
+import socket
+
+from rmdsl.sweep.worker import INTERRUPTED, Job, Outcome, execute
+
+#: Outcome status of a task that Ray gave up on (its retries spent): failed, not retried again.
+LOST = "lost"
+
+
+def require_ray() -> None:
+    """Imports Ray.
+
+    Raises:
+        ModuleNotFoundError: Without the ``ray`` extra (the CLI turns it into the pip command).
+    """
+    import ray  # noqa: F401
+
+
+class RayPool:
+    """Runs jobs as Ray tasks.
+
+    Args:
+        address: A cluster's address (``auto``: the one this node belongs
+            to), or ``None`` to start a local instance.
+        num_cpus: CPUs of a local instance.
+        gpus_per_run: GPUs per run (``None``: 1 for runs on ``cuda``, else 0).
+        retries: Ray's retries of a task whose worker died.
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None, num_cpus: int, gpus_per_run: float | None, retries: int) -> None:
+        import ray
+
+        self._ray = ray
+        self._owned = False
+        if not ray.is_initialized():
+            if address is None:
+                # "local" forces a new instance even when RAY_ADDRESS names a cluster.
+                ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
+                         _node_ip_address="127.0.0.1", log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+            self._owned = True
+        self._remote = ray.remote(execute)
+        self.gpus_per_run = gpus_per_run
+        self.retries = retries
+        self._refs: dict[object, Job] = {}
+
+    def __enter__(self) -> "RayPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def free(self) -> int:
+        # Every job is submitted at once: Ray queues them by their resources.
+        return 1 << 30
+
+    def busy(self) -> int:
+        return len(self._refs)
+
+    def resources(self, job: Job) -> dict:
+        """The Ray resources of a job: CPUs (its torch threads), GPUs."""
+        threads = int(job.config.get("torch_threads") or 1)
+        if self.gpus_per_run is not None:
+            gpus = self.gpus_per_run
+        else:
+            gpus = 1 if str(job.config.get("device", "cpu")).startswith("cuda") else 0
+        return {"num_cpus": max(1, threads), "num_gpus": gpus}
+
+    def submit(self, job: Job) -> None:
+        ref = self._remote.options(
+            **self.resources(job), max_retries=self.retries, retry_exceptions=False, name=job.run_id,
+        ).remote(job)
+        self._refs[ref] = job
+
+    def wait(self, timeout: float) -> list[Outcome]:
+        if not self._refs:
+            return []
+        ready, _ = self._ray.wait(list(self._refs), num_returns=len(self._refs), timeout=timeout)
+        out = []
+        for ref in ready:
+            job = self._refs.pop(ref)
+            try:
+                out.append(self._ray.get(ref))
+            except self._ray.exceptions.TaskCancelledError:
+                out.append(Outcome(job.run_id, INTERRUPTED, message="cancelled"))
+            except self._ray.exceptions.RayError as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                why = f"Ray gave up on the task after {self.retries} retries: {type(exc).__name__}: {first}"
+                out.append(Outcome(job.run_id, LOST, message=why, host=socket.gethostname()))
+        return out
+
+    def interrupt(self) -> None:
+        """A second request to stop: cancels the running tasks (a KeyboardInterrupt in each)."""
+        for ref in list(self._refs):
+            self._ray.cancel(ref, force=False)
+
+    def close(self) -> None:
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._owned = False

@@ -1,0 +1,338 @@
+"""Running a sweep: plan, hand the runs to a backend, retry crashes, record the state, stop cleanly.
+
+:func:`run_sweep` is what ``rmc sweep STUDY`` does:
+
+1. **Plan** (:mod:`rmdsl.sweep.plan`): finished runs are skipped, started
+   ones resumed, new ones started; an existing run made with other
+   settings stops the sweep before anything runs.
+2. **Lock** ``OUT/.sweep/lock``, so two sweeps never train the same run at
+   once (a second one is refused, naming the first's pid).
+3. **Run** the jobs on the backend (:class:`~rmdsl.sweep.local.LocalPool`
+   or :class:`~rmdsl.sweep.ray_backend.RayPool`). A run that crashes (an
+   exception, a killed worker) is retried up to the study's ``retries``
+   times, each retry resuming from its last checkpoint; then it is failed,
+   with the tail of its log, and the other runs go on. A run that
+   ``rmc train`` refuses (a setting that cannot work with its task) fails
+   at once: retrying cannot change that.
+4. **Record** every change in ``OUT/.sweep/state.json`` (atomically), which
+   with the run directories and heartbeats is what ``--status`` reads.
+
+**Ctrl-C** (SIGINT): the first one writes the stop file; every running run
+saves a checkpoint and stops, no new run starts, and the sweep returns with
+``interrupted`` set (``rmc sweep`` exits 130). Rerunning the same command
+resumes. A second Ctrl-C makes the runs abort at once (each still saving a
+checkpoint); a third stops waiting for them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import signal
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rmdsl.errors import RmdslError
+from rmdsl.sweep.layout import SweepLayout
+from rmdsl.sweep.plan import SKIP, plan_study
+from rmdsl.sweep.progress import SweepProgress
+from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive, last_row
+from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
+
+#: Lines of a failed run's log shown with its failure.
+TAIL_LINES = 15
+#: Seconds between looks at the backend (and at the runs' progress).
+POLL = 0.5
+
+
+@dataclass
+class SweepResult:
+    """How a sweep ended.
+
+    Attributes:
+        done: Runs finished by this sweep.
+        skipped: Runs that were finished already.
+        failed: Run -> what went wrong, with the tail of its log.
+        pending: Runs left unfinished (the sweep was interrupted).
+        interrupted: Stopped by Ctrl-C (or a stop request).
+        seconds: The sweep's wall-clock time, planning included.
+        train_seconds: Time the workers spent in ``rmc train``'s function, summed over jobs.
+        jobs: Jobs executed (attempts, retries included).
+    """
+
+    done: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    pending: list[str] = field(default_factory=list)
+    interrupted: bool = False
+    seconds: float = 0.0
+    train_seconds: float = 0.0
+    jobs: int = 0
+
+
+@contextlib.contextmanager
+def _locked(layout: SweepLayout):
+    """Holds ``OUT/.sweep/lock`` (an advisory ``flock``; where there is none, no lock)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    layout.meta.mkdir(parents=True, exist_ok=True)
+    fd = os.open(layout.lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", errors="replace").strip() or "another process"
+            raise RmdslError(f"a sweep is already running in {layout.out} ({holder}); "
+                             "watch it with rmc sweep STUDY --status, or stop it first") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+class _Interrupts:
+    """Counts SIGINTs while installed (main thread only: elsewhere signals cannot be caught)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self._previous = None
+
+    def __enter__(self) -> "_Interrupts":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        self.count += 1
+        if self.count >= 3:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def make_backend(name: str, *, workers: int, address: str | None, gpus_per_run: float | None, retries: int):
+    """The backend called ``name`` (``local`` or ``ray``).
+
+    Raises:
+        ModuleNotFoundError: ``ray`` without the ``ray`` extra (the CLI names the pip command).
+        RmdslError: An unknown backend.
+    """
+    if name == "local":
+        from rmdsl.sweep.local import LocalPool
+
+        return LocalPool(workers)
+    if name == "ray":
+        from rmdsl.sweep.ray_backend import RayPool
+
+        return RayPool(address, workers, gpus_per_run, retries)
+    raise RmdslError(f"unknown backend {name!r}: local or ray")
+
+
+def run_sweep(
+    study,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    gpus_per_run: float | None = None,
+    retries: int | None = None,
+    stream=None,
+    live: bool | None = None,
+) -> SweepResult:
+    """Makes every run of ``study`` that is not finished (see the module docstring).
+
+    Args:
+        study: A :class:`~rmdsl.sweep.study.Study`.
+        backend: ``local`` (worker processes) or ``ray``.
+        workers: Local worker processes, or the CPUs of a local Ray
+            instance (default: the number of cores).
+        address: A Ray cluster's address, or ``auto``; ``None`` starts a local instance.
+        gpus_per_run: GPUs per Ray task.
+        retries: Attempts after a crash (default: the study's ``retries``).
+        stream: Where progress goes (default: stderr).
+        live: Draw a live bar (default: when ``stream`` is a terminal).
+
+    Raises:
+        RmdslError: Existing runs that do not match the study, another
+            sweep running in the same directory, a bad backend setting.
+    """
+    t0 = time.perf_counter()
+    retries = study.retries if retries is None else retries
+    workers = workers or os.cpu_count() or 1
+    plan = plan_study(study)
+    layout = SweepLayout(study.out)
+    result = SweepResult()
+    todo = [p for p in plan if p.action != SKIP]
+    result.skipped = [p.spec.id for p in plan if p.action == SKIP]
+    progress = SweepProgress(len(plan), len(result.skipped), stream, live)
+    if not todo:
+        progress.event(f"rmc sweep: all {len(plan)} runs of {study.path} are finished in {study.out}")
+        progress.close()
+        result.seconds = time.perf_counter() - t0
+        return result
+
+    session = secrets.token_hex(8)
+    runs_state = {p.spec.id: {"state": DONE if p.action == SKIP else PENDING, "attempts": 0} for p in plan}
+    state = {
+        "study": str(study.path.resolve()),
+        "session": session,
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "backend": backend,
+        "started": time.time(),
+        "runs": runs_state,
+    }
+
+    def save(**extra) -> None:
+        state.update(extra, updated=time.time())
+        write_json(layout.state, state)
+
+    def job(spec, attempt: int) -> Job:
+        return Job(
+            spec.id, str(layout.run_dir(spec.id).resolve()), spec.config.to_dict(), str(layout.log(spec.id).resolve()),
+            str(layout.heartbeat(spec.id).resolve()), str(layout.stop.resolve()), session, attempt,
+            watch_parent=backend == "local",
+        )
+
+    with _locked(layout):
+        from rmdsl.fileio import write_text
+
+        layout.stop.unlink(missing_ok=True)  # a stale request of an earlier sweep
+        write_text(layout.study_copy, study.text)
+        save()
+        verb = {"start": "start", "resume": "resume"}
+        counts = {v: sum(p.action == v for p in todo) for v in verb}
+        progress.event(f"rmc sweep: {len(plan)} runs in {study.out}: {len(result.skipped)} finished, "
+                       f"{counts['resume']} to resume, {counts['start']} to start; backend {backend}, "
+                       f"{workers} worker{'s' if workers != 1 else ''}")
+        queue = deque(job(p.spec, 1) for p in todo)
+        active: dict[str, Job] = {}
+        pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=retries)
+        try:
+            with _Interrupts() as interrupts:
+                seen_interrupts = 0
+                last_speed = 0.0
+                speed = 0.0
+                while queue or active:
+                    if interrupts.count > seen_interrupts:
+                        if seen_interrupts == 0:
+                            write_text(layout.stop, session + "\n")
+                            progress.event("rmc sweep: stopping: every running run saves a checkpoint "
+                                           "(Ctrl-C again to abort them)")
+                        else:
+                            pool.interrupt()
+                        seen_interrupts = interrupts.count
+                    stopping = seen_interrupts > 0
+                    while queue and not stopping and pool.free() > 0:
+                        j = queue.popleft()
+                        pool.submit(j)
+                        active[j.run_id] = j
+                        runs_state[j.run_id].update(state=RUNNING, attempts=j.attempt)
+                        save()
+                    if stopping and queue:
+                        for j in queue:
+                            result.pending.append(j.run_id)
+                        queue.clear()
+                    for outcome in pool.wait(POLL):
+                        j = active.pop(outcome.run_id)
+                        result.jobs += outcome.status != SKIPPED
+                        result.train_seconds += outcome.seconds
+                        retry = _handle(outcome, j, retries, stopping, runs_state, result, progress, layout)
+                        if retry is not None:
+                            queue.appendleft(job(study.run(j.run_id), j.attempt + 1))
+                        save()
+                    now = time.monotonic()
+                    if now - last_speed >= 1.0:
+                        speed = _aggregate_speed(layout, active, session)
+                        last_speed = now
+                    running = sum(s["state"] == RUNNING for s in runs_state.values())
+                    done = sum(s["state"] == DONE for s in runs_state.values())
+                    progress.update(done, running, len(result.failed), speed)
+                result.interrupted = seen_interrupts > 0
+        finally:
+            pool.close()
+            layout.stop.unlink(missing_ok=True)
+            for run_id, s in runs_state.items():
+                if s["state"] == RUNNING:  # the backend went away under it
+                    s["state"] = PENDING
+            save(finished=time.time(), interrupted=result.interrupted)
+            progress.close()
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _handle(outcome: Outcome, job: Job, retries: int, stopping: bool, runs_state: dict, result: SweepResult,
+            progress: SweepProgress, layout: SweepLayout):
+    """Records one outcome; returns the job to retry, if any."""
+    from rmdsl.sweep.ray_backend import LOST
+
+    run_id = outcome.run_id
+    entry = runs_state[run_id]
+    if outcome.status == "done":
+        entry.update(state=DONE, error="")
+        result.done.append(run_id)
+        progress.event(f"rmc sweep: done {run_id} ({outcome.steps} steps, {outcome.seconds:.1f} s)")
+        return None
+    if outcome.status in (INTERRUPTED, SKIPPED):
+        entry.update(state=PENDING)
+        result.pending.append(run_id)
+        if outcome.status == INTERRUPTED:
+            progress.event(f"rmc sweep: stopped {run_id} at step {outcome.steps}; checkpoint saved")
+        return None
+    log = layout.log(run_id)
+    if outcome.status == CRASH and job.attempt <= retries and not stopping:
+        entry.update(state=PENDING, error=outcome.message)
+        progress.event(f"rmc sweep: {run_id} crashed (attempt {job.attempt} of {retries + 1}): {outcome.message}; "
+                       "retrying from its last checkpoint")
+        return job
+    if outcome.status == CRASH and stopping:
+        entry.update(state=PENDING, error=outcome.message)
+        result.pending.append(run_id)
+        progress.event(f"rmc sweep: {run_id} crashed while stopping: {outcome.message}")
+        return None
+    # ERROR (retrying cannot help), LOST (the backend's retries are spent), or CRASH with none left.
+    tail = log_tail(log, TAIL_LINES)
+    why = {ERROR: "", CRASH: f" after {job.attempt} attempt{'s' if job.attempt != 1 else ''}", LOST: ""}.get(outcome.status, "")
+    message = f"{outcome.message}{why}"
+    entry.update(state=FAILED, error=message)
+    result.failed[run_id] = message + (f"\n  last lines of {log}:\n" + _indent(tail, "    ") if tail else "")
+    progress.event(f"rmc sweep: FAILED {run_id}: {result.failed[run_id]}")
+    return None
+
+
+def _indent(text: str, prefix: str) -> str:
+    return "\n".join(prefix + line for line in text.splitlines())
+
+
+def _aggregate_speed(layout: SweepLayout, active: dict[str, Job], session: str) -> float:
+    """Sum of the newest steps/s of the runs that are training now (from their episodes.csv)."""
+    from rmdsl.learners.run_dir import EPISODES
+
+    total = 0.0
+    now = time.time()
+    for run_id in active:
+        beat = heartbeat_alive(layout, run_id, now)
+        if beat is None or beat.get("session") != session:
+            continue
+        row = last_row(layout.run_dir(run_id) / EPISODES)
+        try:
+            total += float(row["steps_per_s"]) if row else 0.0
+        except (KeyError, TypeError, ValueError):
+            pass
+    return total
+
+
+def read_state(out: str | Path) -> dict:
+    """The state file of the sweep directory ``out`` (empty when there is none)."""
+    return read_json(SweepLayout(out).state) or {}

@@ -1,0 +1,192 @@
+"""The state of each run of a sweep, read from the files on disk only.
+
+So ``rmc sweep --status`` works from another shell while a sweep runs, after
+it ended or was killed, and on any node that sees the sweep directory. A
+run is
+
+* ``done`` — its ``final_model.zip`` exists and its newest checkpoint has
+  reached the study's step count;
+* ``running`` — a worker's heartbeat for it is fresh and says it has not
+  ended;
+* ``failed`` — the last sweep gave up on it (``state.json`` says so; the
+  message and the log are shown);
+* ``pending`` — anything else: not started, or stopped with a checkpoint
+  to resume from (its steps say how far it got).
+
+Steps, last return and steps/s come from the newest row of the run's
+``episodes.csv`` (read from the end of the file), or its checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rmdsl.sweep.layout import SweepLayout
+from rmdsl.sweep.worker import HEARTBEAT_STALE, read_json
+
+PENDING, RUNNING, DONE, FAILED = "pending", "running", "done", "failed"
+
+
+@dataclass(frozen=True)
+class RunFacts:
+    """What a run directory says about its progress."""
+
+    exists: bool  # it holds a run (config.yaml)
+    checkpoint_step: int  # the newest checkpoint's step (0: none)
+    final: bool  # final_model.zip exists
+    last_step: int  # the newest episodes.csv row's step (0: none)
+    last_return: float | None
+    steps_per_s: float | None
+
+    @property
+    def steps(self) -> int:
+        return max(self.checkpoint_step, self.last_step)
+
+
+def last_row(path: Path, max_bytes: int = 65_536) -> dict[str, str] | None:
+    """The newest complete row of a CSV log, reading its header and its end only."""
+    try:
+        with open(path, "rb") as f:
+            header = f.readline()
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            start = max(len(header), size - max_bytes)
+            f.seek(start)
+            tail = f.read()
+    except OSError:
+        return None
+    if not header.endswith(b"\n"):
+        return None
+    lines = tail.split(b"\n")
+    # The last piece follows the last newline: empty, or a row still being written. Read from the
+    # middle of the file, the first piece may be the end of a cut row.
+    complete = [ln for ln in lines[1 if start > len(header) else 0 : -1] if ln.strip()]
+    if not complete:
+        return None
+    text = (header + complete[-1] + b"\n").decode("utf-8", errors="replace")
+    rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    return rows[0] if rows else None
+
+
+def _float(text: str | None) -> float | None:
+    try:
+        return float(text) if text not in (None, "") else None
+    except ValueError:
+        return None
+
+
+def run_facts(run_dir: Path) -> RunFacts:
+    """Reads a run directory's progress (missing files mean no progress)."""
+    from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
+    from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir
+
+    run = RunDir(run_dir)
+    exists = (run_dir / CONFIG).is_file()
+    step = 0
+    ckpt = run.latest_checkpoint() if exists else None
+    if ckpt is not None:
+        try:
+            step = run.read_state(ckpt)["step"]
+        except CheckpointDamaged:
+            step = 0
+    row = last_row(run_dir / EPISODES) if exists else None
+    last_step = 0
+    if row is not None:
+        s = _float(row.get("step"))
+        last_step = int(s) if s is not None else 0
+    return RunFacts(
+        exists,
+        step,
+        (run_dir / FINAL_MODEL).is_file(),
+        last_step,
+        _float(row.get("return")) if row else None,
+        _float(row.get("steps_per_s")) if row else None,
+    )
+
+
+def is_done(facts: RunFacts, total_steps: int) -> bool:
+    """Whether a run has finished the study's step count."""
+    return facts.final and facts.checkpoint_step >= total_steps
+
+
+def heartbeat_alive(layout: SweepLayout, run_id: str, now: float | None = None) -> dict | None:
+    """The heartbeat of a run's worker if it is fresh and not ended, else ``None``."""
+    beat = read_json(layout.heartbeat(run_id))
+    if beat is None or "ended" in beat:
+        return None
+    updated = beat.get("updated")
+    if not isinstance(updated, (int, float)) or (now or time.time()) - updated > HEARTBEAT_STALE:
+        return None
+    return beat
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """One row of the status table."""
+
+    run_id: str
+    state: str
+    steps: int
+    total_steps: int
+    last_return: float | None
+    steps_per_s: float | None
+    message: str = ""  # why it failed
+    log: str = ""
+
+
+def sweep_status(study) -> list[RunStatus]:
+    """The state of every run of ``study`` (a :class:`~rmdsl.sweep.study.Study`), from disk."""
+    layout = SweepLayout(study.out)
+    state = read_json(layout.state) or {}
+    recorded = state.get("runs") if isinstance(state.get("runs"), dict) else {}
+    now = time.time()
+    rows = []
+    for spec in study.runs:
+        facts = run_facts(layout.run_dir(spec.id))
+        entry = recorded.get(spec.id) if isinstance(recorded.get(spec.id), dict) else {}
+        message = ""
+        if is_done(facts, spec.total_steps):
+            s = DONE
+        elif heartbeat_alive(layout, spec.id, now) is not None:
+            s = RUNNING
+        elif entry.get("state") == FAILED:
+            s, message = FAILED, str(entry.get("error", ""))
+        else:
+            s = PENDING
+        speed = facts.steps_per_s if s == RUNNING or s == DONE else None
+        rows.append(RunStatus(spec.id, s, facts.steps, spec.total_steps, facts.last_return, speed, message,
+                              str(layout.log(spec.id))))
+    return rows
+
+
+def format_table(rows: list[RunStatus]) -> str:
+    """The status table: run, state, steps, last return, steps/s; then counts and failures."""
+    header = ("run", "state", "steps", "last return", "steps/s")
+    body = [
+        (
+            r.run_id,
+            r.state,
+            f"{r.steps}/{r.total_steps}",
+            "-" if r.last_return is None else f"{r.last_return:.1f}",
+            "-" if r.steps_per_s is None else f"{r.steps_per_s:.0f}",
+        )
+        for r in rows
+    ]
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *body)]
+    right = {2, 3, 4}
+
+    def line(cells) -> str:
+        return "  ".join(str(c).rjust(w) if i in right else str(c).ljust(w) for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    out = [line(header)] + [line(b) for b in body]
+    counts = {s: sum(r.state == s for r in rows) for s in (DONE, RUNNING, PENDING, FAILED)}
+    out.append(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items()))
+    for r in rows:
+        if r.state == FAILED:
+            out.append(f"failed {r.run_id}: {r.message.splitlines()[0] if r.message else 'see its log'} (log: {r.log})")
+    return "\n".join(out)

@@ -1,0 +1,420 @@
+"""Study files: the grid of runs a sweep makes (tasks × methods × seeds), validated with line numbers.
+
+A study file is YAML::
+
+    name: toy                       # optional; default: the file's stem
+    description: ...                # optional text
+    tasks:                          # task files or registered ids
+      - rmdsl/Point1D-Task1-v0
+      - ../../tasks/half_cheetah/task3.rm
+    methods:                        # method labels (rmdsl.learners.labels)
+      - sac-crm
+      - ddpg-crm-shaping
+      - name: ddpg-hrm              # or a mapping with per-method settings
+        preset: original-ddpg-hrm   #   a shipped preset (rmc train --list-presets)
+        set: {learning_starts: 500} #   settings of this method's runs
+    seeds: 4                        # a count (seeds 0..3) or a list [0, 7, 9]
+    steps: 3e6                      # environment steps per run
+    set: {checkpoint_every: 50000}  # settings of every run (config keys)
+    out: ../../runs/study           # the sweep directory
+    retries: 2                      # optional: attempts after a crash (default 2)
+
+**Paths** (task files, ``out``) are relative to the study file's folder, so
+a study means the same runs whatever the current folder (``--status`` from
+another shell finds the same directory).
+
+**Settings** of a run, later layers winning: the study's defaults of
+``rmc train`` (:class:`~rmdsl.learners.config.TrainConfig`), one torch
+thread per run, the method's ``preset``, the study's ``set``, the method's
+``set``, then what the grid fixes: ``task``, ``algo``/``method``/``shaping``
+(from the label), ``seed``, ``total_steps`` (``steps``) and ``progress``
+off (runs log to files). Those grid keys are refused in a ``set`` (say them
+in the grid); every other key is checked against the config RULES, an
+unknown one naming the closest valid key.
+
+**Errors** are :class:`~rmdsl.errors.SourceError` at the ``file:line:col``
+of the offending entry: an unknown top-level key, method, task, preset or
+setting; ``steps`` <= 0; a task, method or seed listed twice (a task twice
+under two spellings, e.g. its file and its id, too); a combination of
+settings that ``rmc train`` would refuse (at the method's entry).
+
+Each run is named ``<task>/<method>/seed<k>`` with the labels of
+:mod:`rmdsl.learners.labels`, which is also its folder below ``out``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rmdsl.errors import RmdslError, SourceError
+from rmdsl.sweep.marked_yaml import Node, compose
+
+__all__ = ["RunSpec", "Study", "load_study", "parse_study"]
+
+#: Largest study file read.
+MAX_STUDY_BYTES = 1 << 20
+#: The most seeds a count may ask for, and the most attempts after a crash.
+MAX_SEEDS = 10_000
+MAX_RETRIES = 100
+DEFAULT_RETRIES = 2
+
+TOP_KEYS = ("name", "description", "tasks", "methods", "seeds", "steps", "set", "out", "retries")
+REQUIRED = ("tasks", "methods", "seeds", "steps", "out")
+METHOD_KEYS = ("name", "set", "preset")
+#: Keys the grid sets for each run -> where to say them instead.
+GRID_KEYS = {
+    "task": "list the task under tasks:",
+    "algo": "the method label sets it (e.g. ddpg-crm)",
+    "method": "the method label sets it (e.g. sac-hrm)",
+    "shaping": "append -shaping to the method label (e.g. ddpg-crm-shaping)",
+    "seed": "give the seeds under seeds:",
+    "total_steps": "give the step count under steps:",
+    "progress": "sweep runs log to files; rmc sweep shows the progress of the whole sweep",
+}
+#: Settings every sweep run starts from (before presets and ``set``).
+BASE_SETTINGS = {"torch_threads": 1}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the grid.
+
+    Attributes:
+        id: ``<task label>/<method label>/seed<k>``, also its folder below ``out``.
+        task_label: The task's label.
+        method_label: The method's label.
+        seed: The run's seed.
+        config: The resolved, validated configuration (``rmdsl.learners.config.TrainConfig``).
+        task_source: The task file's text (a rerun compares it with the run's ``task.rm``).
+        line: The line of the method's entry in the study file.
+    """
+
+    id: str
+    task_label: str
+    method_label: str
+    seed: int
+    config: Any
+    task_source: str
+    line: int
+
+    @property
+    def total_steps(self) -> int:
+        return self.config.total_steps
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file.
+
+    Attributes:
+        path: The study file.
+        name: Its ``name`` (default: the file's stem).
+        out: The sweep directory (absolute).
+        retries: Attempts after a crash, per run and sweep.
+        runs: The grid, task-major (tasks, then methods, then seeds, in file order).
+        text: The study file's text.
+    """
+
+    path: Path
+    name: str
+    out: Path
+    retries: int
+    runs: tuple[RunSpec, ...]
+    text: str = ""
+
+    def run(self, run_id: str) -> RunSpec:
+        """The run called ``run_id``.
+
+        Raises:
+            KeyError: No such run in the study.
+        """
+        for r in self.runs:
+            if r.id == run_id:
+                return r
+        raise KeyError(run_id)
+
+
+@dataclass(frozen=True)
+class _Task:
+    config_task: str  # what the run's config stores: a registered id or an absolute path
+    label: str
+    source: str
+    node: Node
+
+
+@dataclass(frozen=True)
+class _Method:
+    label: str
+    settings: dict[str, Any]  # preset, then the method's set (each value checked)
+    grid: dict[str, Any]  # algo, method, shaping
+    node: Node
+
+
+def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None = None) -> Study:
+    """Reads and validates a study file.
+
+    Args:
+        path: The study file.
+        out: Overrides the file's ``out`` (relative to the current folder).
+
+    Raises:
+        RmdslError: The file cannot be read.
+        SourceError: A problem in the file, at its ``file:line:col``.
+    """
+    from rmdsl.fileio import NotRegularFileError, read_bounded
+
+    p = Path(path)
+    try:
+        data, _ = read_bounded(p, MAX_STUDY_BYTES)
+    except NotRegularFileError as exc:
+        raise RmdslError(f"cannot read study file {p}: it is {exc.what}") from None
+    except OSError as exc:
+        raise RmdslError(f"cannot read study file {p}: {exc.strerror or exc}") from None
+    if len(data) > MAX_STUDY_BYTES:
+        raise RmdslError(f"{p}: study files are limited to {MAX_STUDY_BYTES // 1024} KiB")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RmdslError(f"{p}: not a UTF-8 text file (byte {exc.start})") from None
+    return parse_study(text, p, out=out)
+
+
+def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None) -> Study:
+    """Validates a study file's text (see the module docstring); ``path`` locates relative paths.
+
+    Raises:
+        SourceError: A problem in the text, at its ``file:line:col``.
+    """
+    from rmdsl.learners.config import make_config
+
+    filename = str(path)
+    folder = path.resolve().parent
+    root = compose(text, filename)
+    if root is None:
+        raise SourceError(f"empty study file; it needs {', '.join(REQUIRED)}", text=text, filename=filename)
+    if root.kind != "mapping":
+        raise root.error(f"a study file is a mapping with the keys {', '.join(REQUIRED)}, got a {root.kind}")
+    top: dict[str, Node] = {}
+    for key, key_node, value in root.items():
+        if key not in TOP_KEYS:
+            raise key_node.error(f"unknown study key {key!r}{_suggest(key, TOP_KEYS)}", hint=f"study keys: {', '.join(TOP_KEYS)}")
+        top[key] = value
+    missing = [k for k in REQUIRED if k not in top and not (k == "out" and out is not None)]
+    if missing:
+        raise root.error(f"the study file lacks {', '.join(missing)}", hint=f"a study needs {', '.join(REQUIRED)}")
+
+    name = _text(top["name"], "name") if "name" in top else path.stem
+    if "description" in top:
+        _text(top["description"], "description")
+    steps = _setting(top["steps"], "total_steps", "steps")
+    seeds = _seeds(top["seeds"])
+    retries = _count(top["retries"], "retries", 0, MAX_RETRIES) if "retries" in top else DEFAULT_RETRIES
+    common = _settings(top["set"]) if "set" in top else {}
+    tasks = _tasks(top["tasks"], folder)
+    methods = _methods(top["methods"])
+    if out is not None:
+        out_dir = Path(out).resolve()
+    else:
+        out_dir = (folder / _text(top["out"], "out")).resolve()
+
+    runs: list[RunSpec] = []
+    seen: dict[str, int] = {}
+    for task in tasks:
+        for method in methods:
+            for seed in seeds:
+                layers = (BASE_SETTINGS, method.settings.get("preset", {}), common, method.settings.get("set", {}))
+                fixed = {"task": task.config_task, **method.grid, "seed": seed, "total_steps": steps, "progress": False}
+                try:
+                    config = make_config(*layers, fixed)
+                except RmdslError as exc:
+                    raise method.node.error(f"{method.label} on {task.label}: {exc}") from None
+                from rmdsl.learners.labels import task_label
+
+                t_label = task_label(config.task, config.env_id)
+                run_id = f"{t_label}/{method.label}/seed{seed}"
+                if run_id in seen:  # two entries that differ only in spelling, e.g. an env_id override
+                    raise method.node.error(f"run {run_id} is made twice (also by line {seen[run_id]})")
+                seen[run_id] = method.node.line
+                runs.append(RunSpec(run_id, t_label, method.label, seed, config, task.source, method.node.line))
+    return Study(path, name, out_dir, retries, tuple(runs), text)
+
+
+# -- pieces ----------------------------------------------------------------------------
+def _suggest(word: str, choices) -> str:
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _text(node: Node, what: str) -> str:
+    value = node.value()
+    if not isinstance(value, str) or not value.strip():
+        raise node.error(f"{what} must be non-empty text, got {value!r}")
+    return value
+
+
+def _count(node: Node, what: str, low: int, high: int) -> int:
+    from rmdsl.learners.config import Rule, check_value
+
+    try:
+        return check_value(node.value(), Rule("int", low=low, high=high), what)
+    except SourceError:
+        raise
+    except RmdslError as exc:
+        raise node.error(str(exc)) from None
+
+
+def _setting(node: Node, key: str, label: str | None = None) -> Any:
+    """One config value, checked by its rule (errors at the value's position)."""
+    from rmdsl.learners.config import coerce
+
+    value = node.value()
+    try:
+        return coerce(key, value, label=label)
+    except RmdslError as exc:
+        raise node.error(str(exc)) from None
+
+
+def _settings(node: Node) -> dict[str, Any]:
+    """A ``set:`` mapping: known, non-grid keys, each value checked."""
+    from rmdsl.learners.config import REMOVED_KEYS, check_key
+
+    if node.kind != "mapping":
+        raise node.error("set: is a mapping of settings, e.g. set: {checkpoint_every: 50000}")
+    out: dict[str, Any] = {}
+    for key, key_node, value in node.items():
+        if key in GRID_KEYS:
+            raise key_node.error(f"{key} is not a setting of a study's set: {GRID_KEYS[key]}")
+        try:
+            check_key(key)
+        except RmdslError as exc:
+            raise key_node.error(str(exc)) from None
+        if key in REMOVED_KEYS:
+            out[key] = value.value()  # make_config explains why it is gone
+            continue
+        out[key] = _setting(value, key)
+    return out
+
+
+def _seeds(node: Node) -> list[int]:
+    if node.kind == "scalar":
+        n = _count(node, "seeds", 1, MAX_SEEDS)
+        return list(range(n))
+    items = node.sequence()
+    if not items:
+        raise node.error("seeds: is a count or a non-empty list of seeds")
+    seeds: list[int] = []
+    where: dict[int, int] = {}
+    for item in items:
+        seed = _setting(item, "seed")
+        if seed in where:
+            raise item.error(f"seed {seed} is listed twice (first on line {where[seed]})")
+        where[seed] = item.line
+        seeds.append(seed)
+    return seeds
+
+
+def _tasks(node: Node, folder: Path) -> list[_Task]:
+    from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped
+    from rmdsl.compiler.task import load_task
+    from rmdsl.learners.labels import task_label
+
+    items = node.sequence()
+    if not items:
+        raise node.error("tasks: lists at least one task file or registered id")
+    out: list[_Task] = []
+    labels: dict[str, int] = {}
+    for item in items:
+        given = _text(item, "a task")
+        file = folder / given
+        if given.startswith("rmdsl/") and not file.exists():
+            if given not in SHIPPED_TASKS:
+                raise item.error(
+                    f"unknown task {given!r}{_suggest(given, SHIPPED_TASKS)}",
+                    hint="a task is a task file (relative to the study file's folder) or one of " + ", ".join(SHIPPED_TASKS),
+                )
+            config_task, source = given, load_shipped(given).source
+        else:
+            if not file.is_file():
+                why = "no such file" if not file.exists() else "not a file"
+                raise item.error(f"unknown task {given!r}: {why} ({file})",
+                                 hint="task files are relative to the study file's folder; registered ids start with rmdsl/")
+            try:
+                task = load_task(file)
+            except SourceError as exc:
+                raise item.error(f"task file {given} does not compile: {exc.message}", hint=f"at {exc.location}") from None
+            except RmdslError as exc:
+                raise item.error(f"task file {given}: {exc}") from None
+            config_task, source = str(file.resolve()), task.source
+        label = task_label(config_task)
+        if label in labels:
+            raise item.error(f"task {label} is listed twice (first on line {labels[label]})")
+        labels[label] = item.line
+        out.append(_Task(config_task, label, source, item))
+    return out
+
+
+def _methods(node: Node) -> list[_Method]:
+    from rmdsl.learners.labels import parse_method
+
+    items = node.sequence()
+    if not items:
+        raise node.error("methods: lists at least one method label, e.g. sac-crm")
+    out: list[_Method] = []
+    labels: dict[str, int] = {}
+    for item in items:
+        settings: dict[str, dict[str, Any]] = {}
+        if item.kind == "mapping":
+            fields: dict[str, Node] = {}
+            for key, key_node, value in item.items():
+                if key not in METHOD_KEYS:
+                    raise key_node.error(f"unknown method key {key!r}{_suggest(key, METHOD_KEYS)}",
+                                         hint="a method is a label, or a mapping with name, and optionally set and preset")
+                fields[key] = value
+            if "name" not in fields:
+                raise item.error("a method given as a mapping needs a name: (its label, e.g. name: ddpg-hrm)")
+            name_node = fields["name"]
+        else:
+            fields, name_node = {}, item
+        given = _text(name_node, "a method")
+        try:
+            spec = parse_method(given)
+        except RmdslError as exc:
+            raise name_node.error(str(exc)) from None
+        if "preset" in fields:
+            settings["preset"] = _preset(fields["preset"], spec)
+        if "set" in fields:
+            settings["set"] = _settings(fields["set"])
+        if spec.label in labels:
+            raise name_node.error(f"method {spec.label} is listed twice (first on line {labels[spec.label]})")
+        labels[spec.label] = name_node.line
+        out.append(_Method(spec.label, settings, spec.settings(), item))
+    return out
+
+
+def _preset(node: Node, spec) -> dict[str, Any]:
+    """A shipped preset's settings for a method: its algorithm and method must be the label's."""
+    from rmdsl.learners.config import check_key, coerce
+    from rmdsl.learners.presets import load_preset
+
+    name = _text(node, "preset")
+    try:
+        preset = load_preset(name)
+    except RmdslError as exc:
+        raise node.error(str(exc)) from None
+    settings = dict(preset.settings)
+    for key in ("algo", "method", "shaping"):
+        if key in settings and settings[key] != spec.settings()[key]:
+            raise node.error(f"preset {name} trains {key} {settings[key]}, but the method label {spec.label} says "
+                             f"{spec.settings()[key]}")
+        settings.pop(key, None)
+    try:
+        for key, value in settings.items():
+            check_key(key)
+            settings[key] = coerce(key, value)
+    except RmdslError as exc:  # a broken shipped file: say which
+        raise node.error(f"preset {name} ({preset.path}): {exc}") from None
+    return settings

@@ -16,9 +16,9 @@ grammar (the original ``evaluate_dnf``'s): :func:`parse_legacy_guard` reads
 one into a DNF of literals, refusing what the original would silently
 mis-evaluate (whitespace, parentheses, multi-letter names).
 
-Parse errors are :class:`~rmdsl.errors.SourceError`\\ s with file:line:col,
-built by :func:`rmdsl.syntax.parser.syntax_error`, the builder the task
-language uses too.
+Parse errors are :class:`~rmdsl.errors.SourceError` objects with file:line:col,
+built by :func:`rmdsl.syntax.parse_errors.syntax_error`, the builder the
+task language uses too.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ from dataclasses import dataclass
 from lark import Lark, Token, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 
 from rmdsl.errors import InputLimitError, SourceError, Span
-from rmdsl.syntax.parser import MAX_SOURCE_BYTES, accepted_terminals, describe_expected, grammar_path, syntax_error
+from rmdsl.syntax.parse_errors import accepted_terminals, describe_expected, syntax_error
+from rmdsl.syntax.parser import MAX_SOURCE_BYTES, grammar_path
 
 __all__ = [
     "LegacyEdgeLine",
@@ -172,7 +173,7 @@ def parse_legacy_guard(
     """Parses a quoted guard string of a legacy file as the original's DNF.
 
     The original ``evaluate_dnf`` splits on ``|``, then on ``&``, then strips
-    leading ``!``\\ s; atoms are single letters or ``True``/``False``. There is
+    leading ``!`` characters; atoms are single letters or ``True``/``False``. There is
     no grouping and no whitespace stripping, so parentheses, whitespace,
     escapes and ``#`` are refused here, located at the character in ``text``.
 

@@ -415,3 +415,35 @@ def test_dot_wide_self_loop_labels_widen_their_state():
     assert "shape=ellipse" in nodes[f"s{m.initial}"]  # loop "!b & !a & !c & !d / 0"
     assert "shape=ellipse" not in node_lines(to_dot(m, rankdir="TB"))[f"s{m.initial}"]
     assert "rankdir=TB" in to_dot(m, rankdir="tb")
+
+
+def test_graphviz_errors_become_rmdsl_errors(tmp_path, safety, monkeypatch):
+    import graphviz
+
+    def missing(*args, **kwargs):
+        raise graphviz.ExecutableNotFound(["dot", "-Tsvg"])
+
+    monkeypatch.setattr(graphviz_render, "_find_dot", lambda: "/usr/bin/dot")  # found, then gone
+    monkeypatch.setattr(graphviz, "pipe", missing)
+    with pytest.raises(RmdslError) as info:
+        render(safety, tmp_path / "m.svg")
+    assert str(info.value) == graphviz_render.DOT_NOT_FOUND
+
+    def failing(*args, **kwargs):
+        raise graphviz.CalledProcessError(1, ["dot", "-Tsvg"], output=b"", stderr=b"Error: syntax error in line 1")
+
+    monkeypatch.setattr(graphviz, "pipe", failing)
+    with pytest.raises(RmdslError, match=r"failed to render svg \(exit status 1\): Error: syntax error in line 1"):
+        render(safety, tmp_path / "m.svg")
+    assert list(tmp_path.iterdir()) == []
+
+
+@needs_dot
+def test_render_png_is_at_144_dpi(tmp_path, safety):
+    # graphviz.pipe takes no -Gdpi, so the dpi is a graph attribute: the PNG is twice
+    # the size in pixels that the SVG is in points (1/72 inch).
+    data = render(safety, tmp_path / "m.png").read_bytes()
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")  # IHDR
+    svg = render(safety, tmp_path / "m.svg").read_text(encoding="utf-8")
+    pt_w, pt_h = (float(x) for x in re.search(r'<svg width="([\d.]+)pt" height="([\d.]+)pt"', svg).groups())
+    assert abs(width - 2 * pt_w) <= 2 and abs(height - 2 * pt_h) <= 2

@@ -168,15 +168,24 @@ def _reference_lines(rows: Sequence[Row], reference: dict[str, dict[str, Curve]]
         last = max((r.final_step for r in ours.values() if r.final_step is not None), default=None)
         if last is None:
             continue
-        lines.append(f"{task}, at our final step {last:,} (the reference's last grid step at or before it):")
+        lines.append(
+            f"{task}: each reference curve at our method's final step (the same label's; others at {last:,}), "
+            "at the reference's last grid step at or before it:"
+        )
         lines.append("")
+        first = min(int(c.step[0]) for c in reference[task].values())
+        if first > last:
+            lines.append(f"- the reference starts at {first:,} steps: nothing to compare yet")
+            lines.append("")
+            continue
         for method, c in sorted(reference[task].items()):
-            k = np.flatnonzero(c.step <= last)
+            mine = ours.get(method)
+            at = mine.final_step if mine is not None and mine.final_step is not None else last
+            k = np.flatnonzero(c.step <= at)
             if not len(k):
-                lines.append(f"- reference {method}: no point at or before {last:,}")
+                lines.append(f"- reference {method}: no point at or before {at:,}")
                 continue
             j = int(k[-1])
-            mine = ours.get(method)
             ours_text = (
                 f"; ours {fmt(mine.final_mean)} [{fmt(mine.final_min)}, {fmt(mine.final_max)}] at {fmt_steps(mine.final_step)}"
                 if mine is not None and mine.final_step is not None else ""

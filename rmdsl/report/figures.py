@@ -2,8 +2,10 @@
 
 One figure per task: each of our methods as a solid line (the mean across
 seeds with a min–max band, or the IQM with its 95% bootstrap interval) and
-each reference curve dashed with a lighter band, in the colour of our method
-of the same label. Colours are fixed per method label across all of a
+each reference curve dashed, in the colour of our method of the same label
+(with a lighter band when we have that method: bands of references we do
+not compare with would only cover ours). The legend sits to the right of the
+axes, where it hides no curve. Colours are fixed per method label across all of a
 report's figures. Figures are built on :class:`matplotlib.figure.Figure`
 directly, so nothing here touches the global backend or pyplot's figure list.
 """
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter
 
 from rmdsl.fileio import write_bytes
 from rmdsl.report.curves import Curve
@@ -58,12 +61,13 @@ def plot_task(
 
     Returns:
         The figure; its one axes holds a line per curve, labelled
-        ``METHOD (N seeds)`` for ours and ``reference METHOD`` for the others.
+        ``METHOD (N seeds)`` (``, K incomplete`` added when some runs have not
+        reached their steps) for ours and ``reference METHOD (N seeds)`` for the others.
     """
     reference = reference or {}
     palette = dict(palette or colours([*ours, *reference]))
     centre_word, band_word = _STAT_WORDS[stat]
-    fig = Figure(figsize=(8, 4.8), dpi=120)
+    fig = Figure(figsize=(10, 4.8), dpi=120)
     ax = fig.add_subplot()
     last = max((int(c.step[-1]) for c in ours.values() if len(c.step)), default=None)
     for method in sorted(ours):
@@ -72,7 +76,9 @@ def plot_task(
             continue
         centre, lo, hi = c.stat(stat)
         seeds = len(c.runs)
-        ax.plot(c.step, centre, color=palette[method], linewidth=1.8, label=f"{method} ({seeds} seed{'s' if seeds != 1 else ''})")
+        unfinished = sum(not r.complete for r in c.runs)
+        label = f"{method} ({seeds} seed{'s' if seeds != 1 else ''}" + (f", {unfinished} incomplete)" if unfinished else ")")
+        ax.plot(c.step, centre, color=palette[method], linewidth=1.8, label=label)
         ax.fill_between(c.step, lo, hi, color=palette[method], alpha=0.2, linewidth=0)
     for method in sorted(reference):
         c = reference[method]
@@ -81,13 +87,15 @@ def plot_task(
             continue
         ax.plot(c.step[keep], c.mean[keep], color=palette[method], linestyle="--", linewidth=1.4,
                 label=f"{REFERENCE_PREFIX}{method} ({int(c.seeds[keep].max())} seeds)")
-        ax.fill_between(c.step[keep], c.low[keep], c.high[keep], color=palette[method], alpha=0.08, linewidth=0)
+        if method in ours:
+            ax.fill_between(c.step[keep], c.low[keep], c.high[keep], color=palette[method], alpha=0.08, linewidth=0)
     ax.set_title(task)
     ax.set_xlabel("environment steps")
-    ax.set_ylabel(f"return ({centre_word} of last {window} episodes)")
+    ax.set_ylabel(f"return (per seed: mean of last {window} episodes)")
     ax.grid(alpha=0.3)
-    ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
-    ax.legend(fontsize=8, loc="best", title=f"solid: ours ({centre_word}, band {band_word}); dashed: reference", title_fontsize=7)
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 300k, 3M
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              title=f"solid: ours ({centre_word},\nband {band_word})\ndashed: reference", title_fontsize=7)
     fig.tight_layout()
     return fig
 

@@ -194,7 +194,7 @@ def _csv_cell(v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return ""
     if isinstance(v, float):
-        return repr(round(v, 4))
+        return repr(float(f"{v:.6g}"))  # significant digits: hours of a short run are 0.00x
     return str(v)
 
 
@@ -254,7 +254,7 @@ def summary_markdown(
             out.append(
                 f"| {r.method} | {seeds} | {fmt_steps(r.final_step)} | {fmt(r.final_mean)} [{fmt(r.final_min)}, {fmt(r.final_max)}] "
                 f"| {fmt(r.final_iqm)} [{fmt(r.final_iqm_low)}, {fmt(r.final_iqm_high)}] | {fmt_steps(r.steps_to_50)} "
-                f"| {fmt_steps(r.steps_to_90)} | {'—' if math.isnan(r.hours) else f'{r.hours:.2f}'} | {fmt(r.completions_per_episode)} |"
+                f"| {fmt_steps(r.steps_to_90)} | {fmt(r.hours)} | {fmt(r.completions_per_episode)} |"
             )
         out.append("")
         if task in figures:

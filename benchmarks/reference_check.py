@@ -25,14 +25,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+import numpy as np
+
+from rmdsl.learners.labels import parse_method
+from rmdsl.learners.run_dir import RunDir
+from rmdsl.report.curves import read_reference, seed_curve
+from rmdsl.report.runs import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_REFERENCE = ROOT.parent / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
@@ -54,15 +61,11 @@ def _rows(path: Path) -> list[dict]:
 
 
 def training_return(run: Path, step: int, window: int = 100) -> float | None:
-    """Mean return of the last ``window`` finished episodes at ``step`` (the reference's measure)."""
-    recent: deque[float] = deque(maxlen=window)
-    for r in _rows(run / "episodes.csv"):
-        if int(r["step"]) > step:
-            break
-        if r.get("interrupted", "0") == "1":
-            continue
-        recent.append(float(r["return"]))
-    return sum(recent) / len(recent) if recent else None
+    """Mean return of the last ``window`` finished episodes at ``step`` (the reference's measure, as ``rmc report`` computes it)."""
+    if not (run / "episodes.csv").exists():
+        return None
+    value = seed_curve(read_episodes(RunDir(run)), step, np.array([step]), window)[0]
+    return None if math.isnan(value) else float(value)
 
 
 def eval_return(run: Path, step: int) -> float | None:
@@ -79,10 +82,12 @@ def steps_done(run: Path) -> int:
 
 
 def reference(path: Path) -> dict[tuple[str, str, int], tuple[float, float, float]]:
-    """(task, method, step) -> (mean, min, max) across the reference seeds."""
+    """(task, method label, step) -> (mean, min, max) across the reference seeds (``rmc report``'s reader)."""
     out = {}
-    for r in _rows(path):
-        out[r["task"], r["method"], int(r["step"])] = (float(r["mean_return"]), float(r["min_return"]), float(r["max_return"]))
+    for task, methods in read_reference(path).items():
+        for method, c in methods.items():
+            for s, m, lo, hi in zip(c.step.tolist(), c.mean.tolist(), c.low.tolist(), c.high.tolist()):
+                out[task, method, s] = (m, lo, hi)
     return out
 
 
@@ -129,7 +134,7 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
         print(f"\n{preset} on {ref_task} (reference: {ref_method}, 20 seeds)")
         print(f"{'step':>8} | {'ref mean':>8} {'ref min':>8} {'ref max':>8} | " + " | ".join(f"seed{s} train   eval " for s in range(seeds)))
         for step in LANDMARKS:
-            mean, lo, hi = ref.get((ref_task, ref_method, step), (float("nan"),) * 3)
+            mean, lo, hi = ref.get((ref_task, parse_method(ref_method).label, step), (float("nan"),) * 3)
             cells = []
             for s in range(seeds):
                 run = out / preset / f"seed{s}"

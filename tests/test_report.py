@@ -296,6 +296,23 @@ def test_missing_or_empty_folder(tmp_path, capsys):
     assert code == 2 and "--window" in err
 
 
+def test_flag_values_are_checked(tmp_path, capsys):
+    make_run(tmp_path / "r", seed=0)
+    code, err = run_cli([tmp_path, "--grid", str(TOTAL + 1)], capsys)
+    assert code == 2 and f"--grid {TOTAL + 1} leaves no grid point for {TASK_LABEL}" in err
+    for flag in ("--grid", "--reps", "--window"):
+        code, err = run_cli([tmp_path, flag, "1.5"], capsys)
+        assert code == 2 and flag in err
+    for argv, flag in ((["", ], "DIR"), ([str(tmp_path), "-o", ""], "-o/--out"), ([str(tmp_path), "--reference", ""], "--reference")):
+        with pytest.raises(SystemExit) as exc:
+            main(["report", *argv])
+        assert exc.value.code == 2 and f"argument {flag}: must not be empty" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("x")
+    code, err = run_cli([tmp_path, "-o", tmp_path / "afile"], capsys)
+    assert code == 2 and str(tmp_path / "afile") in err
+    assert not (tmp_path / "report").exists()
+
+
 def set_cell(line_no: int, column: int, value: str):
     """A damage: cell ``column`` of line ``line_no`` (1-based, the header is line 1) becomes ``value``."""
     def damage(text: str) -> str:
@@ -323,6 +340,14 @@ def test_a_damaged_episodes_csv_names_file_and_line(tmp_path, capsys, damage, ex
     code, err = run_cli([tmp_path, "-o", tmp_path / "out"], capsys)
     assert code == 2 and f"{log}{expected}" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_an_episodes_csv_that_is_not_text_names_the_file(tmp_path, capsys):
+    make_run(tmp_path / "r", seed=0)
+    log = tmp_path / "r" / "episodes.csv"
+    log.write_bytes(log.read_bytes()[:200] + b"\xff\xfe\x00garbage\n")
+    code, err = run_cli([tmp_path], capsys)
+    assert code == 2 and f"{log}: unreadable" in err
 
 
 def test_an_unfinished_last_row_is_a_row_being_written(tmp_path):

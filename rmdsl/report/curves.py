@@ -171,6 +171,9 @@ def group_curves(runs: Iterable[Run], grid_step: int | None = None, window: int 
         grid_step: Grid spacing; ``None``: :func:`default_grid_step` of the
             task's longest configured run.
         window: Episodes averaged per point.
+
+    Raises:
+        RmdslError: ``grid_step`` exceeds a task's longest run (no grid point).
     """
     by_task: dict[str, dict[str, list[Run]]] = {}
     for r in runs:
@@ -180,6 +183,8 @@ def group_curves(runs: Iterable[Run], grid_step: int | None = None, window: int 
         methods = by_task[task]
         longest = max(r.total_steps for group in methods.values() for r in group)
         grid = step_grid(longest, grid_step or default_grid_step(longest))
+        if not len(grid):
+            raise RmdslError(f"--grid {grid_step} leaves no grid point for {task}: its runs are configured for {longest:,} steps")
         out[task] = {}
         for method in sorted(methods):
             group = sorted(methods[method], key=lambda r: (r.seed, str(r.path)))

@@ -96,7 +96,10 @@ class Run:
 
 
 def find_runs(root: str | Path) -> list[Path]:
-    """Every run directory at or under ``root``, sorted; run directories are not searched inside.
+    """Every run directory at or under ``root``, sorted.
+
+    Run directories are not searched inside, and hidden folders (a sweep's
+    ``.sweep``) are skipped; links to folders are not followed.
 
     Raises:
         RmdslError: ``root`` is missing or not a folder.

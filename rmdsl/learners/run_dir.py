@@ -73,7 +73,8 @@ COLUMN_DEFAULTS = {"interrupted": "0"}
 def package_versions() -> dict[str, str]:
     """Versions of the packages that affect results."""
     out = {"python": platform.python_version()}
-    for name in ("rmdsl", "numpy", "torch", "stable_baselines3", "gymnasium", "mujoco", "lark"):
+    learners = ("sb3_contrib", "sbx_rl", "jax", "jaxlib", "flax", "optax")  # TQC/CrossQ; the sbx backend
+    for name in ("rmdsl", "numpy", "torch", "stable_baselines3", "gymnasium", "mujoco", "lark", *learners):
         try:
             out[name] = metadata.version(name.replace("_", "-"))
         except metadata.PackageNotFoundError:

@@ -32,10 +32,10 @@ HEADER = ["step", "episode", "return", "length", "completions", "terminated", "i
 
 
 def make_run(path: Path, *, method="crm", algo="sac", seed=0, total=TOTAL, reached=TOTAL, slope=0.01, base=10.0,
-             resume_at=None, speeds=(200.0, 100.0), null_algo=False, rng=None) -> None:
+             resume_at=None, speeds=(200.0, 100.0), null_algo=False, rng=None, task=TASK) -> None:
     """A run directory whose episodes end at random steps up to ``reached``; returns grow with ``slope``."""
     rng = rng or np.random.default_rng(seed + 17 * len(method))
-    cfg = make_config({"task": TASK, "algo": algo, "method": method, "seed": seed, "total_steps": total, "progress": False})
+    cfg = make_config({"task": task, "algo": algo, "method": method, "seed": seed, "total_steps": total, "progress": False})
     run = RunDir(path)
     run.create(cfg.to_yaml(), "spec forever(at_b then at_a)\n", seed)
     if null_algo:  # as a config written with algo left to its default
@@ -198,6 +198,35 @@ def test_iqm_curves_and_figure_bands(sweep, tmp_path):
     ax = rep.figures[TASK_LABEL].axes[0]
     line = next(ln for ln in ax.get_lines() if ln.get_label().startswith("sac-crm"))
     np.testing.assert_allclose(line.get_ydata(), c.iqm)
+
+
+def test_the_all_tasks_table_is_the_iqm_of_normalised_final_returns(tmp_path):
+    root = tmp_path / "sweep"
+    finals: dict[tuple[str, str], list[float]] = {}
+    for task, label, base in ((TASK, TASK_LABEL, 10.0), ("rmdsl/Point1D-Task4-v0", "Point1D-Task4-v0", 100.0)):
+        for method, slope, seeds in (("crm", 0.01, 4), ("cross", 0.004, 3)):
+            for seed in range(seeds):
+                p = root / label / method / str(seed)
+                make_run(p, task=task, method=method, seed=seed, slope=slope, base=base)
+                finals.setdefault((label, method), []).append(direct_value(p, TOTAL))
+    rep = build_report(root, tmp_path / "rep", stat="iqm", grid_step=GRID, reps=500)
+    tasks, rows = rep.aggregate
+    assert tasks == ["Point1D-Task1-v0", "Point1D-Task4-v0"]
+    best = {t: max(brute_iqm(finals[t, m]) for m in ("crm", "cross")) for t in tasks}
+    for r in rows:
+        m = r.method.split("-")[1]
+        pooled = [v / best[t] for t in tasks for v in finals[t, m]]
+        assert (r.tasks, r.runs) == (2, len(pooled))
+        assert r.iqm == pytest.approx(brute_iqm(pooled), abs=1e-6)
+        assert r.low <= r.iqm <= r.high
+    assert [r.method for r in rows] == ["sac-crm", "sac-cross"]
+    assert "## All tasks" in (tmp_path / "rep" / "summary.md").read_text()
+
+
+def brute_iqm(xs: list[float]) -> float:
+    n = len(xs)
+    middle = sorted(xs)[n // 4 : n - n // 4]
+    return sum(middle) / len(middle)
 
 
 def test_partial_runs_are_flagged_and_curves_stop_where_the_data_does(tmp_path, capsys):

@@ -64,6 +64,8 @@ class Report:
     notes: list[str]
     written: list[Path] = field(default_factory=list)
     figures: dict[str, object] = field(default_factory=dict)
+    #: ``--stat iqm``: the tasks of the "all tasks" table and its rows (see :func:`rmdsl.report.summary.aggregate_rows`).
+    aggregate: tuple[list[str], list] = ([], [])
 
 
 def build_report(
@@ -115,7 +117,7 @@ def build_report(
     aggregate = aggregate_rows(curves, rows, reps=reps, seed=seed) if stat == "iqm" else ([], [])
 
     out.mkdir(parents=True, exist_ok=True)
-    report = Report(out, runs, curves, rows, incomplete, notes)
+    report = Report(out, runs, curves, rows, incomplete, notes, aggregate=aggregate)
     palette = figures.colours([m for t in curves.values() for m in t] + [m for t in reference.values() for m in t])
     embedded = {}
     for task, methods in curves.items():

@@ -18,6 +18,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.crm_ppo import CRMPPO
 from rmdsl.learners.shaping import potentials
+from rmdsl.learners.resolved_run import ResolvedRun
 
 # Labels change every few steps under a random policy: copies move, terminate and restart often.
 TOY = """
@@ -303,8 +304,8 @@ def test_learn_save_load_predict(tmp_path):
     assert path.stat().st_size < 200_000
 
     task = task_for_id(TASK5)
-    env = build_env(config, task, shaped=False)
-    model = load_model(config, path, env, task)
+    env = build_env(ResolvedRun.resolve(config, task), shaped=False)
+    model = load_model(ResolvedRun.resolve(config, task), path, env)
     assert isinstance(model, CRMPPO) and model.num_copies == 5
     assert model.rollout_buffer.n_envs == 6 and model.real_rollout_buffer.n_envs == 1
     np.testing.assert_array_equal(model.machine.next_state, task.machine.tables.next_state)

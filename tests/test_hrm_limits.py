@@ -11,6 +11,7 @@ import pytest
 
 from rmdsl.cli import main
 from rmdsl.learners import factory
+from rmdsl.learners.resolved_run import ResolvedRun
 
 
 @pytest.fixture(autouse=True)
@@ -68,7 +69,7 @@ def test_estimate_counts_the_controller_for_hrm_only():
     task = resolve_task("rmdsl/Point1D-Task5-v0")
     hrm = make_config({"task": "rmdsl/Point1D-Task5-v0", "method": "hrm"})
     cross = make_config({"task": "rmdsl/Point1D-Task5-v0", "method": "cross"})
-    env = factory.build_env(cross, task, shaped=False)
+    env = factory.build_env(ResolvedRun.resolve(cross, task), shaped=False)
     try:
         parts = factory.memory_estimate(hrm, task, env, 100)
         obs_dim = env.observation_space.shape[0]

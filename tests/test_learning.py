@@ -16,6 +16,7 @@ import pytest
 from rmdsl.envs.factory import resolve_task
 from rmdsl.learners import evaluate, make_config, train
 from rmdsl.learners.factory import build_env, load_model
+from rmdsl.learners.resolved_run import ResolvedRun
 
 BUDGET = 8_000
 SETTINGS = {
@@ -40,8 +41,8 @@ def _final_eval(tmp_path, method: str, seed: int) -> dict:
     assert result.steps == BUDGET
     task_config = make_config(SETTINGS, {"method": method, "seed": seed, "max_episode_steps": 1000})
     task = resolve_task(task_config.task)
-    env = build_env(task_config, task, shaped=False)
-    model = load_model(task_config, out / "final_model.zip", env, task)
+    env = build_env(ResolvedRun.resolve(task_config, task), shaped=False)
+    model = load_model(ResolvedRun.resolve(task_config, task), out / "final_model.zip", env)
     return evaluate(model, env, episodes=3, seed=1000 + seed)
 
 

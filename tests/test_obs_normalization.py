@@ -13,6 +13,7 @@ from rmdsl.cli import main
 from rmdsl.learners.config import make_config
 from rmdsl.learners.factory import build, load_model
 from rmdsl.learners.obs_normalization import ObservationNormalizer, ObsNormalizationCallback, find_normalizer
+from rmdsl.learners.resolved_run import ResolvedRun
 
 TASK = "rmdsl/Point1D-Task1-v0"
 
@@ -75,7 +76,7 @@ def test_statistics_survive_save_and_load(tmp_path):
     model = setup.model
     model.learn(200, callback=ObsNormalizationCallback())
     model.save(tmp_path / "m.zip")
-    loaded = load_model(_config(), tmp_path / "m.zip", setup.env, setup.task)
+    loaded = load_model(ResolvedRun.resolve(_config(), setup.task), tmp_path / "m.zip", setup.env)
     a, b = find_normalizer(model), find_normalizer(loaded)
     assert th.equal(a.mean, b.mean) and th.equal(a.var, b.var) and th.equal(a.count, b.count)
     assert loaded.actor.features_extractor.normalizer is loaded.critic.features_extractor.normalizer

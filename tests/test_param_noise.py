@@ -10,6 +10,7 @@ from rmdsl.envs import make_env
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.param_noise import AdaptiveParamNoise, action_distance, perturb_into, perturbed_copy
+from rmdsl.learners.resolved_run import ResolvedRun
 
 
 def _actor(seed=0):
@@ -135,5 +136,5 @@ def test_hrm_options_learn_with_baselines_ddpg_and_keep_sigma_across_save(tmp_pa
     assert model.option_model._n_updates == 200  # 50 updates after each 100 steps (learning_starts 0)
     model.option_model.param_noise.current_stddev = sigma = 0.1234  # as if adapted
     model.save(tmp_path / "hrm.zip")
-    loaded = load_model(config, tmp_path / "hrm.zip", setup.env, setup.task)
+    loaded = load_model(ResolvedRun.resolve(config, setup.task), tmp_path / "hrm.zip", setup.env)
     assert loaded.option_model.param_noise.current_stddev == sigma

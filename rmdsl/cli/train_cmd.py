@@ -152,12 +152,12 @@ def run(args: argparse.Namespace) -> int:
         flags["progress"] = False
     layers.append(flags)
     layers.append(parse_set(args.set))
-    if args.resume:
-        from rmdsl.learners.run_dir import RunDir
+    from rmdsl.learners.resolved_run import ResolvedRun
 
-        stored = RunDir(args.resume).read_config()
-        config = make_config(stored, {k: flags[k] for k in ("total_steps", "progress") if k in flags})
+    if args.resume:
         out = Path(args.resume)
+        run = ResolvedRun.stored(out, total_steps=flags.get("total_steps"), progress=flags.get("progress"))
+        config = run.config
     else:
         config = make_config(*layers)
         out = Path(args.out) if args.out else default_out(
@@ -167,11 +167,12 @@ def run(args: argparse.Namespace) -> int:
         if config.learning_starts is not None and config.learning_starts >= config.total_steps:
             print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "
                   f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
+        run = ResolvedRun.resolve(config)
     print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''}"
           f"{'' if config.backend == 'sb3' else f' ({config.backend})'} on {config.task}, "
           f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
     try:
-        result = train(config, out, resume=bool(args.resume))
+        result = train(run, out, resume=bool(args.resume))
     except ValueError as exc:
         if "found invalid values" not in str(exc):
             raise

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import make_config
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
+from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.run_dir import FINAL_MODEL, RunDir
 from rmdsl.learners.train import evaluate
 
@@ -23,7 +23,7 @@ OFFSCREEN_HINT = (
 )
 
 
-def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
+def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, Path]:
     """The final model, else the newest checkpoint's model that verifies and loads.
 
     A model that cannot be used is reported on stderr and the next one is
@@ -43,7 +43,7 @@ def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
             if path != final:
                 checkpoint_manifest.verify(path.parent, only=[path.name])
             try:
-                return load_model(config, path, env, task), path
+                return load_model(resolved, path, env), path
             except Exception as exc:  # bad bytes fail in zipfile, torch or SB3 with many types
                 raise CheckpointDamaged(path.parent, [(path.name, f"cannot be loaded ({type(exc).__name__}: {exc})")]) from exc
         except CheckpointDamaged as exc:
@@ -56,26 +56,22 @@ def _load_best_model(run: RunDir, config, env, task) -> tuple[object, Path]:
 def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
     """Loads a run's model and evaluates it; optionally records the first episode."""
     run = RunDir(path)
-    config = make_config(run.read_config(), {"progress": False})
-    task = run.read_task()  # the task text stored with the run, not the task file
-    env = build_env(config, task, shaped=False)
-    model, model_path = _load_best_model(run, config, env, task)
+    resolved = ResolvedRun.stored(path, progress=False)  # the task text stored with the run, not the task file
+    env = build_env(resolved, shaped=False)
+    model, model_path = _load_best_model(run, resolved, env)
     report = evaluate(model, env, episodes, seed=seed)
     report["model"] = str(model_path)
     env.close()
     if video:
-        record_video(config, task, model, video, seed)
+        record_video(resolved, model, video, seed)
     return report
 
 
-def record_video(config, task, model, out: str, seed: int) -> None:
+def record_video(run: ResolvedRun, model, out: str, seed: int) -> None:
     """Records one deterministic episode to an MP4 file."""
     import imageio.v2 as imageio
 
-    from rmdsl.envs.factory import make_env
-    from rmdsl.learners.factory import env_override
-
-    env = make_env(task, env_id=env_override(config), max_episode_steps=config.max_episode_steps, render_mode="rgb_array")
+    env = run.make_env(render_mode="rgb_array")
     frames = []
     obs, _ = env.reset(seed=seed)
     done = False

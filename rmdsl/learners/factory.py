@@ -39,13 +39,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 
 from rmdsl.compiler.task_data import Task
-from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
 from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.config import FIXED_CRM_BATCH, OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
-from rmdsl.learners.shaping import ShapedRewardEnv, potentials
+from rmdsl.learners.resolved_run import ResolvedRun
+from rmdsl.learners.shaping import ShapedRewardEnv
 
 #: The torch learner of each ``algo`` (backend sb3); the JAX ones are in
 #: :data:`rmdsl.learners.sbx_backend.ALGO_CLASSES`.
@@ -124,22 +124,18 @@ def algo_class(config: TrainConfig, parts: Backend) -> type:
     return parts.classes[config.algo]
 
 
-def env_override(config: TrainConfig) -> str | None:
-    """The environment the run uses instead of its task file's binding, if any."""
-    return config.env_id or registered_env_override(config.task)
-
-
-def build_env(config: TrainConfig, task: Task, shaped: bool) -> gym.Env:
-    """The training (``shaped=True`` applies shaping) or evaluation environment."""
-    env = make_env(task, env_id=env_override(config), max_episode_steps=config.max_episode_steps)
+def build_env(run: ResolvedRun, shaped: bool) -> gym.Env:
+    """The training (``shaped=True`` applies shaping) or evaluation environment of a run."""
+    config = run.config
+    env = run.make_env()
     try:
         check_action_space(config, env)
     except RmdslError:
         env.close()
         raise
     env = Monitor(env)  # records the unshaped machine return
-    if shaped and config.shaping and config.method != "crm":
-        env = ShapedRewardEnv(env, potentials(task.machine.tables, config.rs_gamma, config.rs_sign), config.gamma)
+    if shaped and run.potentials is not None and config.method != "crm":
+        env = ShapedRewardEnv(env, run.potentials, config.gamma)
     return env
 
 
@@ -338,20 +334,16 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
     return 64 if config.algo == "ppo" else 100
 
 
-def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task | None = None) -> Setup:
-    """Creates the task, the training environment and the model.
-
-    ``task``, when given, is used instead of compiling ``config.task`` (a
-    resumed run passes the task text it stored); ``config.task`` still
-    names a registered id's environment (:func:`env_override`).
-    """
-    if task is None:
-        task = resolve_task(config.task)
+def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
+    """Creates the training environment and the model of a run (a configuration is resolved first)."""
+    if isinstance(run, TrainConfig):
+        run = ResolvedRun.resolve(run)
+    config, task = run.config, run.task
     parts = backend(config)
     check_batch_size(config, task)
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)
-    env = build_env(config, task, shaped=True)
+    env = build_env(run, shaped=True)
     batch = default_batch_size(config, task)
     try:
         check_memory(config, task, env, batch)
@@ -374,7 +366,7 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
     if config.method == "hrm":
         from rmdsl.learners.hrm import HRM
 
-        model = HRM(env, task, config, batch_size=batch, tensorboard_log=tensorboard_log)
+        model = HRM(env, task, config, batch_size=batch, tensorboard_log=tensorboard_log, potentials=run.potentials)
         return Setup(task, env, model, batch)
     cls = algo_class(config, parts)
     if config.algo in OFF_POLICY:
@@ -391,10 +383,9 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
             kwargs["exploration_fraction"] = config.exploration_fraction
             kwargs["target_update_interval"] = config.target_update_interval
         if config.method == "crm":
-            phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
             kwargs["replay_buffer_class"] = CRMReplayBuffer
             kwargs["replay_buffer_kwargs"] = {
-                "machine": CounterfactualMachine(task.machine.tables, phi, config.gamma),
+                "machine": CounterfactualMachine(task.machine.tables, run.potentials, config.gamma),
                 "prune": config.crm_prune,
             }
         if uses_baselines_ddpg(config):
@@ -405,11 +396,10 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
         if config.method == "crm":
             from rmdsl.learners.crm_ppo import CRMPPO
 
-            phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
             model = CRMPPO(
                 "MlpPolicy",
                 env,
-                machine=CounterfactualMachine(task.machine.tables, phi, config.gamma),
+                machine=CounterfactualMachine(task.machine.tables, run.potentials, config.gamma),
                 max_counterfactuals=config.crm_max_counterfactuals,
                 **kwargs,
             )
@@ -418,13 +408,14 @@ def build(config: TrainConfig, *, tensorboard_log: str | None = None, task: Task
     return Setup(task, env, model, batch)
 
 
-def load_model(config: TrainConfig, path, env: gym.Env, task: Task):
-    """Loads a saved model of this configuration onto ``env`` (with the learners of its backend)."""
+def load_model(run: ResolvedRun, path, env: gym.Env):
+    """Loads a saved model of this run onto ``env`` (with the learners of its backend)."""
+    config = run.config
     parts = backend(config, strict=False)
     if config.method == "hrm":
         from rmdsl.learners.hrm import HRM
 
-        return HRM.load(path, env=env, task=task, config=config)
+        return HRM.load(path, env=env, task=run.task, config=config, potentials=run.potentials)
     if config.method == "crm" and config.algo == "ppo":
         from rmdsl.learners.crm_ppo import CRMPPO
 

@@ -23,11 +23,12 @@ from stable_baselines3.common.logger import configure
 
 from rmdsl.errors import RmdslError
 from rmdsl.learners.callbacks import TrainingCallback
-from rmdsl.learners.config import TrainConfig, make_config
+from rmdsl.learners.config import TrainConfig
 from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
+from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun
 from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
 
 
@@ -100,54 +101,55 @@ def _graceful_interrupt(callback: TrainingCallback):
         signal.signal(signal.SIGINT, previous)
 
 
-def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
+def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
     """Trains (or resumes) a run in ``out``.
 
     Args:
-        config: The resolved configuration (ignored when resuming: the run's
-            stored configuration is used, except ``total_steps``).
+        run: The resolved run (:class:`ResolvedRun`), or a configuration to
+            resolve. When resuming, the run is the one stored in ``out``
+            (:meth:`ResolvedRun.stored`): a configuration then only gives
+            the new values of :data:`RESUMABLE_KEYS`, and a resolved run
+            must agree with the stored one in every other setting.
         out: The run directory.
         resume: Continue from the last checkpoint in ``out``.
 
     Raises:
-        RmdslError: Bad configuration, an existing run without ``resume``, or
-            nothing to resume (no checkpoint, or every one damaged: the
-            message names each damaged file and why).
+        RmdslError: Bad configuration, an existing run without ``resume``, a
+            resolved run that is not the stored one, or nothing to resume (no
+            checkpoint, or every one damaged: the message names each damaged
+            file and why).
     """
-    run = RunDir(out)
+    rundir = RunDir(out)
     episodes_done = 0
-    if resume:
-        stored = run.read_config()
-        # Only the step budget and the progress bar may change on resume.
-        stored["total_steps"] = config.total_steps
-        stored["progress"] = config.progress
-        config = make_config(stored)
-    # A resumed run rebuilds its task from the text it stored, not from the
-    # task file (which may have moved, changed or be relative to another folder).
-    setup = build(config, tensorboard_log=None, task=run.read_task() if resume else None)
-    task = setup.task
+    if isinstance(run, TrainConfig):
+        changes = {k: getattr(run, k) for k in RESUMABLE_KEYS}
+        run = ResolvedRun.stored(out, **changes) if resume else ResolvedRun.resolve(run)
+    elif resume:
+        _check_is_stored(run, rundir)
+    config, task = run.config, run.task
+    setup = build(run, tensorboard_log=None)
     if not resume:
-        run.create(config.to_yaml(), task.source, config.seed)
+        rundir.create(config.to_yaml(), task.source, config.seed)
     model = setup.model
     in_progress: list[dict] = []
     if resume:
-        model, state = _restore(run, config, setup)
+        model, state = _restore(rundir, run, setup)
         episodes_done = state["episodes"]
         step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.
-        run.truncate_log(EPISODES, step, max_episode=episodes_done)
-        run.truncate_log(EVAL, step)
+        rundir.truncate_log(EPISODES, step, max_episode=episodes_done)
+        rundir.truncate_log(EVAL, step)
         if step >= config.total_steps:
-            return TrainResult(run.path, step, episodes_done, False)
+            return TrainResult(rundir.path, step, episodes_done, False)
         in_progress = state["in_progress"]
-    model.set_logger(configure(str(run.path / "tb"), ["tensorboard"]))
-    eval_env = build_env(config, task, shaped=False)
+    model.set_logger(configure(str(rundir.path / "tb"), ["tensorboard"]))
+    eval_env = build_env(run, shaped=False)
 
     def do_eval(m) -> dict:
         return evaluate(m, eval_env, config.eval_episodes, seed=config.seed + 10_000)
 
     callback = TrainingCallback(
-        run,
+        rundir,
         task.machine.num_states,
         task.machine.tables.reward_constant,
         config.total_steps,
@@ -169,15 +171,25 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False) -> TrainRe
         except KeyboardInterrupt:
             interrupted = True
     # Final (or interrupted) state: always leave a checkpoint behind.
-    run.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
+    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
     if not interrupted:
-        run.save_final(model)
+        rundir.save_final(model)
     setup.env.close()
     eval_env.close()
-    return TrainResult(run.path, model.num_timesteps, callback.episodes, interrupted)
+    return TrainResult(rundir.path, model.num_timesteps, callback.episodes, interrupted)
 
 
-def _restore(run: RunDir, config: TrainConfig, setup) -> tuple[object, dict]:
+def _check_is_stored(run: ResolvedRun, rundir: RunDir) -> None:
+    """Fails unless ``run`` has the settings and the task stored in ``rundir`` (never mixed results)."""
+    stored = ResolvedRun.stored(rundir.path)
+    mine, theirs = run.config.to_dict(), stored.config.to_dict()
+    differ = [k for k in mine if k not in RESUMABLE_KEYS and mine[k] != theirs.get(k)]
+    if differ or run.task != stored.task:
+        what = ", ".join(differ + (["the task"] if run.task != stored.task else []))
+        raise RmdslError(f"{rundir.path} was started with other settings ({what}); resume it with ResolvedRun.stored")
+
+
+def _restore(run: RunDir, resolved: ResolvedRun, setup) -> tuple[object, dict]:
     """The model and ``state.json`` of the newest intact checkpoint (see the module docstring).
 
     Reports each damaged checkpoint and the one used on stderr, sets the
@@ -194,7 +206,7 @@ def _restore(run: RunDir, config: TrainConfig, setup) -> tuple[object, dict]:
         try:
             verified = checkpoint_manifest.verify(ckpt)
             state = run.read_state(ckpt)
-            model = _load_checkpoint(config, setup, ckpt, state, verified)
+            model = _load_checkpoint(resolved, setup, ckpt, state, verified)
         except CheckpointDamaged as exc:
             damaged.append(exc)
             _say(f"checkpoint {ckpt.name} is damaged: {exc}")
@@ -209,7 +221,7 @@ def _restore(run: RunDir, config: TrainConfig, setup) -> tuple[object, dict]:
     raise RmdslError(f"{run.path}: every checkpoint is damaged, nothing to resume from:\n{details}")
 
 
-def _load_checkpoint(config: TrainConfig, setup, ckpt: Path, state: dict, verified: bool):
+def _load_checkpoint(run: ResolvedRun, setup, ckpt: Path, state: dict, verified: bool):
     """Loads a checkpoint's model (and replay buffer) onto the run's env.
 
     Raises:
@@ -227,7 +239,7 @@ def _load_checkpoint(config: TrainConfig, setup, ckpt: Path, state: dict, verifi
         return CheckpointDamaged(ckpt, [(name, why)])
 
     try:
-        model = load_model(config, ckpt / "model.zip", setup.env, setup.task)
+        model = load_model(run, ckpt / "model.zip", setup.env)
     except Exception as exc:
         raise failure("model.zip", exc) from exc
     if model.num_timesteps != state["step"]:

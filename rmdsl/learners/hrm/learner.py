@@ -77,7 +77,7 @@ class HRM:
             ``gamma``, ``learning_rate``, ``buffer_size``,
             ``learning_starts``, ``tau``, ``net_arch``, ``activation``,
             ``action_noise``, ``train_freq``, ``gradient_steps``, ``shaping``,
-            ``rs_gamma``, ``seed`` and ``device``.
+            ``seed`` and ``device``.
         batch_size: Batch size of the option updates (default 100·options;
             :func:`rmdsl.learners.factory.default_batch_size` passes the
             study's 100·``len(option_edges(...))``).
@@ -93,6 +93,8 @@ class HRM:
         prune: Skip options whose source is unreachable given the previous
             step (original: always on).
         verbose: SB3 verbosity of the default logger.
+        potentials: The shaping potentials (required when ``config.shaping``;
+            :attr:`~rmdsl.learners.resolved_run.ResolvedRun.potentials`).
 
     Raises:
         RmdslError: Unsupported observation space or option algorithm.
@@ -111,6 +113,7 @@ class HRM:
         controller_target_update_interval: int | None = None,
         prune: bool = True,
         verbose: int = 0,
+        potentials: np.ndarray | None = None,
     ) -> None:
         if config.algo not in OPTION_ALGOS:
             raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3, not {config.algo!r}")
@@ -135,13 +138,11 @@ class HRM:
         self.device = get_device(config.device)
 
         set_random_seed(config.seed)
-        phi = None
-        if config.shaping:
-            from rmdsl.learners.shaping import potentials
-
-            phi = potentials(self.machine.tables, config.rs_gamma, config.rs_sign)
+        if config.shaping and potentials is None:
+            # The potentials have one owner (ResolvedRun); never silently unshaped.
+            raise RmdslError("HRM with shaping needs the run's potentials (rmdsl.learners.resolved_run.ResolvedRun.potentials)")
         self.option_machine = OptionMachine(
-            self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, phi, config.gamma
+            self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, potentials, config.gamma
         )
         self.option_observation_space = spaces.Box(
             low=np.concatenate([space.low[: self.env_dim], np.zeros(self.num_options, dtype=space.dtype)]),

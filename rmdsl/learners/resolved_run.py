@@ -1,0 +1,102 @@
+"""A training run resolved once: its settings, its task, its environment and its shaping.
+
+A run is defined by a configuration, but three more things follow from it and
+used to be worked out again by each user (training, resume, evaluation,
+videos, sweeps): the compiled task (a registered id becomes a :class:`Task`
+and loses the environment it runs on), the environment override, and the
+shaping potentials. :class:`ResolvedRun` is the one place that works them
+out; everything downstream takes the value.
+
+Two ways in:
+
+* :meth:`ResolvedRun.resolve` for a new run: compiles ``config.task`` (or
+  takes a given task) and looks up a registered id's environment;
+* :meth:`ResolvedRun.stored` for an existing run directory (resume, eval):
+  its stored configuration and the task text it stored, never the task file
+  again (which may have moved or changed). Only :data:`RESUMABLE_KEYS` may
+  differ from what the run was started with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rmdsl.compiler.task_data import Task
+from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import TrainConfig, make_config
+from rmdsl.learners.run_dir import RunDir
+from rmdsl.learners.shaping import potentials
+
+__all__ = ["RESUMABLE_KEYS", "ResolvedRun"]
+
+#: The settings a resumed run may change: train longer, show or hide the progress bar.
+RESUMABLE_KEYS = ("total_steps", "progress")
+
+
+@dataclass(frozen=True, eq=False)
+class ResolvedRun:
+    """Everything that defines a run, worked out once.
+
+    Attributes:
+        config: The validated configuration.
+        task: The compiled task.
+        env_id: The environment the run uses instead of the task file's own
+            binding (``config.env_id``, or the one a registered id names), or
+            ``None``.
+        potentials: The shaping potentials ``Φ[u]`` when ``config.shaping``
+            is on (see :mod:`rmdsl.learners.shaping`), else ``None``.
+    """
+
+    config: TrainConfig
+    task: Task
+    env_id: str | None
+    potentials: np.ndarray | None
+
+    @classmethod
+    def resolve(cls, config: TrainConfig, task: Task | None = None) -> ResolvedRun:
+        """A new run of ``config``.
+
+        Args:
+            config: The configuration.
+            task: The compiled task to use instead of compiling ``config.task``
+                (which then only names a registered id's environment).
+
+        Raises:
+            RmdslError: The task cannot be found or compiled.
+        """
+        if task is None:
+            task = resolve_task(config.task)
+        env_id = config.env_id or registered_env_override(config.task)
+        phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
+        return cls(config, task, env_id, phi)
+
+    @classmethod
+    def stored(cls, path: str | Path, **changes: Any) -> ResolvedRun:
+        """The run stored in the directory ``path``, with the allowed ``changes``.
+
+        Args:
+            path: A run directory.
+            **changes: New values of :data:`RESUMABLE_KEYS` (``None`` keeps the stored one).
+
+        Raises:
+            RmdslError: Not a run directory, a damaged ``config.yaml`` or
+                ``task.rm``, or a change of a key that a run cannot change.
+        """
+        bad = sorted(set(changes) - set(RESUMABLE_KEYS))
+        if bad:
+            raise RmdslError(f"a stored run keeps its settings; {', '.join(bad)} cannot change (only {', '.join(RESUMABLE_KEYS)})")
+        run = RunDir(path)
+        config = make_config(run.read_config(), {k: v for k, v in changes.items() if v is not None})
+        return cls.resolve(config, task=run.read_task())
+
+    def make_env(self, *, render_mode: str | None = None) -> gym.Env:
+        """The run's environment: the task on its (resolved) environment, unshaped, unmonitored."""
+        return make_env(
+            self.task, env_id=self.env_id, max_episode_steps=self.config.max_episode_steps, render_mode=render_mode
+        )

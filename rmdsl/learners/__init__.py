@@ -20,6 +20,7 @@ _EXPORTS = {
     "CRMReplayBuffer": "rmdsl.learners.crm_buffer",
     "CRMPPO": "rmdsl.learners.crm_ppo",
     "HRM": "rmdsl.learners.hrm",
+    "ResolvedRun": "rmdsl.learners.resolved_run",
     "TrainResult": "rmdsl.learners.train",
     "evaluate": "rmdsl.learners.train",
     "train": "rmdsl.learners.train",

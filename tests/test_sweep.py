@@ -171,7 +171,7 @@ def _checkpoint_step(run: Path) -> int:
 
 
 def test_ctrl_c_checkpoints_every_running_run_and_a_rerun_resumes_them(tmp_path, capsys):
-    total = 2500
+    total = 1500
     path = write_study(tmp_path, methods=["sac-crm"], steps=total, set=dict(FAST, checkpoint_every=100))
     out = tmp_path / "runs"
     runs = [out / f"Point1D-Task1-v0/sac-crm/seed{s}" for s in (0, 1)]

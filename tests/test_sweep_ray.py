@@ -26,7 +26,7 @@ ray = pytest.importorskip("ray")
 
 
 def test_ray_backend_makes_every_run_and_a_killed_worker_resumes_from_its_checkpoint(tmp_path):
-    total = 2500
+    total = 1500
     path = write_study(tmp_path, methods=["sac-crm"], steps=total, set=dict(FAST, checkpoint_every=100))
     out = tmp_path / "runs"
     layout = SweepLayout(out)

@@ -23,8 +23,6 @@ environment's own termination (``info["rm_env_terminated"]``) do.
 from __future__ import annotations
 
 import numpy as np
-import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -54,6 +52,22 @@ class CounterfactualMachine:
         self.gamma = float(gamma)
         # reachable_after[v, k]: non-terminal state k can follow some state on valuation v.
         self.reachable_after = reachable_after(self.next_state, self.states)[:, self.states]
+
+    # -- the expansion (see ExpandingReplayBuffer) ------------------------------
+    @property
+    def onehot_width(self) -> int:
+        """The one-hot machine state's width in observations."""
+        return self.num_states
+
+    @property
+    def num_choices(self) -> int:
+        """Experiences per real step: one per non-terminal state."""
+        return len(self.states)
+
+    @property
+    def valid_after(self) -> np.ndarray:
+        """The pruning rule: :attr:`reachable_after`."""
+        return self.reachable_after
 
     def step(self, u: np.ndarray, vid: np.ndarray, terms: np.ndarray, env_terminated: np.ndarray):
         """Counterfactual next states, rewards and dones for a batch."""
@@ -86,41 +100,15 @@ class CRMReplayBuffer(ExpandingReplayBuffer):
         device: Torch device.
         n_envs: Number of parallel envs.
         machine: The :class:`CounterfactualMachine`.
-        prune: Skip ``ū`` that are unreachable given the previous step.
+        prune: Skip ``ū`` that are unreachable given the previous step
+            (default off).
         optimize_memory_usage: Not supported (must be ``False``).
         handle_timeout_termination: Accepted for SB3 compatibility; truncation
             is never termination here in any case.
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        machine: CounterfactualMachine | None = None,
-        prune: bool = False,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ) -> None:
-        if machine is None:
-            raise ValueError("CRMReplayBuffer needs replay_buffer_kwargs={'machine': CounterfactualMachine(...)}")
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device,
-            n_envs,
-            onehot_width=machine.num_states,
-            num_choices=len(machine.states),
-            num_terms=machine.num_terms,
-            valid_after=machine.reachable_after,
-            prune=prune,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self.machine = machine
+    MACHINE = "CounterfactualMachine"
+    PRUNE = False
 
     def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         return self._expand(t, e, self.machine.states[j], env)

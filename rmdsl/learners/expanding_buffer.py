@@ -53,39 +53,48 @@ def reachable_after(next_state: np.ndarray, sources: np.ndarray) -> np.ndarray:
 class ExpandingReplayBuffer(ReplayBuffer):
     """Stores real transitions once; subclasses expand them when sampling.
 
+    The constructor is SB3's replay-buffer interface plus ``machine`` and
+    ``prune`` (what ``replay_buffer_kwargs`` passes). The machine says how
+    steps expand, through four attributes: ``onehot_width`` (width of the
+    one-hot tail of the observations), ``num_choices`` (experiences per step
+    before pruning), ``num_terms`` (env reward terms stored per step) and
+    ``valid_after`` (``bool [num_valuations, num_choices]``: choice ``j`` is
+    possible after a step whose labels had valuation id ``v``).
+
     Args:
         buffer_size: Number of real transitions kept.
         observation_space: Flat ``Box`` observations ``env obs ⊕ one-hot``.
         action_space: The action space.
         device: Torch device.
         n_envs: Number of parallel envs.
-        onehot_width: Width of the one-hot tail of the observations.
-        num_choices: How many experiences each step expands to (before pruning).
-        num_terms: Number of env reward terms stored per step.
-        valid_after: ``bool [num_valuations, num_choices]``: choice ``j`` is
-            possible after a step whose labels had valuation id ``v``.
-        prune: Use ``valid_after`` when sampling.
+        machine: The expansion (the subclass's :attr:`MACHINE`).
+        prune: Use ``valid_after`` when sampling (default: the subclass's
+            :attr:`PRUNE`, the original code's choice).
         optimize_memory_usage: Not supported (must be ``False``).
         handle_timeout_termination: Accepted for SB3 compatibility;
             truncation is never termination here in any case.
     """
+
+    #: The name of the machine class a subclass expands with (for error messages).
+    MACHINE = "a machine"
+    #: Whether a subclass prunes by default.
+    PRUNE = False
 
     def __init__(
         self,
         buffer_size: int,
         observation_space: spaces.Space,
         action_space: spaces.Space,
-        device: th.device | str,
-        n_envs: int,
-        *,
-        onehot_width: int,
-        num_choices: int,
-        num_terms: int,
-        valid_after: np.ndarray,
-        prune: bool,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        machine: Any = None,
+        prune: bool | None = None,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ) -> None:
+        if machine is None:
+            raise ValueError(f"{type(self).__name__} needs replay_buffer_kwargs={{'machine': {self.MACHINE}(...)}}")
+        onehot_width = machine.onehot_width
         name = type(self).__name__
         if optimize_memory_usage:
             raise ValueError(f"{name} does not support optimize_memory_usage")
@@ -102,10 +111,11 @@ class ExpandingReplayBuffer(ReplayBuffer):
         for name in DROPPED_ARRAYS:
             delattr(self, name)
         self.buffer_size = max(buffer_size // n_envs, 1)
-        self.prune = prune
-        self.num_choices = int(num_choices)
-        self.num_terms = int(num_terms)
-        self.valid_after = np.asarray(valid_after, dtype=bool)
+        self.machine = machine
+        self.prune = self.PRUNE if prune is None else bool(prune)
+        self.num_choices = int(machine.num_choices)
+        self.num_terms = int(machine.num_terms)
+        self.valid_after = np.asarray(machine.valid_after, dtype=bool)
         self.env_dim = observation_space.shape[0] - onehot_width
         if self.env_dim <= 0:
             raise ValueError("observation has no room for its one-hot part")

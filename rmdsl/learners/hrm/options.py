@@ -13,8 +13,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -107,6 +105,17 @@ class OptionMachine:
         self.in_state = np.zeros((self.num_states, self.num_options), dtype=bool)
         self.in_state[self.source, np.arange(self.num_options)] = True
 
+    # -- the expansion (see ExpandingReplayBuffer) ------------------------------
+    @property
+    def onehot_width(self) -> int:
+        """The one-hot option's width in option observations."""
+        return self.num_options
+
+    @property
+    def num_choices(self) -> int:
+        """Experiences per real step: one per option."""
+        return self.num_options
+
     def valid_states(self, prev_vid: int) -> frozenset[int] | None:
         """The states an option may start from given the previous step's valuation.
 
@@ -161,41 +170,14 @@ class OptionReplayBuffer(ExpandingReplayBuffer):
         n_envs: Number of parallel envs.
         machine: The :class:`OptionMachine`.
         prune: Use an option only when its source is reachable given the
-            previous step (the original code always does).
+            previous step (default on: the original code always does).
         optimize_memory_usage: Not supported (must be ``False``).
         handle_timeout_termination: Accepted for SB3 compatibility; truncation
             is never termination here in any case.
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        machine: OptionMachine | None = None,
-        prune: bool = True,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ) -> None:
-        if machine is None:
-            raise ValueError("OptionReplayBuffer needs replay_buffer_kwargs={'machine': OptionMachine(...)}")
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device,
-            n_envs,
-            onehot_width=machine.num_options,
-            num_choices=machine.num_options,
-            num_terms=machine.num_terms,
-            valid_after=machine.valid_after,
-            prune=prune,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self.machine = machine
+    MACHINE = "OptionMachine"
+    PRUNE = True
 
     def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         return self._expand(t, e, j, env)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import sys
 from pathlib import Path
 
 import pytest
@@ -145,3 +146,27 @@ def test_cli_flags_are_checked(tmp_path, capsys):
     assert "--workers must be an integer in [1, 4096], got '0'" in capsys.readouterr().err
     assert main(["sweep", str(path), "--address", "auto"]) == 2
     assert "--address applies to --backend ray only" in capsys.readouterr().err
+
+
+def test_the_ray_backend_without_ray_names_the_extra(tmp_path, capsys, monkeypatch):
+    path = _write(tmp_path, "".join(BASE.values()))
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails as if it were not installed
+    assert main(["sweep", str(path), "--backend", "ray"]) == 2
+    err = capsys.readouterr().err
+    assert 'pip install "rmdsl[ray]"' in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_second_sweep_in_the_same_directory_is_refused(tmp_path, capsys):
+    fcntl = pytest.importorskip("fcntl")
+    path = _write(tmp_path, "".join(BASE.values()))
+    lock = tmp_path / "o" / ".sweep" / "lock"
+    lock.parent.mkdir(parents=True)
+    with open(lock, "w") as held:
+        held.write("pid 4242 on elsewhere\n")
+        held.flush()
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running sweep holds it
+        assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "a sweep is already running in" in err and "pid 4242 on elsewhere" in err
+    assert not list((tmp_path / "o").glob("Point1D*"))  # nothing ran

@@ -28,8 +28,8 @@ class SweepProgress:
         if self.live:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, initial=done, unit="run", desc="rmc sweep", file=self.stream,
-                             dynamic_ncols=True, leave=True)
+            self._bar = tqdm(total=total, initial=done, desc="rmc sweep", file=self.stream, dynamic_ncols=True,
+                             leave=True, bar_format="{desc}: {n_fmt}/{total_fmt} runs done |{bar}| {elapsed}{postfix}")
 
     def event(self, text: str) -> None:
         """One line about one run."""

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import socket
 
+from rmdsl.errors import RmdslError
 from rmdsl.sweep.worker import INTERRUPTED, Job, Outcome, execute
 
 #: Outcome status of a task that Ray gave up on (its retries spent): failed, not retried again.
@@ -67,7 +68,10 @@ class RayPool:
                 ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
                          _node_ip_address="127.0.0.1", log_to_driver=False)
             else:
-                ray.init(address=address, log_to_driver=False)
+                try:
+                    ray.init(address=address, log_to_driver=False)
+                except (ConnectionError, ValueError, RuntimeError) as exc:  # what Ray raises for a bad or dead address
+                    raise RmdslError(f"cannot connect to the Ray cluster at {address!r}: {exc}") from None
             self._owned = True
         self._remote = ray.remote(execute)
         self.gpus_per_run = gpus_per_run

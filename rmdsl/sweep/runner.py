@@ -211,19 +211,23 @@ def run_sweep(
         layout.stop.unlink(missing_ok=True)  # a stale request of an earlier sweep
         write_text(layout.study_copy, study.text)
         save()
-        verb = {"start": "start", "resume": "resume"}
-        counts = {v: sum(p.action == v for p in todo) for v in verb}
+        counts = {v: sum(p.action == v for p in todo) for v in ("start", "resume")}
         progress.event(f"rmc sweep: {len(plan)} runs in {study.out}: {len(result.skipped)} finished, "
                        f"{counts['resume']} to resume, {counts['start']} to start; backend {backend}, "
                        f"{workers} worker{'s' if workers != 1 else ''}")
         queue = deque(job(p.spec, 1) for p in todo)
         active: dict[str, Job] = {}
-        pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=retries)
         try:
-            with _Interrupts() as interrupts:
+            # A Ctrl-C while the backend starts (ray.init can wait long for a cluster) ends the sweep at once.
+            pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=retries)
+        except BaseException:
+            progress.close()
+            raise
+        with _Interrupts() as interrupts:
+            try:
                 seen_interrupts = 0
-                last_speed = 0.0
-                speed = 0.0
+                last_look = 0.0
+                running, speed = 0, 0.0
                 while queue or active:
                     if interrupts.count > seen_interrupts:
                         if seen_interrupts == 0:
@@ -241,8 +245,7 @@ def run_sweep(
                         runs_state[j.run_id].update(state=RUNNING, attempts=j.attempt)
                         save()
                     if stopping and queue:
-                        for j in queue:
-                            result.pending.append(j.run_id)
+                        result.pending.extend(j.run_id for j in queue)
                         queue.clear()
                     for outcome in pool.wait(POLL):
                         j = active.pop(outcome.run_id)
@@ -253,21 +256,20 @@ def run_sweep(
                             queue.appendleft(job(study.run(j.run_id), j.attempt + 1))
                         save()
                     now = time.monotonic()
-                    if now - last_speed >= 1.0:
-                        speed = _aggregate_speed(layout, active, session)
-                        last_speed = now
-                    running = sum(s["state"] == RUNNING for s in runs_state.values())
+                    if now - last_look >= 1.0:
+                        running, speed = _training_now(layout, active, session)
+                        last_look = now
                     done = sum(s["state"] == DONE for s in runs_state.values())
-                    progress.update(done, running, len(result.failed), speed)
+                    progress.update(done, min(running, len(active)), len(result.failed), speed)
                 result.interrupted = seen_interrupts > 0
-        finally:
-            pool.close()
-            layout.stop.unlink(missing_ok=True)
-            for run_id, s in runs_state.items():
-                if s["state"] == RUNNING:  # the backend went away under it
-                    s["state"] = PENDING
-            save(finished=time.time(), interrupted=result.interrupted)
-            progress.close()
+            finally:
+                pool.close()
+                layout.stop.unlink(missing_ok=True)
+                for s in runs_state.values():
+                    if s["state"] == RUNNING:  # the sweep ends under it (a third Ctrl-C, an error)
+                        s["state"] = PENDING
+                save(finished=time.time(), interrupted=result.interrupted or interrupts.count > 0)
+                progress.close()
     result.seconds = time.perf_counter() - t0
     return result
 
@@ -315,22 +317,24 @@ def _indent(text: str, prefix: str) -> str:
     return "\n".join(prefix + line for line in text.splitlines())
 
 
-def _aggregate_speed(layout: SweepLayout, active: dict[str, Job], session: str) -> float:
-    """Sum of the newest steps/s of the runs that are training now (from their episodes.csv)."""
+def _training_now(layout: SweepLayout, active: dict[str, Job], session: str) -> tuple[int, float]:
+    """How many runs train now (a live heartbeat of this sweep: Ray's queued tasks do not count), and
+    the sum of their newest steps/s (their episodes.csv)."""
     from rmdsl.learners.run_dir import EPISODES
 
-    total = 0.0
+    running, total = 0, 0.0
     now = time.time()
     for run_id in active:
         beat = heartbeat_alive(layout, run_id, now)
         if beat is None or beat.get("session") != session:
             continue
+        running += 1
         row = last_row(layout.run_dir(run_id) / EPISODES)
         try:
             total += float(row["steps_per_s"]) if row else 0.0
         except (KeyError, TypeError, ValueError):
             pass
-    return total
+    return running, total
 
 
 def read_state(out: str | Path) -> dict:

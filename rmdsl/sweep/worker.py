@@ -15,7 +15,8 @@ A watcher thread runs beside the training:
   run from an interrupted one, from any shell or node;
 * when the sweep asks runs to stop (its ``stop`` file names this sweep's
   session), or the local sweep process that started this worker is gone, it
-  sends SIGINT to its own process once ``rmc train``'s Ctrl-C handler is in
+  raises SIGINT in its own main thread (``_thread.interrupt_main``: Ray's
+  workers block the real signal) once ``rmc train``'s Ctrl-C handler is in
   place. That handler stops at the next consistent point and saves a
   checkpoint, exactly as a Ctrl-C of ``rmc train`` does. (A request that
   comes before the handler is installed waits for it; one SIGINT only, as
@@ -27,6 +28,7 @@ are started with ``spawn`` and import it once, when their first job comes.
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import json
 import os
@@ -176,7 +178,9 @@ class _Watcher(threading.Thread):
             # consistent point and checkpoint". Before that, the request waits.
             if not self.delivered and signal.getsignal(signal.SIGINT) is not self.before and self.wants_stop():
                 self.delivered = True
-                os.kill(os.getpid(), signal.SIGINT)
+                # As if SIGINT arrived in the main thread, without a real signal: Ray's workers block
+                # SIGINT, so os.kill would leave it pending there for ever.
+                _thread.interrupt_main(signal.SIGINT)
 
 
 @contextlib.contextmanager

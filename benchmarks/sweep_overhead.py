@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import sys
 import tempfile
 import time
@@ -64,7 +65,8 @@ def measure(steps: int, workers: int, folder: Path) -> dict:
         "wall": wall,
         "train": result.train_seconds,
         "steps_per_s": total / wall,
-        "overhead_per_run": (wall - result.train_seconds) / len(study.runs),
+        # Worker-seconds not spent training, per run (1 worker: the sweep's own time).
+        "overhead_per_run": (wall * workers - result.train_seconds) / len(study.runs),
     }
 
 
@@ -72,13 +74,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500, help="steps per run (default 1500)")
     args = parser.parse_args(argv)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
     with tempfile.TemporaryDirectory(prefix="rmc-sweep-bench-") as tmp:
         one = measure(args.steps, 1, Path(tmp))
         two = measure(args.steps, 2, Path(tmp))
+    if load is not None:
+        after = os.getloadavg()
+        print(f"{os.cpu_count()} cores; load average {load[0]:.2f} before, {after[0]:.2f} after "
+              "(an idle machine is near 0 before; the sweeps themselves add up to 2)")
     for m in (one, two):
         print(f"{m['workers']} worker(s): {m['runs']} runs x {args.steps} steps in {m['wall']:.1f} s "
               f"(training {m['train']:.1f} s summed over runs): {m['steps_per_s']:.1f} steps/s; "
-              f"overhead {m['overhead_per_run']:.2f} s per run")
+              f"worker time not training {m['overhead_per_run']:.2f} s per run")
     ratio = two["steps_per_s"] / one["steps_per_s"]
     ok_ratio = ratio >= RATIO_GOAL
     ok_overhead = one["overhead_per_run"] < OVERHEAD_GOAL

@@ -90,7 +90,7 @@ def made(tmp_path_factory):
 
 
 def test_every_run_is_made_once_at_its_path(made):
-    path, out, result = made
+    _, out, result = made
     assert sorted(result.done) == sorted(EXPECTED) and not result.failed and not result.interrupted
     assert sorted(str(p.relative_to(out)) for p in out.glob("*/*/*") if ".sweep" not in p.parts) == sorted(EXPECTED)
     pids = set()

@@ -50,11 +50,11 @@ def test_ray_backend_survives_a_killed_worker_and_stops_on_ctrl_c(tmp_path):
                 pid = heartbeat()["pid"]
                 os.kill(pid, signal.SIGKILL)  # exactly the worker process running the victim
                 seen.update(pid=pid, step=step)
-            elif "pid" in seen and heartbeat().get("pid") not in (None, seen["pid"]) and step > seen["step"]:
+            elif ("pid" in seen and heartbeat().get("pid") not in (None, seen["pid"]) and step > seen["step"]
+                  and not (out / victim / "final_model.zip").exists()):
                 # Ray's retry is training and has checkpointed: now Ctrl-C the sweep (this process).
-                if not (out / victim / "final_model.zip").exists():
-                    seen["interrupted_at"] = step
-                    os.kill(os.getpid(), signal.SIGINT)
+                seen["interrupted_at"] = step
+                os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.02)
 
     assert not ray.is_initialized()

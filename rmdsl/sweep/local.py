@@ -85,12 +85,6 @@ class LocalPool:
         self._ctx = multiprocessing.get_context("spawn")
         self._pool: list[_Worker] = []
 
-    def __enter__(self) -> "LocalPool":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def free(self) -> int:
         """How many more jobs can start now."""
         return self.workers - self.busy()

@@ -82,7 +82,7 @@ class Node:
             detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise self.error(f"cannot read this value: {detail}") from None
 
-    def items(self) -> Iterator[tuple[str, "Node", "Node"]]:
+    def items(self) -> Iterator[tuple[str, Node, Node]]:
         """``(key, key node, value node)`` of a mapping, in order.
 
         Raises:
@@ -116,7 +116,7 @@ class Node:
         for name, (key, value) in pairs.items():
             yield name, key, value
 
-    def sequence(self) -> list["Node"]:
+    def sequence(self) -> list[Node]:
         """The items of a sequence.
 
         Raises:

@@ -78,12 +78,6 @@ class RayPool:
         self.retries = retries
         self._refs: dict[object, Job] = {}
 
-    def __enter__(self) -> "RayPool":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def free(self) -> int:
         # Every job is submitted at once: Ray queues them by their resources.
         return 1 << 30

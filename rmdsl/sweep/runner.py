@@ -36,6 +36,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Self
 
 from rmdsl.errors import RmdslError
 from rmdsl.sweep.layout import SweepLayout
@@ -106,7 +107,7 @@ class _Interrupts:
         self.count = 0
         self._previous = None
 
-    def __enter__(self) -> "_Interrupts":
+    def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handle)
         return self

@@ -352,7 +352,8 @@ RULES: dict[str, Rule] = {
     "hrm_controller_target_update_interval": _count(),
     "exploration_fraction": Rule("float", low=0.0, high=1.0, low_open=True, why="SB3 divides by it"),
     "target_update_interval": _count(),
-    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto (backend sbx: cpu, gpu, gpu:N or auto)"),
+    # gpu and gpu:N (JAX's names) are valid for backend sbx only; validate() says so.
+    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto"),
     "torch_threads": _count(0, 1024, why="0 keeps torch's own choice"),
     "checkpoint_every": _count(0, why="0 never checkpoints before the end"),
     "eval_every": _count(0, why="0 never evaluates"),

@@ -226,11 +226,20 @@ def prepare(run_dir: Path) -> bool:
     return False
 
 
+def _no_op(signum, frame) -> None:
+    """A SIGINT handler that drops the signal (see :func:`execute`)."""
+
+
 def execute(job: Job) -> Outcome:
     """Trains or resumes one run; never raises for a failed run (see :class:`Outcome`)."""
     host, pid = socket.gethostname(), os.getpid()
     if stop_requested(job.stop_file, job.session):
         return Outcome(job.run_id, SKIPPED, pid=pid, host=host)
+    # For the job, SIGINT outside training does nothing: a stop request that races with the end of
+    # training (the handler restored just before the watcher raises it) must not land in Ray's default
+    # handler as a KeyboardInterrupt at a random point. Restored after the watcher has stopped.
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, _no_op) if in_main else None
     watcher = _Watcher(job, signal.getsignal(signal.SIGINT))
     run_dir = Path(job.run_dir)
     with _output_to(Path(job.log)):
@@ -266,6 +275,8 @@ def execute(job: Job) -> Outcome:
             seconds = time.perf_counter() - t0
             watcher.finished.set()
             watcher.join()
+            if in_main:
+                signal.signal(signal.SIGINT, previous)
     watcher.beat(ended=time.time(), outcome=status)
     return Outcome(job.run_id, status, steps, message, seconds, pid, host)
 

@@ -7,8 +7,8 @@ in this process (a library user, a test), that instance is used and left
 running.
 
 Each run asks Ray for ``max(1, torch_threads)`` CPUs and, with
-``--gpus-per-run G`` or a run whose ``device`` is ``cuda``, for GPUs (G, or
-1). The task body is :func:`rmdsl.sweep.worker.execute`, as in the local
+``--gpus-per-run G`` or a run whose ``device`` is ``cuda`` (or JAX's
+``gpu``), for GPUs (G, or 1). The task body is :func:`rmdsl.sweep.worker.execute`, as in the local
 backend.
 
 **Storage.** Run directories are written in place, on a path that every
@@ -51,7 +51,7 @@ class RayPool:
         address: A cluster's address (``auto``: the one this node belongs
             to), or ``None`` to start a local instance.
         num_cpus: CPUs of a local instance.
-        gpus_per_run: GPUs per run (``None``: 1 for runs on ``cuda``, else 0).
+        gpus_per_run: GPUs per run (``None``: 1 for runs on ``cuda``/``gpu``, else 0).
         retries: Ray's retries of a task whose worker died.
     """
 
@@ -91,7 +91,7 @@ class RayPool:
         if self.gpus_per_run is not None:
             gpus = self.gpus_per_run
         else:
-            gpus = 1 if str(job.config.get("device", "cpu")).startswith("cuda") else 0
+            gpus = 1 if str(job.config.get("device", "cpu")).startswith(("cuda", "gpu")) else 0  # gpu: JAX's name
         return {"num_cpus": max(1, threads), "num_gpus": gpus}
 
     def submit(self, job: Job) -> None:

@@ -170,3 +170,14 @@ def test_a_second_sweep_in_the_same_directory_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "a sweep is already running in" in err and "pid 4242 on elsewhere" in err
     assert not list((tmp_path / "o").glob("Point1D*"))  # nothing ran
+
+
+def test_ray_tasks_ask_for_the_cpus_and_gpus_of_their_run(tmp_path):
+    from rmdsl.sweep.ray_backend import task_resources
+
+    text = _study_text("set", "set:\n  torch_threads: 3\n").replace("methods:\n  - sac-crm\n  - sac-cross\n",
+                                                                     "methods:\n  - sac-crm\n  - {name: sac-cross, set: {device: cuda}}\n")
+    runs = {r.method_label: r.config.to_dict() for r in load_study(_write(tmp_path, text)).runs}
+    assert task_resources(runs["sac-crm"], None) == {"num_cpus": 3, "num_gpus": 0}
+    assert task_resources(runs["sac-cross"], None) == {"num_cpus": 3, "num_gpus": 1}
+    assert task_resources(runs["sac-crm"], 0.5) == {"num_cpus": 3, "num_gpus": 0.5}

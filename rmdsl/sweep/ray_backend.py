@@ -35,6 +35,21 @@ from rmdsl.sweep.worker import INTERRUPTED, Job, Outcome, execute
 LOST = "lost"
 
 
+def task_resources(config: dict, gpus_per_run: float | None) -> dict:
+    """The Ray resources of a run (its ``TrainConfig.to_dict()``): CPUs (its torch threads) and GPUs.
+
+    Args:
+        config: The run's settings.
+        gpus_per_run: ``--gpus-per-run``; ``None``: 1 for a run on ``cuda`` (or JAX's ``gpu``), else 0.
+    """
+    threads = int(config.get("torch_threads") or 1)
+    if gpus_per_run is not None:
+        gpus = gpus_per_run
+    else:
+        gpus = 1 if str(config.get("device", "cpu")).startswith(("cuda", "gpu")) else 0
+    return {"num_cpus": max(1, threads), "num_gpus": gpus}
+
+
 def require_ray() -> None:
     """Imports Ray.
 
@@ -85,18 +100,9 @@ class RayPool:
     def busy(self) -> int:
         return len(self._refs)
 
-    def resources(self, job: Job) -> dict:
-        """The Ray resources of a job: CPUs (its torch threads), GPUs."""
-        threads = int(job.config.get("torch_threads") or 1)
-        if self.gpus_per_run is not None:
-            gpus = self.gpus_per_run
-        else:
-            gpus = 1 if str(job.config.get("device", "cpu")).startswith(("cuda", "gpu")) else 0  # gpu: JAX's name
-        return {"num_cpus": max(1, threads), "num_gpus": gpus}
-
     def submit(self, job: Job) -> None:
         ref = self._remote.options(
-            **self.resources(job), max_retries=self.retries, retry_exceptions=False, name=job.run_id,
+            **task_resources(job.config, self.gpus_per_run), max_retries=self.retries, retry_exceptions=False, name=job.run_id,
         ).remote(job)
         self._refs[ref] = job
 

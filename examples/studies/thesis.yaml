@@ -1,17 +1,19 @@
-# The study's grid (../shared/TASKS.md): the eight benchmark tasks x DDPG with
-# CRM, HRM and the cross-product baseline, each with and without automated
-# reward shaping x 4 seeds x 3M steps = 192 runs.
+# The study's grid (TASKS.md, "Training setup of the study"): the eight
+# benchmark tasks x SAC, TD3, DDPG and PPO with CRM, HRM with DDPG option
+# policies and a DQN controller, and the cross-product baseline of each
+# algorithm x 4 seeds x 3M steps = 288 runs, all with the study's defaults
+# (2x256 ReLU networks, batch 100 per machine state for CRM and per option
+# for HRM, discount 0.99: what `rmc train` does without flags).
 #   rmc sweep examples/studies/thesis.yaml --workers 8                      # on one machine
 #   rmc sweep examples/studies/thesis.yaml --backend ray --address auto    # on a Ray cluster
-#   rmc sweep examples/studies/thesis.yaml --status
+#   rmc sweep examples/studies/thesis.yaml --status                        # from another shell
 #   rmc report runs/thesis --reference examples/reference/ddpg_crm_halfcheetah.csv -o report/
-# DDPG is trained as the original code trained it (the shipped presets
-# original-ddpg-crm and original-ddpg-hrm: rmc train --list-presets); the
-# cross-product baseline uses the same DDPG settings on the machine-augmented
-# observation. Checkpoints and evaluations come every 50000 steps (the defaults),
-# so a stopped or killed run loses at most that much.
+# The automated reward shaping arm is the same grid with "-shaping" labels
+# (sac-crm-shaping, ...): add them to `methods` to run it too (576 runs).
+# Checkpoints and evaluations come every 50000 steps (the defaults), so a
+# stopped or killed run loses at most that much.
 name: thesis
-description: "Reward machines on Half-Cheetah and Ant: DDPG with CRM, HRM and the cross-product baseline, with and without shaping"
+description: "Reward machines on Half-Cheetah and Ant: CRM with SAC, TD3, DDPG and PPO, HRM, and the cross-product baselines"
 tasks:
   - rmdsl/HalfCheetah-Task1-v0
   - rmdsl/HalfCheetah-Task2-v0
@@ -22,17 +24,15 @@ tasks:
   - rmdsl/Ant-Task2-v0
   - rmdsl/Ant-Task3-v0
 methods:
-  - {name: ddpg-crm, preset: original-ddpg-crm}
-  - {name: ddpg-crm-shaping, preset: original-ddpg-crm}
-  - {name: ddpg-hrm, preset: original-ddpg-hrm}
-  - {name: ddpg-hrm-shaping, preset: original-ddpg-hrm}
-  - {name: ddpg-cross, set: &baselines_ddpg {learning_starts: 0, train_freq: 100, gradient_steps: 50, tau: 0.01,
-                                             actor_lr: 0.0001, critic_lr: 0.001, critic_l2: 0.01, action_noise: 0.0,
-                                             param_noise: 0.2, param_noise_interval: 50}}
-  - {name: ddpg-cross-shaping, set: *baselines_ddpg}
+  - sac-crm
+  - td3-crm
+  - ddpg-crm
+  - ppo-crm
+  - ddpg-hrm
+  - sac-cross
+  - td3-cross
+  - ddpg-cross
+  - ppo-cross
 seeds: 4
 steps: 3e6
-set:
-  gamma: 0.99
-  net_arch: [256, 256]
 out: ../../runs/thesis          # relative to this file's folder: the repository's runs/thesis

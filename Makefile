@@ -43,6 +43,9 @@ demo: setup
 	rm -rf out/toy-sac-crm
 	$(VENV)/bin/rmc train --config examples/toy_sac_crm.yaml --out out/toy-sac-crm
 	$(VENV)/bin/rmc eval out/toy-sac-crm --episodes 3
+	$(VENV)/bin/rmc sweep examples/studies/toy.yaml --out out/toy-study
+	$(VENV)/bin/rmc report out/toy-study -o out/toy-report
+	@echo "study figures and summary in out/toy-report/"
 
 test: setup
 	$(PY) -m pytest

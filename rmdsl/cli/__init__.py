@@ -4,7 +4,8 @@ Exit codes (every subcommand):
 
 * 0: success (also ``--help``, ``--version`` and a closed output pipe, as
   with ``rmc compile ... | head``);
-* 1: ``rmc check`` findings, or machines that differ (``--equiv``);
+* 1: ``rmc check`` findings, machines that differ (``--equiv``), or a
+  sweep in which some runs failed (``rmc sweep``; the others finished);
 * 2: errors in the input or the usage: task and config files, flag and
   ``--set`` values (each validated at the boundary, the message naming the
   valid range), output paths that cannot be written, a missing extra, a

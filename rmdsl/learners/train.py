@@ -28,7 +28,7 @@ from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
-from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun
+from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun, stored_differences
 from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
 
 
@@ -180,13 +180,12 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
 
 
 def _check_is_stored(run: ResolvedRun, rundir: RunDir) -> None:
-    """Fails unless ``run`` has the settings and the task stored in ``rundir`` (never mixed results)."""
-    stored = ResolvedRun.stored(rundir.path)
-    mine, theirs = run.config.to_dict(), stored.config.to_dict()
-    differ = [k for k in mine if k not in RESUMABLE_KEYS and mine[k] != theirs.get(k)]
-    if differ or run.task != stored.task:
-        what = ", ".join(differ + (["the task"] if run.task != stored.task else []))
-        raise RmdslError(f"{rundir.path} was started with other settings ({what}); resume it with ResolvedRun.stored")
+    """Fails unless ``run`` is the run stored in ``rundir`` (never mixed results)."""
+    differ = [key for key, _, _ in stored_differences(rundir.path, run.config, run.task.source)]
+    if differ:
+        raise RmdslError(
+            f"{rundir.path} was started with other settings ({', '.join(differ)}); resume it with ResolvedRun.stored"
+        )
 
 
 def _restore(run: RunDir, resolved: ResolvedRun, setup) -> tuple[object, dict]:

@@ -27,8 +27,6 @@ from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.status import is_done, run_facts
 
 START, RESUME, SKIP = "start", "resume", "skip"
-#: Keys compared otherwise (see the module docstring).
-NOT_COMPARED = ("total_steps", "progress", "task")
 #: The most differences listed in one error.
 MAX_LISTED = 12
 
@@ -43,37 +41,28 @@ class Planned:
 
 
 def differences(spec, run_dir: Path) -> list[str]:
-    """How the run in ``run_dir`` differs from ``spec`` (one line per key; empty: the same run)."""
-    from rmdsl.learners.config import KEYS, make_config
-    from rmdsl.learners.run_dir import TASK, RunDir
+    """How the run in ``run_dir`` differs from ``spec`` (one line per key; empty: the same run).
 
-    run = RunDir(run_dir)
+    The rule is :func:`rmdsl.learners.resolved_run.stored_differences`, the
+    one that resuming a run checks too.
+    """
+    from rmdsl.learners.resolved_run import stored_differences
+    from rmdsl.learners.run_dir import TASK
+
     try:
-        stored = make_config(run.read_config())
+        found = stored_differences(run_dir, spec.config, spec.task_source)
     except RmdslError as exc:
-        return [f"{spec.id}: its config.yaml is not a valid configuration ({exc})"]
-    new = spec.config
+        return [f"{spec.id}: its stored run cannot be read ({exc})"]
     out = []
-    for key in KEYS:
-        if key in NOT_COMPARED:
-            continue
-        was, now = getattr(stored, key), getattr(new, key)
-        if was != now:
-            out.append(f"{spec.id}: {key} is {was!r} in the run, the study now says {now!r}")
-    if new.total_steps < stored.total_steps:
-        out.append(f"{spec.id}: total_steps is {stored.total_steps} in the run, the study now says {new.total_steps} "
-                   "(a run may train longer, not shorter)")
-    try:
-        text = (run_dir / TASK).read_text(encoding="utf-8")
-    except FileNotFoundError:  # runs older than task.rm: their config names the task
-        if stored.task != new.task:
-            out.append(f"{spec.id}: task is {stored.task!r} in the run, the study now says {new.task!r}")
-    except (OSError, ValueError) as exc:
-        out.append(f"{spec.id}: its {TASK} cannot be read ({exc})")
-    else:
-        if text != spec.task_source:
-            out.append(f"{spec.id}: task: the run's {TASK} differs from the text of {new.task} "
+    for key, was, now in found:
+        if key == "task" and was != spec.config.task:  # texts, not paths
+            out.append(f"{spec.id}: task: the run's {TASK} differs from the text of {spec.config.task} "
                        "(the task file was edited, or another task has this label)")
+        elif key == "total_steps":
+            out.append(f"{spec.id}: total_steps is {was} in the run, the study now says {now} "
+                       "(a run may train longer, not shorter)")
+        else:
+            out.append(f"{spec.id}: {key} is {was!r} in the run, the study now says {now!r}")
     return out
 
 

@@ -1,0 +1,56 @@
+"""A run resolved once: what it resolves to, the stored-run rule, and resume refusing another run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rmdsl.compiler.shipped import load_shipped
+from rmdsl.errors import RmdslError
+from rmdsl.learners.config import make_config
+from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun, stored_differences
+from rmdsl.learners.shaping import potentials
+from rmdsl.learners.train import train
+
+TINY = {
+    "task": "rmdsl/Point1D-Task1-v0", "algo": "sac", "total_steps": 200, "net_arch": [16], "learning_starts": 100,
+    "max_episode_steps": 50, "buffer_size": 1000, "eval_every": 0, "checkpoint_every": 0, "progress": False,
+}
+
+
+def test_a_registered_id_resolves_to_its_task_environment_and_potentials():
+    run = ResolvedRun.resolve(make_config(TINY))
+    assert run.task == load_shipped("rmdsl/Point1D-Task1-v0")
+    assert run.env_id == "rmdsl/PointMass1D-v0" and run.potentials is None
+    shaped = ResolvedRun.resolve(make_config(TINY, {"shaping": True, "rs_gamma": 0.8}))
+    assert np.array_equal(shaped.potentials, potentials(shaped.task.machine.tables, 0.8, -1))
+    env = shaped.make_env()
+    try:
+        assert env.adapter.env_id == "rmdsl/PointMass1D-v0"  # the task's own binding is HalfCheetah-v5
+        assert env.spec.max_episode_steps == 50
+    finally:
+        env.close()
+
+
+def test_stored_runs_and_their_differences(tmp_path):
+    out = tmp_path / "run"
+    result = train(make_config(TINY), out)
+    assert result.steps == 200
+    stored = ResolvedRun.stored(out)
+    assert stored.config == make_config(TINY) and stored.task == load_shipped("rmdsl/Point1D-Task1-v0")
+    assert stored_differences(out, stored.config, stored.task.source) == []
+    # Only the resumable keys may change, and the step budget only upwards.
+    assert set(RESUMABLE_KEYS) == {"total_steps", "progress"}
+    assert ResolvedRun.stored(out, total_steps=400).config.total_steps == 400
+    with pytest.raises(RmdslError, match="seed cannot change"):
+        ResolvedRun.stored(out, seed=3)
+    other = make_config(TINY, {"gamma": 0.9, "total_steps": 100})
+    found = {key: (was, now) for key, was, now in stored_differences(out, other, stored.task.source)}
+    assert found == {"gamma": (0.99, 0.9), "total_steps": (200, 100)}
+    edited = stored.task.source + "\n# edited\n"
+    assert [k for k, _, _ in stored_differences(out, stored.config, edited)] == ["task"]
+    # Resuming with a run that is not the stored one is refused, naming the keys.
+    with pytest.raises(RmdslError, match=r"other settings \(gamma\)"):
+        train(ResolvedRun.resolve(make_config(TINY, {"gamma": 0.9, "total_steps": 300})), out, resume=True)
+    # The stored one resumes.
+    assert train(ResolvedRun.stored(out, total_steps=300), out, resume=True).steps == 300

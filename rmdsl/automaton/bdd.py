@@ -9,6 +9,10 @@ false and ``1`` is true.
 Every algorithm here walks the diagram with an explicit stack, never by
 recursion: a path through a BDD visits one node per variable, and a task may
 well have more variables than Python's recursion limit allows frames.
+
+Size: one module of about 550 lines on purpose: the node table, the
+memoised operations and the iterative traversals share the table's
+invariants (hash-consing, variable order), which a split would expose.
 """
 
 from __future__ import annotations

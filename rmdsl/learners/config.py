@@ -24,6 +24,10 @@ key, the valid range and the value given. Rules that need the task or the
 environment (the batch size against the replay buffer, the memory a run
 needs, whether a CUDA device exists) are checked in
 :mod:`rmdsl.learners.factory` when the run is built.
+
+Size: about 640 lines, one module on purpose: the dataclass of keys, the
+rule of every key and the coercion that applies the rules are one table
+read together (a test ties each rule to its field's type).
 """
 
 from __future__ import annotations

@@ -12,6 +12,10 @@ a hang:
 * a UTF-8 byte-order mark at the start of the text is dropped;
 * number literals must be finite doubles (``1e309`` is an error at the
   literal), integer env arguments must fit in 64 bits.
+
+Size: about 520 lines, one module on purpose: the grammar's three entry
+points (task files, formulas, guards) share the tree-to-AST transformer and
+the hints of their error messages.
 """
 
 from __future__ import annotations

@@ -5,6 +5,10 @@
 resume and evaluation treat it like an SB3 model. The semantics, and where
 they deliberately differ from the original code, are in the docstring of
 :mod:`rmdsl.learners.hrm`.
+
+Size: about 580 lines, one class on purpose: the SB3-like surface (learn,
+predict, save, load, buffers) of a learner that drives two models; the
+options and the controller are their own modules.
 """
 
 from __future__ import annotations

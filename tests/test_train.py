@@ -195,3 +195,21 @@ def test_eval_records_a_video(tmp_path, capsys):
     assert main(["eval", str(out), "--episodes", "1", "--video", str(video)]) == 0
     data = video.read_bytes()
     assert len(data) > 1000 and b"ftyp" in data[:64]  # an MP4 container
+
+
+def test_resume_of_a_run_stopped_after_its_last_checkpoint_saves_the_final_model(tmp_path):
+    """A kill (or a Ctrl-C on the last step) between the last checkpoint and final_model.zip: resuming has
+    nothing to train, but must leave the final model, or a sweep calls the run unfinished for ever."""
+    from rmdsl.learners.run_dir import FINAL_MODEL
+    from rmdsl.learners.train import train
+    from rmdsl.sweep.status import is_done, run_facts
+
+    cfg = make_config({"task": "rmdsl/Point1D-Task1-v0", "total_steps": 200, "net_arch": [16], "learning_starts": 100,
+                       "max_episode_steps": 50, "buffer_size": 1000, "eval_every": 0, "progress": False})
+    out = tmp_path / "run"
+    train(cfg, out)
+    (out / FINAL_MODEL).unlink()
+    result = train(cfg, out, resume=True)
+    assert result.steps == 200 and not result.interrupted
+    assert (out / FINAL_MODEL).is_file()
+    assert is_done(run_facts(out), 200)

@@ -140,6 +140,10 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
         rundir.truncate_log(EPISODES, step, max_episode=episodes_done)
         rundir.truncate_log(EVAL, step)
         if step >= config.total_steps:
+            # Nothing to train, but a stop after the last checkpoint (Ctrl-C on the last step, a kill)
+            # left no final model, or the one of a shorter earlier target: the final model is this one.
+            rundir.save_final(model)
+            setup.env.close()
             return TrainResult(rundir.path, step, episodes_done, False)
         in_progress = state["in_progress"]
     model.set_logger(configure(str(rundir.path / "tb"), ["tensorboard"]))

@@ -429,3 +429,18 @@ def test_missing_matplotlib_names_the_extra(tmp_path, capsys, monkeypatch):
     code, err = run_cli([tmp_path], capsys)
     assert code == 2 and 'pip install "rmdsl[report]"' in err
     assert not (tmp_path / "report").exists()
+
+
+def test_a_run_resumed_to_train_longer_is_reported_to_where_it_got(tmp_path):
+    """config.yaml keeps a run's first total_steps when it is resumed for more: its curve must not stop there."""
+    root = tmp_path / "sweep"
+    paths = []
+    for seed in range(2):
+        p = root / TASK_LABEL / "sac-crm" / f"seed{seed}"
+        make_run(p, seed=seed, total=3000, reached=TOTAL)  # made for 3000 steps, then resumed to 5000
+        paths.append(p)
+    report = build_report(root, tmp_path / "rep", grid_step=GRID)
+    curve = report.curves[TASK_LABEL]["sac-crm"]
+    assert int(curve.step[-1]) == TOTAL and report.incomplete == []
+    assert curve.mean[-1] == pytest.approx(np.mean([direct_value(p, TOTAL) for p in paths]), abs=1e-9)
+    assert report.rows[0].final_step == TOTAL

@@ -68,7 +68,10 @@ class Run:
         task: Its task label (``half_cheetah_task1``).
         method: Its method label (``ddpg-crm``, ``ddpg-hrm-shaping``).
         seed: Its seed.
-        total_steps: The steps it was configured for.
+        total_steps: The steps it was configured for, or how far it got when
+            that is further: a run resumed to train longer (``rmc train
+            --resume --steps``, a sweep whose ``steps`` grew) keeps its first
+            ``total_steps`` in ``config.yaml``.
         steps_done: How far it got: the later of its last logged episode and
             its newest complete checkpoint.
         episodes: What it logged.
@@ -146,7 +149,7 @@ def read_run(path: str | Path) -> Run:
         task=task_label(config.task, config.env_id),
         method=method_label(config.algo, config.method, config.shaping),
         seed=config.seed,
-        total_steps=config.total_steps,
+        total_steps=max(config.total_steps, steps_done),
         steps_done=steps_done,
         episodes=episodes,
         config=config.to_dict(),

@@ -52,5 +52,26 @@ def test_stored_runs_and_their_differences(tmp_path):
     # Resuming with a run that is not the stored one is refused, naming the keys.
     with pytest.raises(RmdslError, match=r"other settings \(gamma\)"):
         train(ResolvedRun.resolve(make_config(TINY, {"gamma": 0.9, "total_steps": 300})), out, resume=True)
-    # The stored one resumes.
+    # The stored one resumes, and the run now says it trains to 300.
     assert train(ResolvedRun.stored(out, total_steps=300), out, resume=True).steps == 300
+    assert ResolvedRun.stored(out).config.total_steps == 300 and (out / "final_model.zip").is_file()
+
+
+def test_extending_a_run_records_the_new_budget_and_unfinalises_the_old_model(tmp_path):
+    from rmdsl.learners.run_dir import RunDir
+
+    out = tmp_path / "run"
+    train(make_config(TINY), out)
+    run = RunDir(out)
+    longer = make_config(TINY, {"total_steps": 500})
+    run.extend(make_config(TINY, {"total_steps": 100}).to_yaml(), 100)  # never shrinks
+    assert run.read_config()["total_steps"] == 200 and (out / "final_model.zip").is_file()
+    # What a resume to 500 leaves behind when it is killed before the end:
+    run.extend(longer.to_yaml(), 500)
+    assert run.read_config()["total_steps"] == 500
+    assert not (out / "final_model.zip").exists()
+    assert run.latest_checkpoint() is not None  # the 200-step model is still there, as a checkpoint
+    from rmdsl.learners.evaluation import evaluate_run
+
+    report = evaluate_run(out, episodes=1)
+    assert report["model"].endswith("step-000000200/model.zip")

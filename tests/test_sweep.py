@@ -171,7 +171,9 @@ def _checkpoint_step(run: Path) -> int:
 
 
 def test_ctrl_c_checkpoints_every_running_run_and_a_rerun_resumes_them(tmp_path, capsys):
-    total = 1500
+    # Long enough that neither run can finish between its first checkpoint and the Ctrl-C
+    # (collecting without gradient steps runs at hundreds of steps/s on an idle machine).
+    total = 6000
     path = write_study(tmp_path, methods=["sac-crm"], steps=total, set=dict(FAST, checkpoint_every=100))
     out = tmp_path / "runs"
     runs = [out / f"Point1D-Task1-v0/sac-crm/seed{s}" for s in (0, 1)]

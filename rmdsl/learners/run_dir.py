@@ -109,6 +109,21 @@ class RunDir:
         info = {"versions": package_versions(), "seed": seed, "command": sys.argv}
         write_text_atomic(self.path / VERSIONS, yaml.safe_dump(info, sort_keys=False))
 
+    def extend(self, config_yaml: str, total_steps: int) -> None:
+        """Records that a resumed run now trains to ``total_steps``, more than it was started for.
+
+        ``config.yaml`` is rewritten with the new budget (so reports, sweeps
+        and status see the target the run now has), and a final model made
+        for the shorter budget stops being final: ``rmc eval`` then uses the
+        newest checkpoint, which holds the same model at that step (every run
+        checkpoints before it writes its final model) until the longer run
+        ends. Nothing is lost.
+        """
+        if total_steps <= int(self.read_config().get("total_steps", 0)):
+            return
+        write_text_atomic(self.path / CONFIG, config_yaml)
+        (self.path / FINAL_MODEL).unlink(missing_ok=True)
+
     def read_config(self) -> dict[str, Any]:
         """The stored configuration."""
         p = self.path / CONFIG

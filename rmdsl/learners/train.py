@@ -134,6 +134,7 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
     in_progress: list[dict] = []
     if resume:
         model, state = _restore(rundir, run, setup)
+        rundir.extend(config.to_yaml(), config.total_steps)
         episodes_done = state["episodes"]
         step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.

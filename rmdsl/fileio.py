@@ -31,7 +31,7 @@ import secrets
 import stat
 from pathlib import Path
 
-from rmdsl.errors import OutputError
+from rmdsl.errors import OutputError, RmdslError
 
 __all__ = ["OutputError", "write_bytes", "write_bytes_atomic", "write_text", "write_text_atomic"]
 
@@ -204,3 +204,29 @@ def read_bounded(path: str | os.PathLike[str], limit: int) -> tuple[bytes, int]:
         return b"".join(chunks), info.st_size
     finally:
         os.close(fd)
+
+
+def read_text_file(path: str | os.PathLike[str], limit: int, kind: str) -> str:
+    """The UTF-8 text of a small input file (a config, a study file), read by :func:`read_bounded`.
+
+    Args:
+        path: The file.
+        limit: The most bytes it may have.
+        kind: What the file is, for messages (``"config file"``).
+
+    Raises:
+        RmdslError: It cannot be read, is not a regular file, is over
+            ``limit`` or is not UTF-8; the message names the path.
+    """
+    try:
+        data, _ = read_bounded(path, limit)
+    except NotRegularFileError as exc:
+        raise RmdslError(f"cannot read {kind} {path}: it is {exc.what}; {kind}s must be regular files") from None
+    except OSError as exc:
+        raise RmdslError(f"cannot read {kind} {path}: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise RmdslError(f"{path}: {kind}s are limited to {limit // 1024} KiB")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RmdslError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None

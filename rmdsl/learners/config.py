@@ -44,7 +44,7 @@ import yaml
 
 from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
-from rmdsl.fileio import NotRegularFileError, read_bounded
+from rmdsl.fileio import read_text_file
 
 ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn", "tqc", "crossq")
 METHODS = ("crm", "hrm", "cross")
@@ -589,18 +589,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
             :data:`MAX_CONFIG_BYTES`, is not UTF-8 YAML, is not a mapping or
             names an unknown key.
     """
-    try:
-        data, _ = read_bounded(path, MAX_CONFIG_BYTES)
-    except NotRegularFileError as exc:
-        raise RmdslError(f"cannot read config {path}: it is {exc.what}; config files must be regular files") from None
-    except OSError as exc:
-        raise RmdslError(f"cannot read config {path}: {exc.strerror or exc}") from None
-    if len(data) > MAX_CONFIG_BYTES:
-        raise RmdslError(f"{path}: config files are limited to {MAX_CONFIG_BYTES // 1024} KiB")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RmdslError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+    text = read_text_file(path, MAX_CONFIG_BYTES, "config file")
     try:
         loaded = yaml.safe_load(text)
     except RecursionError:

@@ -165,21 +165,10 @@ def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None 
         RmdslError: The file cannot be read.
         SourceError: A problem in the file, at its ``file:line:col``.
     """
-    from rmdsl.fileio import NotRegularFileError, read_bounded
+    from rmdsl.fileio import read_text_file
 
     p = Path(path)
-    try:
-        data, _ = read_bounded(p, MAX_STUDY_BYTES)
-    except NotRegularFileError as exc:
-        raise RmdslError(f"cannot read study file {p}: it is {exc.what}") from None
-    except OSError as exc:
-        raise RmdslError(f"cannot read study file {p}: {exc.strerror or exc}") from None
-    if len(data) > MAX_STUDY_BYTES:
-        raise RmdslError(f"{p}: study files are limited to {MAX_STUDY_BYTES // 1024} KiB")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RmdslError(f"{p}: not a UTF-8 text file (byte {exc.start})") from None
+    text = read_text_file(p, MAX_STUDY_BYTES, "study file")
     return parse_study(text, p, out=out)
 
 

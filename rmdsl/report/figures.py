@@ -94,8 +94,10 @@ def plot_task(
     ax.set_ylabel(f"return (per seed: mean of last {window} episodes)")
     ax.grid(alpha=0.3)
     ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 300k, 3M
+    drawn_reference = any(line.get_label().startswith(REFERENCE_PREFIX) for line in ax.get_lines())
+    header = f"solid: ours ({centre_word},\nband {band_word})" + ("\ndashed: reference" if drawn_reference else "")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-              title=f"solid: ours ({centre_word},\nband {band_word})\ndashed: reference", title_fontsize=7)
+              title=header, title_fontsize=7)
     fig.tight_layout()
     return fig
 

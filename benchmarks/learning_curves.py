@@ -19,7 +19,7 @@ run on a CPU); a smoke run on the toy domain takes minutes::
     python benchmarks/learning_curves.py --task rmdsl/Point1D-Task1-v0 \\
         --methods sac-crm,sac-cross --seeds 2 --steps 6000 --out runs/curves-toy
     python benchmarks/learning_curves.py --task rmdsl/HalfCheetah-Task1-v0 \\
-        --methods ddpg-crm,ddpg-cross --reference ../shared/reference/ddpg_crm_halfcheetah.csv
+        --methods ddpg-crm,ddpg-cross --reference examples/reference/ddpg_crm_halfcheetah.csv
 
 Needs matplotlib (``pip install "rmdsl[report]"``).
 """

@@ -42,7 +42,7 @@ from rmdsl.report.curves import read_reference, seed_curve
 from rmdsl.report.runs import read_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_REFERENCE = ROOT.parent / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
+DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 
 #: (task file, preset, task name and method in the reference CSV)
 CHECKS = [

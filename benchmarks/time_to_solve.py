@@ -65,7 +65,7 @@ from rmdsl.report.runs import read_episodes
 
 TASK = "rmdsl/HalfCheetah-Task1-v0"
 REFERENCE_TASK, REFERENCE_METHOD = "half_cheetah_task1", "ddpg-crm"
-DEFAULT_REFERENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "ddpg_crm_halfcheetah.csv"
+DEFAULT_REFERENCE = Path(__file__).resolve().parents[1] / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 COMPLETIONS_GOAL = 3
 RETURN_GOAL = 8000.0
 MILESTONES = (100_000, 150_000, 200_000, 300_000, 400_000)
@@ -314,7 +314,7 @@ def main() -> int:
     parser.add_argument("--checkpoint-every", type=int, default=None, help="steps between checkpoints (default: 5 evaluations)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: 5)")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (default: 1; one per core)")
-    parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE, help="reference CSV (default: ../shared/reference/ddpg_crm_halfcheetah.csv)")
+    parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE, help="reference CSV (default: examples/reference/ddpg_crm_halfcheetah.csv)")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs on disk")
     args = parser.parse_args()
     learners = [x.strip() for x in args.learners.split(",") if x.strip()]

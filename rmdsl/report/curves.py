@@ -1,6 +1,6 @@
 """Learning curves as the reference data was made, and the reference CSV format.
 
-The measure (``../shared/reference/README.md``): per seed, at each point of a
+The measure (``examples/reference/README.md``): per seed, at each point of a
 step grid, the mean return of the last ``window`` (100) finished episodes
 logged at or before that step; then the mean, min and max across seeds.
 Episodes cut short by a resume (``interrupted`` rows) are not finished ones.

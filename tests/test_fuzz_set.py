@@ -126,8 +126,11 @@ def stop_after_build():
     mp.undo()
 
 
-# Keys whose valid values keep building a model cheap (no huge buffers or networks).
-CHEAP = [k for k in KEYS if k not in ("task", "env_id", "net_arch", "buffer_size", "batch_size", "n_steps", "torch_threads", "hrm_controller_net_arch", "hrm_controller_buffer_size")]
+# Keys whose valid values keep building a model cheap (no huge buffers or networks). Not
+# ``backend``: sbx builds a JAX model (importing JAX and compiling take 10-25 s on a loaded
+# machine, past the deadline); its values are fuzzed through the config resolution above,
+# and sbx runs are built in tests/test_sbx_backend.py.
+CHEAP = [k for k in KEYS if k not in ("task", "env_id", "net_arch", "buffer_size", "batch_size", "n_steps", "torch_threads", "hrm_controller_net_arch", "hrm_controller_buffer_size", "backend")]
 
 
 def _valid_value(key: str):

@@ -44,6 +44,11 @@ CONTINUOUS = ("sac", "td3", "ddpg", "tqc", "crossq")
 def test_without_the_jax_extra_train_names_the_pip_command(tmp_path, capsys, monkeypatch, module):
     monkeypatch.setitem(sys.modules, module, None)  # `import sbx` now raises ModuleNotFoundError
     monkeypatch.delitem(sys.modules, "rmdsl.learners.sbx_backend", raising=False)
+    # `from rmdsl.learners import sbx_backend` reads the package's attribute before sys.modules:
+    # once an earlier test imported the backend, only removing the attribute makes it import again.
+    import rmdsl.learners
+
+    monkeypatch.delattr(rmdsl.learners, "sbx_backend", raising=False)
     out = tmp_path / "run"
     code = main(["train", "rmdsl/Point1D-Task1-v0", "--backend", "sbx", "--steps", "100", "--out", str(out), "--no-progress"])
     err = capsys.readouterr().err

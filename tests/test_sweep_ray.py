@@ -29,7 +29,9 @@ ray = pytest.importorskip("ray")
 
 
 def test_ray_backend_survives_a_killed_worker_and_stops_on_ctrl_c(tmp_path):
-    total = 3000
+    # Long enough that Ray's retry cannot finish before it is seen checkpointing, even on a
+    # loaded machine where restarting a worker (importing torch) takes tens of seconds.
+    total = 8000
     path = write_study(tmp_path, methods=["sac-crm"], steps=total, set=dict(FAST, checkpoint_every=100))
     out = tmp_path / "runs"
     layout = SweepLayout(out)

@@ -17,6 +17,7 @@ seeds: 2
 steps: 3000
 set:
   net_arch: [64, 64]
+  max_episode_steps: 200        # 15 episodes per run, so the report's curves have points to show
   learning_starts: 500
   buffer_size: 20000
   checkpoint_every: 500

@@ -24,15 +24,9 @@ import pytest
 from rmdsl.cli import main
 from rmdsl.learners.checkpoint_manifest import MANIFEST, CheckpointDamaged, verify
 from rmdsl.learners.run_dir import RunDir
+from tests.test_train import FAST as TRAIN_FAST
 
-FAST = [
-    "--set", "net_arch=[32, 32]",
-    "--set", "learning_starts=100",
-    "--set", "max_episode_steps=100",
-    "--set", "eval_episodes=1",
-    "--set", "buffer_size=5000",
-    "--set", "eval_every=0",
-]
+FAST = [*TRAIN_FAST, "--set", "eval_every=0"]
 OLD, NEW = "step-000000150", "step-000000300"
 
 

@@ -16,16 +16,9 @@ import pytest
 from rmdsl.cli import main
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.resources import data_path
+from tests.test_train import FAST as TRAIN_FAST
 
-FAST = [
-    "--set", "net_arch=[32, 32]",
-    "--set", "learning_starts=100",
-    "--set", "max_episode_steps=100",
-    "--set", "eval_episodes=1",
-    "--set", "buffer_size=5000",
-    "--set", "checkpoint_every=100",
-    "--set", "eval_every=0",
-]
+FAST = [*TRAIN_FAST, "--set", "checkpoint_every=100", "--set", "eval_every=0"]
 
 
 @pytest.fixture(scope="module")

@@ -107,7 +107,7 @@ def test_critic_penalty_is_half_the_squared_hidden_weights():
     model = _model(critic_l2=0.5)
     linears = [m for m in model.critic.qf0.modules() if isinstance(m, th.nn.Linear)]
     expected = 0.5 * sum(0.5 * float((m.weight.detach() ** 2).sum()) for m in linears[:-1])
-    assert model._critic_penalty().item() == pytest.approx(expected, rel=1e-6)
+    assert model.critic_penalty().item() == pytest.approx(expected, rel=1e-6)
 
 
 def test_exploration_uses_one_perturbation_per_episode():

@@ -171,7 +171,8 @@ class BaselinesDDPG(DDPG):
 
     # -- updates ----------------------------------------------------------------------------
 
-    def _critic_penalty(self) -> th.Tensor:
+    def critic_penalty(self) -> th.Tensor:
+        """``critic_l2`` times half the sum of the squared hidden-layer weights of the critic (baselines' ``critic_l2_reg``)."""
         linears = [m for m in self.critic.qf0.modules() if isinstance(m, th.nn.Linear)]
         hidden = linears[:-1]  # the output layer is not regularised
         return self.critic_l2 * sum(0.5 * th.sum(m.weight**2) for m in hidden)
@@ -190,7 +191,7 @@ class BaselinesDDPG(DDPG):
             q = self.critic.q1_forward(data.observations, data.actions)
             critic_loss = F.mse_loss(q, target)
             if self.critic_l2 > 0:
-                critic_loss = critic_loss + self._critic_penalty()
+                critic_loss = critic_loss + self.critic_penalty()
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()

@@ -334,6 +334,24 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
     return 64 if config.algo == "ppo" else 100
 
 
+def configure_torch(config: TrainConfig) -> None:
+    """Sets torch's process-wide CPU state for a run: its thread count, and subnormal floats flushed to zero.
+
+    Why the flush: weights that critic L2 (``critic_l2``, the original DDPG's
+    1e-2) drives towards zero become subnormal, and a CPU matrix product
+    over subnormal operands runs tens of times slower. In the
+    ``original-ddpg-crm`` run at 185k steps, 55% of the critic's hidden
+    weights were subnormal and a critic forward pass took 35 ms instead of
+    0.7 ms (``benchmarks/denormal_speed.py``). Flushing changes values below
+    1.2e-38 only; TensorFlow, which the original code ran on, flushes them by
+    default on CPU too. The setting is global to the process, like
+    ``torch.set_num_threads``, and GPUs are unaffected.
+    """
+    if config.torch_threads:
+        th.set_num_threads(config.torch_threads)
+    th.set_flush_denormal(True)
+
+
 def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
     """Creates the training environment and the model of a run (a configuration is resolved first)."""
     if isinstance(run, TrainConfig):
@@ -341,8 +359,7 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
     config, task = run.config, run.task
     parts = backend(config)
     check_batch_size(config, task)
-    if config.torch_threads:
-        th.set_num_threads(config.torch_threads)
+    configure_torch(config)
     env = build_env(run, shaped=True)
     batch = default_batch_size(config, task)
     try:
@@ -412,6 +429,7 @@ def load_model(run: ResolvedRun, path, env: gym.Env):
     """Loads a saved model of this run onto ``env`` (with the learners of its backend)."""
     config = run.config
     parts = backend(config, strict=False)
+    configure_torch(config)
     if config.method == "hrm":
         from rmdsl.learners.hrm import HRM
 

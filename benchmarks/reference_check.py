@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.learners.labels import parse_method
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.report.curves import read_reference, seed_curve
@@ -100,7 +101,7 @@ def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
     if (run / "final_model.zip").exists():
         return 0
     if STOP.is_set():
-        return 130
+        return EXIT_INTERRUPTED
     rmc = [sys.executable, "-m", "rmdsl", "train"]
     if (run / "checkpoints").exists() and any((run / "checkpoints").glob("step-*")):
         cmd = [*rmc, "--resume", str(run)]
@@ -118,7 +119,7 @@ def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
         log.write(f"\n$ {' '.join(cmd)}   # {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
         log.flush()
         code = subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
-    if code == 130:
+    if code == EXIT_INTERRUPTED:
         STOP.set()
     return code
 

@@ -57,6 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
 from rmdsl.learners.run_dir import RunDir
@@ -212,6 +213,11 @@ def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int,
                 if code is None:
                     continue
                 running.remove(r)
+                if code == EXIT_INTERRUPTED:  # its rmc train was sent SIGINT and saved a checkpoint: the user is stopping
+                    print(f"{r.job.name}: interrupted after {r.hours():.2f} h trained; checkpoint saved, rerun to resume; "
+                          f"not starting the {len(todo)} runs still queued", flush=True)
+                    todo.clear()
+                    continue
                 state = "done" if code == 0 else f"FAILED (exit {code}; see {r.job.log_path})"
                 print(f"{r.job.name}: {state} after {r.hours():.2f} h trained", flush=True)
                 if code != 0:

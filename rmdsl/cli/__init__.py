@@ -29,6 +29,8 @@ from rmdsl.errors import RmdslError, SourceError
 from rmdsl.extras import missing_extra
 
 EXIT_OK, EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL = 0, 1, 2, 3
+#: 128 + SIGINT, as shells report a Ctrl-C'd command.
+EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("rmc: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `rmc compile ... | head`
         _silence_stdout()
         return EXIT_OK

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.cli.argtypes import nonempty
 from rmdsl.errors import RmdslError
 
@@ -89,5 +90,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"  failed {run_id}: {why.splitlines()[0]} (log: {study.out}/.sweep/logs/{run_id}.log)", file=sys.stderr)
     if result.interrupted:
         print(f"  resume with: rmc sweep {args.study}" + (f" --out {args.out}" if args.out else ""), file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     return 1 if result.failed else 0

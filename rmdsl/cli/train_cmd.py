@@ -8,6 +8,7 @@ import re
 import sys
 from pathlib import Path
 
+from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.cli.argtypes import nonempty
 from rmdsl.errors import RmdslError
 
@@ -187,5 +188,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"rmc train: {state} at step {result.steps} ({result.episodes} episodes); run in {result.run_dir}", file=sys.stderr)
     if result.interrupted:
         print(f"  resume with: rmc train --resume {result.run_dir}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     return 0

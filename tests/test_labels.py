@@ -10,21 +10,29 @@ from hypothesis import strategies as st
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import ALGOS, METHODS
+from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
 from rmdsl.learners.labels import MethodSpec, method_label, parse_method, task_label
 
 from tests.conftest import REFERENCE_CURVES as REFERENCE
 
 
-@given(st.sampled_from(ALGOS), st.sampled_from(METHODS), st.booleans())
-def test_labels_round_trip(algo, method, shaping):
-    label = method_label(algo, method, shaping)
-    assert parse_method(label) == MethodSpec(algo, method, shaping)
+@given(st.sampled_from(ALGOS), st.sampled_from(METHODS), st.booleans(), st.sampled_from(BACKENDS))
+def test_labels_round_trip(algo, method, shaping, backend):
+    label = method_label(algo, method, shaping, backend)
+    assert parse_method(label) == MethodSpec(algo, method, shaping, backend)
     assert parse_method(label.upper()).label == label
-    assert parse_method(f"{method}-{algo}" + ("-shaping" if shaping else "")).label == label
+    assert parse_method(f"{backend}-{method}-{algo}" + ("-shaping" if shaping else "")).label == label
+    assert parse_method(f"{backend}-{algo}-{method}").settings()["backend"] == backend
 
 
-@pytest.mark.parametrize("bad", ["sac", "crm", "sac-crm-rs", "sac-crm-shaping-x", "", "a2c-crm", "sac-hrm-", "crm-crm"])
+def test_the_default_backend_is_left_out_of_labels():
+    assert method_label("sac", "crm") == "sac-crm" == parse_method("sb3-sac-crm").label
+    assert method_label("sac", "crm", backend="sbx") == "sbx-sac-crm"
+    assert parse_method("sac-crm").backend == "sb3"
+
+
+@pytest.mark.parametrize("bad", ["sac", "crm", "sac-crm-rs", "sac-crm-shaping-x", "", "a2c-crm", "sac-hrm-", "crm-crm",
+                                 "sbx-crm", "jax-sac-crm", "sbx-sbx-sac-crm", "sac-crm-sbx"])
 def test_bad_method_labels_name_the_valid_parts(bad):
     with pytest.raises(RmdslError, match="ALGO-METHOD"):
         parse_method(bad)

@@ -31,10 +31,11 @@ HEADER = ["step", "episode", "return", "length", "completions", "terminated", "i
 
 
 def make_run(path: Path, *, method="crm", algo="sac", seed=0, total=TOTAL, reached=TOTAL, slope=0.01, base=10.0,
-             resume_at=None, speeds=(200.0, 100.0), null_algo=False, rng=None, task=TASK) -> None:
+             resume_at=None, speeds=(200.0, 100.0), null_algo=False, rng=None, task=TASK, backend="sb3") -> None:
     """A run directory whose episodes end at random steps up to ``reached``; returns grow with ``slope``."""
     rng = rng or np.random.default_rng(seed + 17 * len(method))
-    cfg = make_config({"task": task, "algo": algo, "method": method, "seed": seed, "total_steps": total, "progress": False})
+    cfg = make_config({"task": task, "algo": algo, "method": method, "seed": seed, "total_steps": total, "progress": False,
+                       "backend": backend})
     run = RunDir(path)
     run.create(cfg.to_yaml(), "spec forever(at_b then at_a)\n", seed)
     if null_algo:  # as a config written with algo left to its default
@@ -283,6 +284,13 @@ def test_reference_overlay_is_dashed_in_the_colour_of_our_method(tmp_path):
     assert any("other_task" in n for n in rep.notes)
     md = (tmp_path / "rep" / "summary.md").read_text()
     assert "reference ddpg-hrm at 5,000: 50 [25, 100], 20 seeds; ours" in md
+
+
+def test_runs_of_two_backends_are_two_methods(tmp_path):
+    make_run(tmp_path / "r" / "torch", seed=0)
+    make_run(tmp_path / "r" / "jax", seed=0, backend="sbx")
+    rep = build_report(tmp_path / "r", tmp_path / "rep", grid_step=GRID)
+    assert sorted(rep.curves[TASK_LABEL]) == ["sac-crm", "sbx-sac-crm"]
 
 
 def test_a_real_training_run_is_read(tmp_path):

@@ -64,6 +64,13 @@ def test_the_grid_is_tasks_by_methods_by_seeds_with_layered_settings(tmp_path):
     assert load_study(tmp_path / "study.yaml", out=tmp_path / "elsewhere").out == (tmp_path / "elsewhere").resolve()
 
 
+def test_the_backend_is_part_of_the_method_label(tmp_path):
+    text = "tasks: [rmdsl/Point1D-Task1-v0]\nmethods: [sac-crm, sbx-sac-crm]\nseeds: 1\nsteps: 10\nout: o\n"
+    runs = load_study(_write(tmp_path, text)).runs
+    assert [(r.id, r.config.backend) for r in runs] == [
+        ("Point1D-Task1-v0/sac-crm/seed0", "sb3"), ("Point1D-Task1-v0/sbx-sac-crm/seed0", "sbx")]
+
+
 def test_a_seed_count_means_seeds_from_zero(tmp_path):
     text = "tasks: [rmdsl/Point1D-Task1-v0]\nmethods: [sac-crm]\nseeds: 3\nsteps: 10\nout: o\n"
     assert [r.seed for r in load_study(_write(tmp_path, text)).runs] == [0, 1, 2]
@@ -95,6 +102,7 @@ BAD = [
     ("unknown top-level key", "steps", "step: 100  #<\n", ["unknown study key 'step'", "did you mean 'steps'"]),
     ("unknown setting", "set", "set:\n  gamma: 0.9\n  learning_rat: 0.1  #<\n", ["unknown config key 'learning_rat'", "did you mean 'learning_rate'"]),
     ("a grid key in set", "set", "set:\n  seed: 4  #<\n", ["seed is not a setting of a study's set", "seeds:"]),
+    ("the backend in set", "methods", "methods:\n  - name: sac-crm\n    set: {backend: sbx}  #<\n", ["backend is not a setting", "sbx-sac-crm"]),
     ("a setting out of range", "set", "set:\n  gamma: 2  #<\n", ["gamma must be a finite number in (0, 1], got 2"]),
     ("unknown method key", "methods", "methods:\n  - name: sac-crm\n    sett: {gamma: 0.9}  #<\n", ["unknown method key 'sett'", "did you mean 'set'"]),
     ("unknown preset", "methods", "methods:\n  - name: ddpg-crm\n    preset: original-ddpg-cr  #<\n", ["unknown preset", "original-ddpg-crm"]),

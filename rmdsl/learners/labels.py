@@ -6,7 +6,10 @@ CSVs of the original study, so they have one owner: this module. It is plain
 text handling over :mod:`rmdsl.learners.config`'s choices and needs no torch.
 
 A method label is ``ALGO-METHOD`` with ``-shaping`` appended when automated
-reward shaping is on, e.g. ``sac-crm``, ``ddpg-hrm``, ``td3-cross-shaping``.
+reward shaping is on, e.g. ``sac-crm``, ``ddpg-hrm``, ``td3-cross-shaping``,
+and with the backend in front when it is not the default SB3 one:
+``sbx-sac-crm`` is SAC-CRM on JAX, so a study can compare the two and a
+report tells them apart (``sb3-sac-crm`` is read as ``sac-crm``).
 :func:`parse_method` also reads the original code's ``METHOD-ALGO`` order
 (``hrm-ddpg``, as in the reference CSVs); :func:`method_label` always writes
 ``ALGO-METHOD``.
@@ -25,11 +28,13 @@ from pathlib import PurePath
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import ALGOS, METHODS
+from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
 
 __all__ = ["MethodSpec", "method_label", "parse_method", "task_label"]
 
 SHAPING_SUFFIX = "shaping"
+#: The backend a label without one means.
+DEFAULT_BACKEND = "sb3"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
@@ -40,39 +45,46 @@ class MethodSpec:
     algo: str
     method: str
     shaping: bool = False
+    backend: str = DEFAULT_BACKEND
 
     @property
     def label(self) -> str:
-        """The label, e.g. ``ddpg-crm-shaping``."""
-        return method_label(self.algo, self.method, self.shaping)
+        """The label, e.g. ``ddpg-crm-shaping`` or ``sbx-sac-crm``."""
+        return method_label(self.algo, self.method, self.shaping, self.backend)
 
     def settings(self) -> dict:
         """The configuration keys this method sets."""
-        return {"algo": self.algo, "method": self.method, "shaping": self.shaping}
+        return {"algo": self.algo, "method": self.method, "shaping": self.shaping, "backend": self.backend}
 
 
-def method_label(algo: str, method: str, shaping: bool = False) -> str:
-    """``ALGO-METHOD`` plus ``-shaping`` when shaping is on."""
-    return f"{algo}-{method}" + (f"-{SHAPING_SUFFIX}" if shaping else "")
+def method_label(algo: str, method: str, shaping: bool = False, backend: str = DEFAULT_BACKEND) -> str:
+    """``ALGO-METHOD``, plus ``-shaping`` when shaping is on, after ``BACKEND-`` unless it is SB3."""
+    prefix = "" if backend == DEFAULT_BACKEND else f"{backend}-"
+    return f"{prefix}{algo}-{method}" + (f"-{SHAPING_SUFFIX}" if shaping else "")
 
 
 def parse_method(text: str) -> MethodSpec:
-    """The algorithm, method and shaping flag of a label such as ``ddpg-crm-shaping``.
+    """The backend, algorithm, method and shaping flag of a label such as ``ddpg-crm-shaping``.
 
     Raises:
-        RmdslError: The label is not ``ALGO-METHOD[-shaping]`` with a known
-            algorithm and method (the message lists the valid parts).
+        RmdslError: The label is not ``[BACKEND-]ALGO-METHOD[-shaping]`` with
+            a known backend, algorithm and method (the message lists the
+            valid parts).
     """
     parts = str(text).strip().lower().split("-")
+    backend = DEFAULT_BACKEND
+    if len(parts) >= 3 and parts[0] in BACKENDS:
+        backend, parts = parts[0], parts[1:]
     if len(parts) >= 2 and parts[0] in METHODS and parts[1] in ALGOS:
         parts[0], parts[1] = parts[1], parts[0]  # the original code's order: hrm-ddpg
     shaping = len(parts) == 3 and parts[2] == SHAPING_SUFFIX
     if len(parts) not in (2, 3) or (len(parts) == 3 and not shaping) or parts[0] not in ALGOS or parts[1] not in METHODS:
         raise RmdslError(
             f"unknown method {text!r}: write ALGO-METHOD or ALGO-METHOD-shaping with ALGO one of "
-            f"{', '.join(ALGOS)} and METHOD one of {', '.join(METHODS)} (e.g. sac-crm, ddpg-hrm, ddpg-crm-shaping)"
+            f"{', '.join(ALGOS)} and METHOD one of {', '.join(METHODS)}, optionally after a backend "
+            f"({'- or '.join(BACKENDS)}-; default {DEFAULT_BACKEND}) (e.g. sac-crm, ddpg-hrm, ddpg-crm-shaping, sbx-sac-crm)"
         )
-    return MethodSpec(parts[0], parts[1], shaping)
+    return MethodSpec(parts[0], parts[1], shaping, backend)
 
 
 def task_label(task: str, env_id: str | None = None) -> str:

@@ -147,7 +147,7 @@ def read_run(path: str | Path) -> Run:
     return Run(
         path=run.path,
         task=task_label(config.task, config.env_id),
-        method=method_label(config.algo, config.method, config.shaping),
+        method=method_label(config.algo, config.method, config.shaping, config.backend),
         seed=config.seed,
         total_steps=max(config.total_steps, steps_done),
         steps_done=steps_done,

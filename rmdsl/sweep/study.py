@@ -26,10 +26,10 @@ another shell finds the same directory).
 **Settings** of a run, later layers winning: the study's defaults of
 ``rmc train`` (:class:`~rmdsl.learners.config.TrainConfig`), one torch
 thread per run, the method's ``preset``, the study's ``set``, the method's
-``set``, then what the grid fixes: ``task``, ``algo``/``method``/``shaping``
+``set``, then what the grid fixes: ``task``, ``backend``/``algo``/``method``/``shaping``
 (from the label), ``seed``, ``total_steps`` (``steps``) and ``progress``
 off (runs log to files). Those grid keys are refused in a ``set`` (say them
-in the grid); every other key is checked against the config RULES, an
+in the grid; the backend goes in front of the label, ``sbx-sac-crm``); every other key is checked against the config RULES, an
 unknown one naming the closest valid key.
 
 **Errors** are :class:`~rmdsl.errors.SourceError` at the ``file:line:col``
@@ -71,6 +71,7 @@ GRID_KEYS = {
     "algo": "the method label sets it (e.g. ddpg-crm)",
     "method": "the method label sets it (e.g. sac-hrm)",
     "shaping": "append -shaping to the method label (e.g. ddpg-crm-shaping)",
+    "backend": "put it before the method label (e.g. sbx-sac-crm)",
     "seed": "give the seeds under seeds:",
     "total_steps": "give the step count under steps:",
     "progress": "sweep runs log to files; rmc sweep shows the progress of the whole sweep",
@@ -395,7 +396,7 @@ def _preset(node: Node, spec) -> dict[str, Any]:
     except RmdslError as exc:
         raise node.error(str(exc)) from None
     settings = dict(preset.settings)
-    for key in ("algo", "method", "shaping"):
+    for key in ("algo", "method", "shaping", "backend"):
         if key in settings and settings[key] != spec.settings()[key]:
             raise node.error(f"preset {name} trains {key} {settings[key]}, but the method label {spec.label} says "
                              f"{spec.settings()[key]}")

@@ -48,13 +48,18 @@ def test_stored_runs_and_their_differences(tmp_path):
     found = {key: (was, now) for key, was, now in stored_differences(out, other, stored.task.source)}
     assert found == {"gamma": (0.99, 0.9), "total_steps": (200, 100)}
     edited = stored.task.source + "\n# edited\n"
-    assert [k for k, _, _ in stored_differences(out, stored.config, edited)] == ["task"]
+    assert [k for k, _, _ in stored_differences(out, stored.config, edited)] == ["task.rm"]
     # Resuming with a run that is not the stored one is refused, naming the keys.
     with pytest.raises(RmdslError, match=r"other settings \(gamma\)"):
         train(ResolvedRun.resolve(make_config(TINY, {"gamma": 0.9, "total_steps": 300})), out, resume=True)
     # The stored one resumes, and the run now says it trains to 300.
     assert train(ResolvedRun.stored(out, total_steps=300), out, resume=True).steps == 300
     assert ResolvedRun.stored(out).config.total_steps == 300 and (out / "final_model.zip").is_file()
+    # A run older than task.rm is compared by the task its config names.
+    (out / "task.rm").unlink()
+    assert stored_differences(out, ResolvedRun.stored(out).config, edited) == []
+    moved = make_config(TINY, {"total_steps": 300, "task": "rmdsl/Point1D-Task2-v0"})
+    assert stored_differences(out, moved, edited) == [("task", "rmdsl/Point1D-Task1-v0", "rmdsl/Point1D-Task2-v0")]
 
 
 def test_extending_a_run_records_the_new_budget_and_unfinalises_the_old_model(tmp_path):

@@ -12,6 +12,7 @@ the episodes before it.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -29,7 +30,7 @@ from rmdsl.cli import main
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.sweep import load_study, run_sweep
 from rmdsl.sweep.layout import SweepLayout
-from rmdsl.sweep.plan import RESUME, plan_study
+from rmdsl.sweep.plan import RESUME, differences, plan_study
 from tests.conftest import ROOT
 from tests.sweep_crash_env import task_text
 
@@ -147,6 +148,11 @@ def test_a_changed_setting_is_an_error_naming_the_run_and_the_key(made, capsys):
     shorter = write_study(folder, "shorter.yaml", steps=400)
     assert main(["sweep", str(shorter)]) == 2
     assert "total_steps is 600 in the run, the study now says 400" in capsys.readouterr().err
+    # An edited task file is a change of the task's text, named as such.
+    spec = load_study(path).runs[0]
+    edited = dataclasses.replace(spec, task_source=spec.task_source + "\n# edited\n")
+    (line,) = differences(edited, folder / "runs" / spec.id)
+    assert line.startswith(f"{spec.id}: task: the run's task.rm differs from the text of {TASK}")
     # Training longer is no change: every run would resume from its last checkpoint.
     longer = write_study(folder, "longer.yaml", steps=800)
     plan = plan_study(load_study(longer))

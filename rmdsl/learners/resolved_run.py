@@ -108,10 +108,11 @@ def stored_differences(path: str | Path, config: TrainConfig, task_source: str) 
     Returns:
         ``(key, stored value, new value)`` for every setting that differs
         (:data:`RESUMABLE_KEYS` are free, except that ``total_steps`` may
-        not shrink), and ``("task", stored text, new text)`` when the task
-        text differs; empty for the same run. ``config.task`` itself is not
-        compared: the task is compared by its text (for runs older than
-        ``task.rm``, by ``config.task``).
+        not shrink), and ``("task.rm", stored text, new text)`` when the
+        task text differs; empty for the same run. ``config.task`` itself is
+        not compared: the task is compared by its text (for runs older than
+        ``task.rm``, by ``config.task``, reported as ``("task", stored path,
+        new path)``).
 
     Raises:
         RmdslError: The stored ``config.yaml`` is missing or not a valid
@@ -137,5 +138,5 @@ def stored_differences(path: str | Path, config: TrainConfig, task_source: str) 
         raise RmdslError(f"{run.path / TASK} cannot be read ({exc})") from None
     else:
         if text != task_source:
-            out.append(("task", text, task_source))
+            out.append((TASK, text, task_source))
     return out

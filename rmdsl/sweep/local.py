@@ -24,6 +24,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import time
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 
@@ -146,14 +147,15 @@ class LocalPool:
                     pass
 
     def close(self, timeout: float = 30.0) -> None:
-        """Stops the idle workers; terminates any that do not exit within ``timeout``."""
+        """Stops the idle workers; terminates those still running ``timeout`` seconds from now (one deadline for all)."""
         for w in self._pool:
             try:
                 w.conn.send(None)
             except OSError:
                 pass
+        deadline = time.monotonic() + timeout
         for w in self._pool:
-            w.process.join(timeout)
+            w.process.join(max(0.0, deadline - time.monotonic()))
             if w.process.is_alive():
                 w.process.terminate()
                 w.process.join(5)

@@ -55,7 +55,7 @@ def differences(spec, run_dir: Path) -> list[str]:
         return [f"{spec.id}: its stored run cannot be read ({exc})"]
     out = []
     for key, was, now in found:
-        if key == "task" and was != spec.config.task:  # texts, not paths
+        if key == TASK:  # texts, not paths
             out.append(f"{spec.id}: task: the run's {TASK} differs from the text of {spec.config.task} "
                        "(the task file was edited, or another task has this label)")
         elif key == "total_steps":

@@ -89,8 +89,9 @@ class Outcome:
     Attributes:
         run_id: The run.
         status: ``done``; ``interrupted`` (checkpointed on request);
-            ``error`` (a user mistake ``rmc train`` refuses, e.g. a batch
-            larger than the buffer: retrying cannot help); ``crash`` (any
+            ``error`` (a user mistake ``rmc train`` refuses, e.g. a run
+            that does not fit in memory or a checkpoint it cannot resume:
+            retrying cannot help); ``crash`` (any
             other failure: retried); ``skipped`` (a stop request came first).
         steps: The run's step count at the end.
         message: What went wrong (``error``, ``crash``).

@@ -213,3 +213,14 @@ def test_resume_of_a_run_stopped_after_its_last_checkpoint_saves_the_final_model
     assert result.steps == 200 and not result.interrupted
     assert (out / FINAL_MODEL).is_file()
     assert is_done(run_facts(out), 200)
+
+
+def test_the_default_run_folder_uses_the_sweep_labels():
+    from rmdsl.cli.train_cmd import default_out
+
+    def out(**kw):
+        return str(default_out(make_config({"algo": "sac", "method": "crm", "seed": 0, **kw})))
+
+    assert out(task="tasks/half_cheetah/task1.rm") == out(task="rmdsl/HalfCheetah-Task1-v0") == "runs/half_cheetah_task1-sac-crm-0"
+    assert out(task="tasks/ant/task3.rm", shaping=True, backend="sbx", seed=2) == "runs/ant_task3-sbx-sac-crm-shaping-2"
+    assert out(task="x/t.rm", env_id="rmdsl/PointMass1D-v0") == "runs/x_t-on-PointMass1D-v0-sac-crm-0"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import sys
 from pathlib import Path
 
@@ -36,7 +35,7 @@ def register(sub) -> None:
     p.add_argument("--seed", help="random seed, 0 to 2147483647 (default: 0)")
     p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
-    p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-ALGO-METHOD-SEED)")
+    p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-METHOD-SEED, with rmc sweep's task and method labels)")
     p.add_argument("--preset", type=nonempty, help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
     p.add_argument("--list-presets", action="store_true", help="list the shipped presets: what each reproduces, its settings")
     p.add_argument("--config", type=nonempty, help="YAML file of settings")
@@ -73,13 +72,18 @@ def check_out_dir(path: Path, flag: str = "--out") -> None:
         raise RmdslError(f"{flag} {path}: cannot create or write in {parent} (permission denied)")
 
 
-def default_out(task: str, algo: str, method: str, seed: int, shaping: bool, backend: str = "sb3") -> Path:
-    """``runs/<task>-<algo>-<method>[-rs][-sbx]-<seed>`` (``-sbx``: the JAX backend's runs stay apart)."""
-    name = Path(task).stem if not task.startswith("rmdsl/") else task.split("/", 1)[1]
-    parent = Path(task).parent.name if not task.startswith("rmdsl/") else ""
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{parent}-{name}" if parent else name)
-    tail = ("-rs" if shaping else "") + ("" if backend == "sb3" else f"-{backend}")
-    return Path("runs") / f"{stem}-{algo}-{method}{tail}-{seed}"
+def default_out(config) -> Path:
+    """``runs/<task label>-<method label>-<seed>``, e.g. ``runs/half_cheetah_task1-sbx-sac-crm-shaping-0``.
+
+    The labels are :mod:`rmdsl.learners.labels`', the names sweeps and
+    reports give the same runs, so the task is named alike whether it was
+    given as a file or as its registered id, and an ``env_id`` override or
+    the JAX backend gets a folder of its own.
+    """
+    from rmdsl.learners.labels import method_label, task_label
+
+    method = method_label(config.algo, config.method, config.shaping, config.backend)
+    return Path("runs") / f"{task_label(config.task, config.env_id)}-{method}-{config.seed}"
 
 
 def coerce_key(key: str, value):
@@ -161,9 +165,7 @@ def run(args: argparse.Namespace) -> int:
         config = run.config
     else:
         config = make_config(*layers)
-        out = Path(args.out) if args.out else default_out(
-            config.task, config.algo, config.method, config.seed, config.shaping, config.backend
-        )
+        out = Path(args.out) if args.out else default_out(config)
         check_out_dir(out)
         if config.learning_starts is not None and config.learning_starts >= config.total_steps:
             print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "

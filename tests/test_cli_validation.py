@@ -11,6 +11,7 @@ actions.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -111,6 +112,7 @@ CLI_CASES = [
     (["eval", "{tmp}/nowhere", "--video", "{tmp}/x.gif"], "--video must name an .mp4 file"),
     (["eval", "{tmp}/nowhere", "--video", "{tmp}/x"], "(no suffix)"),
     (["eval", "{tmp}/nowhere", "--video", "{tmp}/no/such/x.mp4"], "no folder"),
+    (["eval", "{tmp}/nowhere", "--video", "{fifo}"], "is not a regular file (a FIFO or device)"),
     # rmc render / compile / check
     (["render", TASK, "-o", "{tmp}/x.jpg"], "cannot tell the diagram format (suffix '.jpg')"),
     (["render", TASK, "-o", "{tmp}/x"], "cannot tell the diagram format (no suffix)"),
@@ -125,7 +127,10 @@ CLI_CASES = [
 def _argv(argv, tmp_path):
     file = tmp_path / "a_file"
     file.write_text("x")
-    subst = {"{tmp}": str(tmp_path), "{file}": str(file)}
+    fifo = tmp_path / "pipe.mp4"
+    if any("{fifo}" in a for a in argv):
+        os.mkfifo(fifo)
+    subst = {"{tmp}": str(tmp_path), "{file}": str(file), "{fifo}": str(fifo)}
     out = []
     for a in argv:
         for k, v in subst.items():

@@ -45,7 +45,8 @@ def check_video_path(text: str) -> Path:
 
     Raises:
         RmdslError: Another suffix (imageio would pick another writer or
-            none), a directory, or a missing folder.
+            none), a directory, an existing FIFO or device, or a missing
+            folder.
     """
     path = Path(text)
     if path.suffix.lower() != ".mp4":
@@ -53,6 +54,9 @@ def check_video_path(text: str) -> Path:
         raise RmdslError(f"--video must name an .mp4 file, got {text!r} ({shown})")
     if path.is_dir():
         raise RmdslError(f"--video {text} is a directory; name an .mp4 file")
+    if path.exists() and not path.is_file():
+        # ffmpeg seeks back to finish an MP4, so a FIFO or device would hang it or lose the video
+        raise RmdslError(f"--video {text} exists and is not a regular file (a FIFO or device); an MP4 needs a seekable file")
     if not path.parent.is_dir():
         raise RmdslError(f"--video {text}: no folder {path.parent}")
     return path

@@ -313,7 +313,7 @@ class _Recorder(BaseCallback):
         self.ended = True
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ddpg", "sac", "td3", "tqc"])
 def test_learn_save_load_predict(tmp_path, algo):
     model, env, task, cfg = _hrm(algo=algo)
     assert model.options == [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5)]
@@ -337,7 +337,7 @@ def test_learn_save_load_predict(tmp_path, algo):
         assert th.equal(p, q)
     for p, q in zip(model.controller.q.parameters(), loaded.controller.q.parameters()):
         assert th.equal(p, q)
-    if algo == "sac":
+    if algo in ("sac", "tqc"):
         assert th.equal(model.option_model.log_ent_coef, loaded.option_model.log_ent_coef)
 
     obs, _ = env.reset(seed=5)
@@ -447,6 +447,20 @@ def test_hrm_solves_point_task5(seed):
     from rmdsl.learners.train import evaluate
 
     cfg = make_config(LEARN, {"seed": seed})
+    task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
+    model = HRM(Monitor(make_env(POINT5)), task, cfg)
+    model.learn(LEARN_STEPS)
+    stats = evaluate(model, Monitor(make_env(POINT5)), episodes=3, seed=100 + seed)
+    assert stats["mean_return"] >= 900, stats
+
+
+# TQC's updates cost about 3x DDPG's, so its runs (3-4 minutes each on a loaded 2-core machine) run with -m slow.
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hrm_with_tqc_options_solves_point_task5(seed):
+    from rmdsl.learners.train import evaluate
+
+    cfg = make_config(LEARN, {"seed": seed, "algo": "tqc"})
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
     model = HRM(Monitor(make_env(POINT5)), task, cfg)
     model.learn(LEARN_STEPS)

@@ -71,10 +71,14 @@ def test_crm_uses_the_counterfactual_buffer_with_shaping():
     assert not hasattr(setup.model, "critic_target")  # CrossQ: no target networks, tau does not apply
 
 
-def test_hrm_option_learners_stay_ddpg_sac_td3():
-    for algo in ("tqc", "crossq"):
-        with pytest.raises(RmdslError, match="HRM's option policies are learned with ddpg, sac or td3"):
-            make_config({"task": TOY, "method": "hrm", "algo": algo})
+def test_hrm_learns_options_with_tqc_not_crossq():
+    from rmdsl.learners.config import HRM_OPTION_ALGOS
+    from rmdsl.learners.hrm import OPTION_ALGOS
+
+    assert tuple(OPTION_ALGOS) == HRM_OPTION_ALGOS  # one list, two views: names in config, classes in hrm
+    assert make_config({"task": TOY, "method": "hrm", "algo": "tqc"}).algo == "tqc"
+    with pytest.raises(RmdslError, match="HRM's option policies are learned with ddpg, sac, td3, tqc"):
+        make_config({"task": TOY, "method": "hrm", "algo": "crossq"})
 
 
 def test_crossq_refuses_a_batch_of_one():

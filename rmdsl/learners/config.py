@@ -50,6 +50,10 @@ ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn", "tqc", "crossq")
 METHODS = ("crm", "hrm", "cross")
 OFF_POLICY = ("sac", "td3", "ddpg", "dqn", "tqc", "crossq")
 ACTIVATIONS = ("relu", "tanh")
+#: The learners of HRM's option policies (``--algo`` with ``--method hrm``).
+#: CrossQ is not one yet: it has no target networks, so it takes no ``tau``,
+#: which the option learner is built with.
+HRM_OPTION_ALGOS = ("ddpg", "sac", "td3", "tqc")
 #: Who implements the learners: stable-baselines3 (and sb3-contrib) on torch,
 #: or SBX, the JAX port of SB3 (the ``jax`` extra).
 BACKENDS = ("sb3", "sbx")
@@ -177,8 +181,8 @@ class TrainConfig:
             setattr(self, f.name, coerce(f.name, getattr(self, f.name)))
         if self.algo is None:
             self.algo = "ddpg" if self.method == "hrm" else "sac"
-        if self.method == "hrm" and self.algo not in ("ddpg", "sac", "td3"):
-            raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3 (--algo), not {self.algo}")
+        if self.method == "hrm" and self.algo not in HRM_OPTION_ALGOS:
+            raise RmdslError(f"HRM's option policies are learned with {', '.join(HRM_OPTION_ALGOS)} (--algo), not {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
         if self.normalize_obs and self.method != "hrm" and self.algo not in OFF_POLICY:

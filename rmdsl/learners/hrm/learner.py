@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from sb3_contrib import TQC
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
@@ -39,7 +40,8 @@ from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
 
 __all__ = ["FORMAT_VERSION", "HRM", "OPTION_ALGOS"]
 
-OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3}
+#: The option learners by name; the names are ``config.HRM_OPTION_ALGOS``'s (a test keeps them equal).
+OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3, "tqc": TQC}
 _ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
 FORMAT_VERSION = 1
 
@@ -75,7 +77,7 @@ class HRM:
             vectorised.
         task: The compiled task (its machine defines the options).
         config: The training configuration. Used: ``algo`` (the option
-            algorithm: ddpg, sac or td3), ``hrm_self_loops``, ``hrm_r_min``,
+            algorithm: ddpg, sac, td3 or tqc), ``hrm_self_loops``, ``hrm_r_min``,
             ``hrm_r_max``, ``hrm_controller_lr``,
             ``hrm_controller_batch_size``, ``hrm_controller_exploration``,
             ``gamma``, ``learning_rate``, ``buffer_size``,
@@ -120,7 +122,7 @@ class HRM:
         potentials: np.ndarray | None = None,
     ) -> None:
         if config.algo not in OPTION_ALGOS:
-            raise RmdslError(f"HRM's option policies are learned with ddpg, sac or td3, not {config.algo!r}")
+            raise RmdslError(f"HRM's option policies are learned with {', '.join(OPTION_ALGOS)}, not {config.algo!r}")
         space = env.observation_space
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise RmdslError("HRM needs flat Box observations (obs_mode='flat')")

@@ -12,7 +12,8 @@ min–max band across its 20 seeds (``reference/ddpg_crm_halfcheetah.csv``):
   episodes run at that step (``eval.csv``).
 
 Goal: every seed inside the reference band from 200k steps on (training
-return, the reference's own measure). Each run is an ordinary ``rmc train``
+return, the reference's own measure). A training return is marked ``in``,
+``ABV`` (above the best reference seed) or ``BLW`` (below the worst). Each run is an ordinary ``rmc train``
 run directory, so the script is resumable: rerun it and it continues what it
 finds (``--report`` only reads). Runs go in parallel, ``--jobs`` at a time,
 each with one torch thread::
@@ -40,7 +41,7 @@ from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.learners.labels import parse_method
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.report.curves import read_reference, seed_curve
-from rmdsl.report.runs import read_episodes
+from rmdsl.report.runs import read_episodes, read_run
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
@@ -78,8 +79,8 @@ def eval_return(run: Path, step: int) -> float | None:
 
 
 def steps_done(run: Path) -> int:
-    rows = _rows(run / "episodes.csv")
-    return int(rows[-1]["step"]) if rows else 0
+    """How far the run got (``rmc report``'s measure: its last episode or its newest checkpoint, whichever is later)."""
+    return read_run(run).steps_done if (run / "config.yaml").exists() else 0
 
 
 def reference(path: Path) -> dict[tuple[str, str, int], tuple[float, float, float]]:
@@ -147,7 +148,7 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
                         complete = False
                     elif not inside:
                         ok = False
-                mark = "" if tr is None else (" in " if inside else " OUT")
+                mark = "" if tr is None else (" in " if inside else (" ABV" if tr > hi else " BLW"))
                 cells.append(f"{'—' if tr is None else f'{tr:7.0f}'}{mark:4} {'—' if ev is None else f'{ev:6.0f}'}")
             print(f"{step:>8} | {mean:8.0f} {lo:8.0f} {hi:8.0f} | " + " | ".join(cells))
         for s in range(seeds):

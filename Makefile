@@ -56,6 +56,7 @@ bench: setup
 	$(PY) benchmarks/machine_steps.py
 	$(PY) benchmarks/env_overhead.py
 	$(PY) benchmarks/learner_speed.py
+	$(PY) benchmarks/denormal_speed.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

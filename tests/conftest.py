@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,22 @@ REFERENCE_CURVES = REFERENCE_DIR / "ddpg_crm_halfcheetah.csv"
 
 # Keep torch from oversubscribing the 2 CI cores when learner tests run.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+@pytest.fixture(autouse=True)
+def _ieee_subnormals():
+    """Gives every test IEEE subnormals back after a run flushed them (``factory.configure_torch``).
+
+    The flush is process-wide CPU state (FTZ/DAZ): it zeroes float64 and
+    Python floats too, and Hypothesis's ``st.floats`` refuses to run under
+    it, so without this every property test after the first ``build()`` in
+    a pytest process would fail. Torch is not imported here for tests that
+    never load it.
+    """
+    yield
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_flush_denormal(False)
 
 
 @pytest.fixture

@@ -22,8 +22,7 @@ def flushing() -> bool:
 def flush_off():
     if not th.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush subnormals")
-    yield
-    th.set_flush_denormal(True)  # the state every run leaves behind, so the rest of the suite sees no change
+    yield  # tests/conftest.py turns the flush off again after every test
 
 
 def test_configure_torch_flushes_subnormals_and_sets_threads(flush_off):
@@ -59,3 +58,19 @@ def test_flushing_subnormal_weights_changes_a_forward_pass_by_less_than_float_re
     flushed = layer(x).detach()
     # a subnormal weight times an input of order 1 adds less than 1e-37 to a sum of order 1e-2
     np.testing.assert_allclose(flushed.numpy(), exact.numpy(), rtol=0, atol=1e-30)
+
+
+def test_a_run_flushes_python_floats_too():
+    # FTZ/DAZ is the CPU's state, not torch's: float64, numpy and Python's own floats flush as well.
+    configure_torch(make_config({"task": "rmdsl/Point1D-Task1-v0", "torch_threads": 0}))
+    if not flushing():
+        pytest.skip("this CPU cannot flush subnormals")
+    tiny = np.nextafter(0.0, 1.0)  # 5e-324, the smallest float64
+    assert tiny * 1.0 == 0.0 and float(tiny) * 1.0 == 0.0
+
+
+def test_the_next_test_gets_ieee_subnormals_back():
+    # Runs after the test above (file order): the conftest fixture undid its flush, so
+    # Hypothesis's st.floats, which refuses to run under a flush, works in later tests.
+    assert not flushing()
+    assert np.nextafter(0.0, 1.0) * 1.0 > 0.0

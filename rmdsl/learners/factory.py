@@ -342,10 +342,14 @@ def configure_torch(config: TrainConfig) -> None:
     over subnormal operands runs tens of times slower. In the
     ``original-ddpg-crm`` run at 185k steps, 55% of the critic's hidden
     weights were subnormal and a critic forward pass took 35 ms instead of
-    0.7 ms (``benchmarks/denormal_speed.py``). Flushing changes values below
-    1.2e-38 only; TensorFlow, which the original code ran on, flushes them by
-    default on CPU too. The setting is global to the process, like
-    ``torch.set_num_threads``, and GPUs are unaffected.
+    0.7 ms (``benchmarks/denormal_speed.py``). Flushing changes float32
+    values below 1.2e-38 only; TensorFlow, which the original code ran on,
+    flushes them by default on CPU too. The setting is the CPU's (FTZ/DAZ),
+    so it stays on after the run and reaches everything computed on the CPU
+    in the process, not only torch: float64 values below 2.2e-308 flush
+    too, in numpy and in Python's own float arithmetic (Hypothesis's
+    ``st.floats`` refuses to run under it; ``tests/conftest.py`` turns it
+    off after each test). GPUs are unaffected.
     """
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)

@@ -148,7 +148,10 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
                         complete = False
                     elif not inside:
                         ok = False
-                mark = "" if tr is None else (" in " if inside else (" ABV" if tr > hi else " BLW"))
+                if tr is None or math.isnan(lo):  # no return yet, or no reference band at this step
+                    mark = ""
+                else:
+                    mark = " in " if inside else (" ABV" if tr > hi else " BLW")
                 cells.append(f"{'—' if tr is None else f'{tr:7.0f}'}{mark:4} {'—' if ev is None else f'{ev:6.0f}'}")
             print(f"{step:>8} | {mean:8.0f} {lo:8.0f} {hi:8.0f} | " + " | ".join(cells))
         for s in range(seeds):

@@ -4,8 +4,8 @@ Critic L2 (``critic_l2``; the original DDPG's 1e-2) drives the weights of
 dead hidden units towards zero until they are subnormal floats (below
 1.2e-38). CPU matrix products over subnormal operands take a slow path: the
 ``original-ddpg-crm`` reference run fell from 45 to 16 steps/s by 185k steps,
-when 55% of its critic's hidden weights were subnormal.
-:func:`rmdsl.learners.factory.configure_torch` flushes them to zero.
+when 55% of its critic's second-layer weights were subnormal. Runs now
+flush them to zero (:mod:`rmdsl.learners.subnormals`).
 
 This script builds the ``original-ddpg-crm`` learner on Half-Cheetah task 1,
 fills its buffer, and times one round (50 gradient steps on CRM batches) of
@@ -117,8 +117,8 @@ def main() -> int:
         print("this CPU cannot flush subnormals (torch.set_flush_denormal returned False): nothing to measure")
         return 1
     th.set_num_threads(1)
-    model = make_model()  # build() turns flushing on
-    th.set_flush_denormal(False)  # else writing and counting the subnormal values would see zeros
+    model = make_model()
+    th.set_flush_denormal(False)  # writing and counting the subnormal values must not see zeros
     normal = {k: v.clone() for k, v in model.policy.state_dict().items()}
     kill_units(hidden_to_hidden(model), args.fraction, np.random.default_rng(0))
     subnormal = {k: v.clone() for k, v in model.policy.state_dict().items()}
@@ -131,7 +131,7 @@ def main() -> int:
         for weights, state in (("subnormal", subnormal), ("normal", normal)):
             for flush in (False, True):
                 times[weights, flush].append(passes_seconds(model, state, flush, model.gradient_steps))
-    th.set_flush_denormal(True)
+    th.set_flush_denormal(False)  # IEEE again for whatever follows
 
     ok = True
     for weights, goal in (("subnormal", SUBNORMAL_GOAL), ("normal", NORMAL_GOAL)):

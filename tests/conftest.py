@@ -21,13 +21,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 @pytest.fixture(autouse=True)
 def _ieee_subnormals():
-    """Gives every test IEEE subnormals back after a run flushed them (``factory.configure_torch``).
+    """Gives every test IEEE subnormals back, should one leave them flushed.
 
-    The flush is process-wide CPU state (FTZ/DAZ): it zeroes float64 and
-    Python floats too, and Hypothesis's ``st.floats`` refuses to run under
-    it, so without this every property test after the first ``build()`` in
-    a pytest process would fail. Torch is not imported here for tests that
-    never load it.
+    Runs restore the float mode themselves (:mod:`rmdsl.learners.subnormals`),
+    but a test or benchmark helper that calls ``torch.set_flush_denormal``
+    directly would leave the CPU's FTZ/DAZ mode on for the rest of the
+    process, which zeroes float64 and Python floats too and makes
+    Hypothesis's ``st.floats`` refuse to run. Torch is not imported here for
+    tests that never load it.
     """
     yield
     torch = sys.modules.get("torch")

@@ -13,6 +13,7 @@ from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.run_dir import FINAL_MODEL, RunDir
+from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.train import evaluate
 
 
@@ -54,7 +55,15 @@ def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, P
 
 
 def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
-    """Loads a run's model and evaluates it; optionally records the first episode."""
+    """Loads a run's model and evaluates it; optionally records the first episode.
+
+    Runs with subnormals flushed, as training did (:mod:`rmdsl.learners.subnormals`).
+    """
+    with flushing_subnormals():
+        return _evaluate_run(path, episodes, seed, video)
+
+
+def _evaluate_run(path: Path, episodes: int, seed: int, video: str | None) -> dict:
     run = RunDir(path)
     resolved = ResolvedRun.stored(path, progress=False)  # the task text stored with the run, not the task file
     env = build_env(resolved, shaped=False)

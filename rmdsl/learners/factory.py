@@ -335,25 +335,15 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
 
 
 def configure_torch(config: TrainConfig) -> None:
-    """Sets torch's process-wide CPU state for a run: its thread count, and subnormal floats flushed to zero.
+    """Sets torch's thread count for a run (process-wide, as ``torch.set_num_threads`` is).
 
-    Why the flush: weights that critic L2 (``critic_l2``, the original DDPG's
-    1e-2) drives towards zero become subnormal, and a CPU matrix product
-    over subnormal operands runs tens of times slower. In the
-    ``original-ddpg-crm`` run at 185k steps, 55% of the critic's hidden
-    weights were subnormal and a critic forward pass took 35 ms instead of
-    0.7 ms (``benchmarks/denormal_speed.py``). Flushing changes float32
-    values below 1.2e-38 only; TensorFlow, which the original code ran on,
-    flushes them by default on CPU too. The setting is the CPU's (FTZ/DAZ),
-    so it stays on after the run and reaches everything computed on the CPU
-    in the process, not only torch: float64 values below 2.2e-308 flush
-    too, in numpy and in Python's own float arithmetic (Hypothesis's
-    ``st.floats`` refuses to run under it; ``tests/conftest.py`` turns it
-    off after each test). GPUs are unaffected.
+    Subnormal floats are flushed around a run's computation instead
+    (:func:`rmdsl.learners.subnormals.flushing_subnormals`, in ``train``
+    and ``rmc eval``), since that mode is the CPU's and must not outlive
+    the run.
     """
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)
-    th.set_flush_denormal(True)
 
 
 def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
@@ -433,7 +423,6 @@ def load_model(run: ResolvedRun, path, env: gym.Env):
     """Loads a saved model of this run onto ``env`` (with the learners of its backend)."""
     config = run.config
     parts = backend(config, strict=False)
-    configure_torch(config)
     if config.method == "hrm":
         from rmdsl.learners.hrm import HRM
 

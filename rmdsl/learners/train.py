@@ -29,6 +29,7 @@ from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.learners import checkpoint_manifest
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun, stored_differences
+from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
 
 
@@ -102,7 +103,11 @@ def _graceful_interrupt(callback: TrainingCallback):
 
 
 def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
-    """Trains (or resumes) a run in ``out``.
+    """Trains (or resumes) a run in ``out``, with subnormal floats flushed to zero meanwhile.
+
+    The flush (:mod:`rmdsl.learners.subnormals`) keeps critics whose L2
+    leaves subnormal weights fast; the caller's float mode is restored on
+    return.
 
     Args:
         run: The resolved run (:class:`ResolvedRun`), or a configuration to
@@ -119,6 +124,11 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
             checkpoint, or every one damaged: the message names each damaged
             file and why).
     """
+    with flushing_subnormals():
+        return _train(run, out, resume)
+
+
+def _train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool) -> TrainResult:
     rundir = RunDir(out)
     episodes_done = 0
     if isinstance(run, TrainConfig):

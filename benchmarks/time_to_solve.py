@@ -38,7 +38,7 @@ JAX its own pool). ``--table`` only prints the table of what is on disk.
 
 Usage: ``python benchmarks/time_to_solve.py --out runs/time_to_solve [--jobs 2]``;
 a smoke run: ``--steps 3000 --eval-every 1000 --out /tmp/tts``.
-Exit status 1 when a run failed.
+Exit status 1 when a run failed, 130 when one was interrupted (the others still queued are not started).
 """
 
 from __future__ import annotations
@@ -193,14 +193,16 @@ class Running:
         return code
 
 
-def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int, eval_episodes: int, parallel: int) -> list[str]:
-    """Runs every job that is short of ``steps``, ``parallel`` at a time; returns the failures."""
+def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int, eval_episodes: int,
+            parallel: int) -> tuple[list[str], bool]:
+    """Runs every job that is short of ``steps``, ``parallel`` at a time; returns the failures and whether a run was interrupted."""
     todo = [(job, cmd) for job in jobs if (cmd := command(job, steps, eval_every, checkpoint_every, eval_episodes)) is not None]
     for job in jobs:
         if all(job is not j for j, _ in todo):
             print(f"{job.name}: already at {steps} steps", flush=True)
     running: list[Running] = []
     failures = []
+    interrupted = False
     try:
         while todo or running:
             while todo and len(running) < parallel:
@@ -217,6 +219,7 @@ def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int,
                     print(f"{r.job.name}: interrupted after {r.hours():.2f} h trained; checkpoint saved, rerun to resume; "
                           f"not starting the {len(todo)} runs still queued", flush=True)
                     todo.clear()
+                    interrupted = True
                     continue
                 state = "done" if code == 0 else f"FAILED (exit {code}; see {r.job.log_path})"
                 print(f"{r.job.name}: {state} after {r.hours():.2f} h trained", flush=True)
@@ -229,7 +232,7 @@ def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int,
             r.proc.wait()
             r.stamp()
         raise
-    return failures
+    return failures, interrupted
 
 
 # -- the table ------------------------------------------------------------------
@@ -335,13 +338,14 @@ def main() -> int:
     out = Path(args.out)
     jobs = [Job(learner, seed, out) for learner in learners for seed in seeds]
     failures: list[str] = []
+    interrupted = False
     if not args.table:
-        failures = run_all(jobs, args.steps, args.eval_every, checkpoint_every, args.eval_episodes, args.jobs)
+        failures, interrupted = run_all(jobs, args.steps, args.eval_every, checkpoint_every, args.eval_episodes, args.jobs)
     present = [j for j in jobs if (j.run_dir / "config.yaml").exists()]
     print_table([outcome(j) for j in present], reference_curve(args.reference), args.steps)
     if failures:
         print(f"failed: {', '.join(failures)}")
-    return 1 if failures else 0
+    return 1 if failures else (EXIT_INTERRUPTED if interrupted else 0)
 
 
 if __name__ == "__main__":

@@ -281,6 +281,8 @@ def test_reference_overlay_is_dashed_in_the_colour_of_our_method(tmp_path):
     np.testing.assert_allclose(theirs.get_ydata(), np.arange(500, TOTAL + 1, 500) / 100)
     assert ax.get_xlabel() == "environment steps" and ax.get_ylabel().startswith("return") and ax.get_title() == TASK_LABEL
     assert {t.get_text() for t in ax.get_legend().get_texts()} >= {"ddpg-hrm (2 seeds)", "reference ddpg-hrm (20 seeds)"}
+    # The reference band of a method we ran is drawn, and the legend says what it is.
+    assert "faint band: reference min–max" in ax.get_legend().get_title().get_text()
     assert any("other_task" in n for n in rep.notes)
     md = (tmp_path / "rep" / "summary.md").read_text()
     assert "reference ddpg-hrm at 5,000: 50 [25, 100], 20 seeds; ours" in md

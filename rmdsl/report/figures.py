@@ -80,6 +80,7 @@ def plot_task(
         label = f"{method} ({seeds} seed{'s' if seeds != 1 else ''}" + (f", {unfinished} incomplete)" if unfinished else ")")
         ax.plot(c.step, centre, color=palette[method], linewidth=1.8, label=label)
         ax.fill_between(c.step, lo, hi, color=palette[method], alpha=0.2, linewidth=0)
+    reference_band = False
     for method in sorted(reference):
         c = reference[method]
         keep = c.step <= last if last is not None else np.ones(len(c.step), dtype=bool)
@@ -89,13 +90,15 @@ def plot_task(
                 label=f"{REFERENCE_PREFIX}{method} ({int(c.seeds[keep].max())} seeds)")
         if method in ours:
             ax.fill_between(c.step[keep], c.low[keep], c.high[keep], color=palette[method], alpha=0.08, linewidth=0)
+            reference_band = True
     ax.set_title(task)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"return (per seed: mean of last {window} episodes)")
     ax.grid(alpha=0.3)
     ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 300k, 3M
     drawn_reference = any(line.get_label().startswith(REFERENCE_PREFIX) for line in ax.get_lines())
-    header = f"solid: ours ({centre_word},\nband {band_word})" + ("\ndashed: reference" if drawn_reference else "")
+    header = (f"solid: ours ({centre_word},\nband {band_word})" + ("\ndashed: reference" if drawn_reference else "")
+              + ("\nfaint band: reference min–max" if reference_band else ""))
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
               title=header, title_fontsize=7)
     fig.tight_layout()

@@ -126,12 +126,13 @@ def run_one(task: str, preset: str, seed: int, steps: int, run: Path) -> int:
 
 
 def report(out: Path, seeds: int, ref_path: Path) -> bool:
-    """Prints the comparison table; returns whether the goal is met on every finished landmark."""
+    """Prints the comparison table; returns whether no finished landmark misses the goal (one without a reference cannot)."""
     ref = reference(ref_path) if ref_path.exists() else {}
     if not ref:
         print(f"reference {ref_path} not found: printing our figures only")
     ok = True
     complete = True
+    unchecked = False  # a landmark of the goal without a reference band
     for _, preset, ref_task, ref_method in CHECKS:
         print(f"\n{preset} on {ref_task} (reference: {ref_method}, 20 seeds)")
         print(f"{'step':>8} | {'ref mean':>8} {'ref min':>8} {'ref max':>8} | " + " | ".join(f"seed{s} train   eval " for s in range(seeds)))
@@ -146,6 +147,8 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
                 if step >= GOAL_FROM:
                     if tr is None:
                         complete = False
+                    elif math.isnan(lo):
+                        unchecked = True
                     elif not inside:
                         ok = False
                 if tr is None or math.isnan(lo):  # no return yet, or no reference band at this step
@@ -157,7 +160,7 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
         for s in range(seeds):
             run = out / preset / f"seed{s}"
             print(f"  seed{s}: {steps_done(run)} steps done")
-    verdict = "PASS" if ok and complete else ("FAIL" if not ok else "INCOMPLETE")
+    verdict = "FAIL" if not ok else ("INCOMPLETE" if not complete else ("NO REFERENCE" if unchecked else "PASS"))
     print(f"\ngoal: every seed's training return inside the reference band from {GOAL_FROM} steps on: {verdict}")
     return ok
 

@@ -33,15 +33,15 @@ import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.learners.labels import parse_method
-from rmdsl.learners.run_dir import RunDir
 from rmdsl.report.curves import read_reference, seed_curve
-from rmdsl.report.runs import read_episodes, read_run
+from rmdsl.report.runs import read_run
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
@@ -62,25 +62,26 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def training_return(run: Path, step: int, window: int = 100) -> float | None:
-    """Mean return of the last ``window`` finished episodes at ``step`` (the reference's measure, as ``rmc report`` computes it)."""
-    if not (run / "episodes.csv").exists():
-        return None
-    value = seed_curve(read_episodes(RunDir(run)), step, np.array([step]), window)[0]
-    return None if math.isnan(value) else float(value)
+@dataclass
+class Seed:
+    """What one seed's run directory holds, read once (``rmc report``'s reader)."""
+
+    steps_done: int
+    #: Landmark -> training return: per seed, the mean of the last 100 finished episodes (the reference's measure).
+    train: dict[int, float]
+    #: Landmark -> mean return of the deterministic evaluation logged there (``eval.csv``).
+    eval: dict[int, float]
 
 
-def eval_return(run: Path, step: int) -> float | None:
-    """The deterministic evaluation's mean return logged at ``step``."""
-    for r in _rows(run / "eval.csv"):
-        if int(r["step"]) == step:
-            return float(r["mean_return"])
-    return None
-
-
-def steps_done(run: Path) -> int:
-    """How far the run got (``rmc report``'s measure: its last episode or its newest checkpoint, whichever is later)."""
-    return read_run(run).steps_done if (run / "config.yaml").exists() else 0
+def read_seed(run: Path, window: int = 100) -> Seed:
+    """The run at ``run`` at the landmarks; empty before it has started."""
+    if not (run / "config.yaml").exists():
+        return Seed(0, {}, {})
+    found = read_run(run)
+    curve = seed_curve(found.episodes, found.steps_done, np.array(LANDMARKS), window)
+    train = {step: float(v) for step, v in zip(LANDMARKS, curve.tolist()) if not math.isnan(v)}
+    evals = {int(r["step"]): float(r["mean_return"]) for r in _rows(run / "eval.csv")}
+    return Seed(found.steps_done, train, {step: evals[step] for step in LANDMARKS if step in evals})
 
 
 def reference(path: Path) -> dict[tuple[str, str, int], tuple[float, float, float]]:
@@ -136,13 +137,12 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
     for _, preset, ref_task, ref_method in CHECKS:
         print(f"\n{preset} on {ref_task} (reference: {ref_method}, 20 seeds)")
         print(f"{'step':>8} | {'ref mean':>8} {'ref min':>8} {'ref max':>8} | " + " | ".join(f"seed{s} train   eval " for s in range(seeds)))
+        runs = [read_seed(out / preset / f"seed{s}") for s in range(seeds)]
         for step in LANDMARKS:
             mean, lo, hi = ref.get((ref_task, parse_method(ref_method).label, step), (float("nan"),) * 3)
             cells = []
-            for s in range(seeds):
-                run = out / preset / f"seed{s}"
-                tr = training_return(run, step) if steps_done(run) >= step else None
-                ev = eval_return(run, step)
+            for seed in runs:
+                tr, ev = seed.train.get(step), seed.eval.get(step)
                 inside = tr is not None and lo <= tr <= hi
                 if step >= GOAL_FROM:
                     if tr is None:
@@ -157,9 +157,8 @@ def report(out: Path, seeds: int, ref_path: Path) -> bool:
                     mark = " in " if inside else (" ABV" if tr > hi else " BLW")
                 cells.append(f"{'—' if tr is None else f'{tr:7.0f}'}{mark:4} {'—' if ev is None else f'{ev:6.0f}'}")
             print(f"{step:>8} | {mean:8.0f} {lo:8.0f} {hi:8.0f} | " + " | ".join(cells))
-        for s in range(seeds):
-            run = out / preset / f"seed{s}"
-            print(f"  seed{s}: {steps_done(run)} steps done")
+        for s, seed in enumerate(runs):
+            print(f"  seed{s}: {seed.steps_done} steps done")
     verdict = "FAIL" if not ok else ("INCOMPLETE" if not complete else ("NO REFERENCE" if unchecked else "PASS"))
     print(f"\ngoal: every seed's training return inside the reference band from {GOAL_FROM} steps on: {verdict}")
     return ok

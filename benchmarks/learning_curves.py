@@ -32,7 +32,7 @@ from pathlib import Path
 
 from rmdsl.learners import make_config, train
 from rmdsl.learners.config import parse_set
-from rmdsl.learners.labels import method_label, parse_method, task_label
+from rmdsl.learners.labels import parse_method, run_method_label, task_label
 from rmdsl.learners.run_dir import RunDir
 from rmdsl.report.build import build_report
 from rmdsl.report.curves import read_reference
@@ -60,7 +60,7 @@ def main() -> int:
         for seed in range(args.seeds):
             config = make_config({"task": args.task, **spec.settings(), "seed": seed, "total_steps": steps, "progress": False}, overrides)
             # the label of what runs: --set may change the backend or shaping the method label said
-            run = out / f"{method_label(config.algo, config.method, config.shaping, config.backend)}-{seed}"
+            run = out / f"{run_method_label(config)}-{seed}"
             if not (run / "final_model.zip").exists():
                 train(config, run, resume=RunDir(run).latest_checkpoint() is not None)
     report = build_report(

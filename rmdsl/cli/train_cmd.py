@@ -80,10 +80,9 @@ def default_out(config) -> Path:
     given as a file or as its registered id, and an ``env_id`` override or
     the JAX backend gets a folder of its own.
     """
-    from rmdsl.learners.labels import method_label, task_label
+    from rmdsl.learners.labels import run_method_label, task_label
 
-    method = method_label(config.algo, config.method, config.shaping, config.backend)
-    return Path("runs") / f"{task_label(config.task, config.env_id)}-{method}-{config.seed}"
+    return Path("runs") / f"{task_label(config.task, config.env_id)}-{run_method_label(config)}-{config.seed}"
 
 
 def coerce_key(key: str, value):

@@ -334,18 +334,6 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
     return 64 if config.algo == "ppo" else 100
 
 
-def configure_torch(config: TrainConfig) -> None:
-    """Sets torch's thread count for a run (process-wide, as ``torch.set_num_threads`` is).
-
-    Subnormal floats are flushed around a run's computation instead
-    (:func:`rmdsl.learners.subnormals.flushing_subnormals`, in ``train``
-    and ``rmc eval``), since that mode is the CPU's and must not outlive
-    the run.
-    """
-    if config.torch_threads:
-        th.set_num_threads(config.torch_threads)
-
-
 def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
     """Creates the training environment and the model of a run (a configuration is resolved first)."""
     if isinstance(run, TrainConfig):
@@ -353,7 +341,8 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
     config, task = run.config, run.task
     parts = backend(config)
     check_batch_size(config, task)
-    configure_torch(config)
+    if config.torch_threads:
+        th.set_num_threads(config.torch_threads)
     env = build_env(run, shaped=True)
     batch = default_batch_size(config, task)
     try:

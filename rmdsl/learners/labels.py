@@ -28,13 +28,13 @@ from pathlib import PurePath
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
+from rmdsl.learners.config import ALGOS, BACKENDS, METHODS, TrainConfig
 
-__all__ = ["MethodSpec", "method_label", "parse_method", "task_label"]
+__all__ = ["MethodSpec", "method_label", "parse_method", "run_method_label", "task_label"]
 
 SHAPING_SUFFIX = "shaping"
-#: The backend a label without one means.
-DEFAULT_BACKEND = "sb3"
+#: The backend a label without one means: the configuration's default.
+DEFAULT_BACKEND = TrainConfig.backend
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
@@ -61,6 +61,11 @@ def method_label(algo: str, method: str, shaping: bool = False, backend: str = D
     """``ALGO-METHOD``, plus ``-shaping`` when shaping is on, after ``BACKEND-`` unless it is SB3."""
     prefix = "" if backend == DEFAULT_BACKEND else f"{backend}-"
     return f"{prefix}{algo}-{method}" + (f"-{SHAPING_SUFFIX}" if shaping else "")
+
+
+def run_method_label(config: TrainConfig) -> str:
+    """The method label of what a configuration trains (its backend, algorithm, method and shaping)."""
+    return method_label(config.algo, config.method, config.shaping, config.backend)
 
 
 def parse_method(text: str) -> MethodSpec:

@@ -34,8 +34,7 @@ _SMALLEST_NORMAL = float.fromhex("0x1p-1022")
 
 def flushing() -> bool:
     """Whether this thread flushes subnormal results to zero now (neither torch nor Python has a getter)."""
-    half = _SMALLEST_NORMAL
-    return half * 0.5 == 0.0
+    return _SMALLEST_NORMAL * 0.5 == 0.0  # a global operand, so Python cannot fold it at compile time
 
 
 @contextlib.contextmanager

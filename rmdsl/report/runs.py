@@ -28,7 +28,7 @@ import numpy as np
 from rmdsl.errors import RmdslError
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.config import make_config
-from rmdsl.learners.labels import method_label, task_label
+from rmdsl.learners.labels import run_method_label, task_label
 from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
@@ -147,7 +147,7 @@ def read_run(path: str | Path) -> Run:
     return Run(
         path=run.path,
         task=task_label(config.task, config.env_id),
-        method=method_label(config.algo, config.method, config.shaping, config.backend),
+        method=run_method_label(config),
         seed=config.seed,
         total_steps=max(config.total_steps, steps_done),
         steps_done=steps_done,

@@ -396,10 +396,9 @@ def _preset(node: Node, spec) -> dict[str, Any]:
     except RmdslError as exc:
         raise node.error(str(exc)) from None
     settings = dict(preset.settings)
-    for key in ("algo", "method", "shaping", "backend"):
-        if key in settings and settings[key] != spec.settings()[key]:
-            raise node.error(f"preset {name} trains {key} {settings[key]}, but the method label {spec.label} says "
-                             f"{spec.settings()[key]}")
+    for key, said in spec.settings().items():
+        if key in settings and settings[key] != said:
+            raise node.error(f"preset {name} trains {key} {settings[key]}, but the method label {spec.label} says {said}")
         settings.pop(key, None)
     try:
         for key, value in settings.items():

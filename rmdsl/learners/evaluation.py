@@ -54,16 +54,12 @@ def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, P
     raise RmdslError(f"{run.path}: no usable model:\n{details}")
 
 
+@flushing_subnormals()
 def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
     """Loads a run's model and evaluates it; optionally records the first episode.
 
     Runs with subnormals flushed, as training did (:mod:`rmdsl.learners.subnormals`).
     """
-    with flushing_subnormals():
-        return _evaluate_run(path, episodes, seed, video)
-
-
-def _evaluate_run(path: Path, episodes: int, seed: int, video: str | None) -> dict:
     run = RunDir(path)
     resolved = ResolvedRun.stored(path, progress=False)  # the task text stored with the run, not the task file
     env = build_env(resolved, shaped=False)

@@ -41,6 +41,9 @@ def flushing() -> bool:
 def flushing_subnormals() -> Iterator[bool]:
     """Flushes subnormals to zero inside the block, then restores the mode found on entry.
 
+    Also a decorator (``@flushing_subnormals()``), as ``train`` and
+    ``evaluate_run`` use it: each call then gets its own block.
+
     Yields:
         Whether this CPU can flush (``torch.set_flush_denormal`` says False
         where it cannot, e.g. without SSE3; the block then runs unchanged).

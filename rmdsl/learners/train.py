@@ -102,6 +102,7 @@ def _graceful_interrupt(callback: TrainingCallback):
         signal.signal(signal.SIGINT, previous)
 
 
+@flushing_subnormals()
 def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
     """Trains (or resumes) a run in ``out``, with subnormal floats flushed to zero meanwhile.
 
@@ -124,11 +125,6 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
             checkpoint, or every one damaged: the message names each damaged
             file and why).
     """
-    with flushing_subnormals():
-        return _train(run, out, resume)
-
-
-def _train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool) -> TrainResult:
     rundir = RunDir(out)
     episodes_done = 0
     if isinstance(run, TrainConfig):

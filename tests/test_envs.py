@@ -267,8 +267,21 @@ def test_time_limit_is_truncation_not_termination(env_id):
     assert ends == [(False, False)] * 3 + [(False, True)]
 
 
-def test_ant_unhealthy_end_is_termination_by_the_env():
+def test_shipped_ant_tasks_keep_a_fallen_ant_in_the_episode():
     env = make_env("rmdsl/Ant-Task1-v0")
+    env.reset(seed=0)
+    _teleport(env, z=2.0)  # the torso above the healthy range
+    _, _, terminated, truncated, info = env.step(np.zeros(8))
+    assert not terminated and not truncated
+    assert info["rm_env_terminated"] is False
+
+
+def test_ant_unhealthy_end_is_termination_by_the_env(tmp_path):
+    # The study's setting (termination on) stays expressible in a task file.
+    text = (TASKS / "ant" / "task1.rm").read_text().replace("terminate_when_unhealthy = false", "terminate_when_unhealthy = true")
+    path = tmp_path / "ant_terminating.rm"
+    path.write_text(text)
+    env = make_env(path)
     env.reset(seed=0)
     _teleport(env, z=2.0)  # the torso above the healthy range
     _, _, terminated, truncated, info = env.step(np.zeros(8))

@@ -245,3 +245,14 @@ def test_a_crashing_run_is_retried_then_failed_with_its_log_and_the_others_go_on
     status = capsys.readouterr().out
     assert status.splitlines()[-4] == "4 runs: 1 done, 0 running, 0 pending, 3 failed"
     assert f"failed {crash}: RuntimeError: planted crash at step 150" in status
+
+
+def test_only_makes_the_matching_runs_and_refuses_a_pattern_matching_none(tmp_path, capsys):
+    path = write_study(tmp_path)
+    assert main(["sweep", str(path), "--only", "*/sac-cross/seed1", "--no-progress", "--workers", "1"]) == 0
+    made_runs = sorted(str(p.relative_to(tmp_path / "runs")) for p in (tmp_path / "runs").glob("*/*/*") if ".sweep" not in p.parts)
+    assert made_runs == ["Point1D-Task1-v0/sac-cross/seed1"]
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--only", "*/ppo-crm/*"]) == 2
+    err = capsys.readouterr().err
+    assert "--only '*/ppo-crm/*' matches no run" in err and "Point1D-Task1-v0/sac-crm/seed0" in err

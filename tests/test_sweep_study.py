@@ -189,3 +189,43 @@ def test_ray_tasks_ask_for_the_cpus_and_gpus_of_their_run(tmp_path):
     assert task_resources(runs["sac-crm"], None) == {"num_cpus": 3, "num_gpus": 0}
     assert task_resources(runs["sac-cross"], None) == {"num_cpus": 3, "num_gpus": 1}
     assert task_resources(runs["sac-crm"], 0.5) == {"num_cpus": 3, "num_gpus": 0.5}
+
+
+def test_a_task_may_carry_its_own_step_budget(tmp_path):
+    text = """\
+tasks:
+  - {task: rmdsl/Point1D-Task1-v0, steps: 1e4}
+  - rmdsl/Point1D-Task3-v0
+methods: [sac-crm]
+seeds: 1
+steps: 3000
+out: o
+"""
+    study = load_study(_write(tmp_path, text))
+    assert {r.id: r.total_steps for r in study.runs} == {
+        "Point1D-Task1-v0/sac-crm/seed0": 10_000, "Point1D-Task3-v0/sac-crm/seed0": 3000}
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ("{task: rmdsl/Point1D-Task1-v0, stpes: 10}", ":2:.*unknown task key 'stpes'; did you mean 'steps'"),
+        ("{steps: 10}", ":2:.*needs a task:"),
+        ("{task: rmdsl/Point1D-Task1-v0, steps: 0}", ":2:.*steps"),
+        ("{task: rmdsl/NoSuch-v0, steps: 10}", ":2:.*unknown task 'rmdsl/NoSuch-v0'"),
+    ],
+)
+def test_bad_task_mappings_are_located(tmp_path, entry, message):
+    text = f"tasks:\n  - {entry}\nmethods: [sac-crm]\nseeds: 1\nsteps: 3000\nout: o\n"
+    with pytest.raises(SourceError, match=message):
+        load_study(_write(tmp_path, text))
+
+
+def test_the_eight_tasks_study_has_the_issue_budgets():
+    study = load_study(ROOT / "examples/studies/eight-tasks.yaml")
+    budgets = {r.task_label: r.total_steps for r in study.runs}
+    assert len(budgets) == 8
+    assert all(v == 400_000 for k, v in budgets.items() if "HalfCheetah" in k)
+    assert all(v == 1_000_000 for k, v in budgets.items() if "Ant" in k)
+    crossq = [r.config for r in study.runs if r.method_label == "sbx-crossq-crm"]
+    assert len(crossq) == 16 and all(c.learning_rate == 1e-3 and c.backend == "sbx" for c in crossq)

@@ -35,6 +35,9 @@ def test_common_rules(rel):
     assert task.max_episode_steps == 1000
     assert task.env_kwargs["exclude_current_positions_from_observation"] is False
     assert task.env_id == ("HalfCheetah-v5" if rel.startswith("half") else "Ant-v5")
+    if rel.startswith("ant"):
+        # TASKS.md: the shipped Ant tasks keep a fallen ant in the episode (no falling trap).
+        assert task.env_kwargs["terminate_when_unhealthy"] is False
     constants = {e.reward.constant for e in m.edges}
     assert constants <= {0.0, 1000.0}
     for e in m.edges:

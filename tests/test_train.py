@@ -224,3 +224,44 @@ def test_the_default_run_folder_uses_the_sweep_labels():
     assert out(task="tasks/half_cheetah/task1.rm") == out(task="rmdsl/HalfCheetah-Task1-v0") == "runs/half_cheetah_task1-sac-crm-0"
     assert out(task="tasks/ant/task3.rm", shaping=True, backend="sbx", seed=2) == "runs/ant_task3-sbx-sac-crm-shaping-2"
     assert out(task="x/t.rm", env_id="rmdsl/PointMass1D-v0") == "runs/x_t-on-PointMass1D-v0-sac-crm-0"
+
+
+class _Constant:
+    """A policy that always takes the same action."""
+
+    def __init__(self, action: float) -> None:
+        self.action = action
+
+    def predict(self, obs, episode_start=None, deterministic=True):
+        import numpy as np
+
+        return np.array([self.action], dtype=np.float32), None
+
+
+@pytest.mark.parametrize("task, action, successes, completions", [
+    ("rmdsl/Point1D-Task5-v0", 1.0, 3, 1),   # heads right through B..F: done every time
+    ("rmdsl/Point1D-Task5-v0", -1.0, 0, 0),  # heads away: the time limit ends every episode
+    ("rmdsl/Point1D-Task1-v0", 1.0, 0, 0),   # a repeating task never ends in success
+])
+def test_evaluation_counts_episodes_that_end_done(task, action, successes, completions):
+    from rmdsl.envs import make_env
+    from rmdsl.learners.train import evaluate
+
+    env = make_env(task, max_episode_steps=200)
+    stats = evaluate(_Constant(action), env, 3, seed=0)
+    assert stats["successes"] == successes
+    assert stats["min_completions"] == completions and stats["mean_completions"] == completions
+
+
+def test_eval_rows_record_hours_trained_across_resumes(tmp_path):
+    out = tmp_path / "run"
+    base = ["--no-progress", *FAST, "--set", "eval_every=300", "--set", "checkpoint_every=300"]
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "600", "--out", str(out), *base]) == 0
+    first = RunDir(out).read_rows("eval.csv")
+    state = RunDir(out).read_state(RunDir(out).latest_checkpoint())
+    assert main(["train", "--resume", str(out), "--steps", "900", "--no-progress"]) == 0
+    rows = RunDir(out).read_rows("eval.csv")
+    hours = [float(r["hours"]) for r in rows]
+    assert [int(r["step"]) for r in rows] == [300, 600, 900]
+    assert rows[:2] == first  # the resumed process keeps the rows of the work it does not redo
+    assert 0 < hours[0] < hours[1] <= state["hours"] < hours[2] < 1  # the second process adds to the first's hours

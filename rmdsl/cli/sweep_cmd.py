@@ -42,6 +42,9 @@ def register(sub) -> None:
                                                         "with device cuda, else 0)")
     p.add_argument("--retries", help="attempts after a crash, per run (default: the study's retries, else 2)")
     p.add_argument("--out", type=nonempty, help="the sweep directory (default: the study's out)")
+    p.add_argument("--only", type=nonempty, action="append", metavar="PATTERN",
+                   help="make only the runs whose id (TASK/METHOD/seedK) matches this shell pattern, "
+                        "e.g. '*/sbx-crossq-crm/seed0' (repeatable; --status still shows every run)")
     p.add_argument("--no-progress", action="store_true", help="no live progress bar (plain lines)")
     p.set_defaults(run=run)
 
@@ -52,6 +55,23 @@ def _int(text: str | None, flag: str, low: int, high: int) -> int | None:
     if text is None:
         return None
     return check_value(text, Rule("int", low=low, high=high), flag)
+
+
+def _selected(study, patterns: list[str]):
+    """The study restricted to the runs whose id matches one of ``patterns``.
+
+    Raises:
+        RmdslError: A pattern matches no run.
+    """
+    import dataclasses
+    from fnmatch import fnmatchcase
+
+    for pattern in patterns:
+        if not any(fnmatchcase(r.id, pattern) for r in study.runs):
+            examples = ", ".join(r.id for r in study.runs[:3])
+            raise RmdslError(f"--only {pattern!r} matches no run of {study.path} (run ids look like {examples})")
+    runs = tuple(r for r in study.runs if any(fnmatchcase(r.id, p) for p in patterns))
+    return dataclasses.replace(study, runs=runs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,12 +97,14 @@ def run(args: argparse.Namespace) -> int:
         from rmdsl.sweep.ray_backend import require_ray
 
         require_ray()  # a missing extra is reported before anything runs
+    if args.only:
+        study = _selected(study, args.only)
     from rmdsl.sweep.runner import run_sweep
 
     live = False if args.no_progress else None
     result = run_sweep(study, backend=args.backend, workers=workers, address=args.address, gpus_per_run=gpus,
                        retries=retries, live=live)
-    total = len(study.runs)
+    total = len(study.runs)  # of the runs selected by --only, if given
     finished = len(result.done) + len(result.skipped)
     print(f"rmc sweep: {finished}/{total} runs finished ({len(result.done)} by this sweep), {len(result.failed)} failed, "
           f"{len(result.pending)} left; {result.seconds:.1f} s; runs in {study.out}", file=sys.stderr)

@@ -138,6 +138,7 @@ class PointMassEnv(gymnasium.Env):
         reset_noise_scale: float = 0.0,
         render_mode: str | None = None,
         exclude_current_positions_from_observation: bool = False,
+        terminate_when_unhealthy: bool = False,
     ) -> None:
         """Create the environment.
 
@@ -156,6 +157,10 @@ class PointMassEnv(gymnasium.Env):
             exclude_current_positions_from_observation: If true, the
                 observation holds only the velocity, as with the MuJoCo envs'
                 flag of the same name; positions stay available in ``info``.
+            terminate_when_unhealthy: Accepted so that Ant task files (which
+                turn the Ant's own termination off) run on the point mass
+                unchanged; the point mass never ends an episode itself, so
+                only ``False`` is valid.
 
         Raises:
             ValueError: If any argument is out of its valid range.
@@ -177,6 +182,8 @@ class PointMassEnv(gymnasium.Env):
         self.reset_noise_scale = _nonnegative_float("reset_noise_scale", reset_noise_scale)
         self.render_mode = render_mode
         self._exclude_positions = bool(exclude_current_positions_from_observation)
+        if terminate_when_unhealthy is not False:
+            raise ValueError(f"terminate_when_unhealthy must be false: a point mass cannot fall (got {terminate_when_unhealthy!r})")
 
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(self.dim,), dtype=np.float32)
         pos_high = np.full(self.dim, self.bounds, dtype=np.float32)

@@ -128,6 +128,7 @@ class TrainingCallback(BaseCallback):
         progress: bool,
         episodes_done: int = 0,
         log_every: int = 1000,
+        hours_done: float = 0.0,
     ) -> None:
         super().__init__()
         self.run = run
@@ -140,6 +141,8 @@ class TrainingCallback(BaseCallback):
         self.progress = progress
         self.episodes = episodes_done
         self.log_every = log_every
+        #: Wall-clock hours trained before this process (by the processes that wrote earlier checkpoints).
+        self.hours_done = hours_done
         self.tracker: EpisodeTracker | None = None
         self.bar = None
         self.last_return: float | None = None
@@ -165,6 +168,14 @@ class TrainingCallback(BaseCallback):
             from tqdm import tqdm
 
             self.bar = tqdm(total=self.total_steps, initial=self.num_timesteps, unit="step", dynamic_ncols=True, smoothing=0.05)
+
+    def hours(self) -> float:
+        """Wall-clock hours this run has trained, its earlier processes included.
+
+        Work lost after the checkpoint a resume started from is not counted
+        (it is redone, and counted then); evaluations are counted.
+        """
+        return self.hours_done + (time.perf_counter() - self._t0) / 3600.0
 
     def steps_per_second(self) -> float:
         dt = time.perf_counter() - self._t0
@@ -212,7 +223,7 @@ class TrainingCallback(BaseCallback):
 
     def run_evaluation(self) -> dict:
         stats = self.evaluate(self.model)
-        row = {"step": self.num_timesteps, **stats}
+        row = {"step": self.num_timesteps, **stats, "hours": round(self.hours(), 6)}
         self.run.append_row(EVAL, row)
         for k, v in stats.items():
             self.logger.record(f"eval/{k}", v)
@@ -221,7 +232,7 @@ class TrainingCallback(BaseCallback):
     def checkpoint_state(self) -> dict:
         """What a checkpoint's ``state.json`` records besides the step."""
         running = self.tracker.in_progress(self.steps_per_second()) if self.tracker is not None else []
-        return {"episodes": self.episodes, "in_progress": running}
+        return {"episodes": self.episodes, "in_progress": running, "hours": self.hours()}
 
     def checkpoint(self) -> None:
         self.run.save_checkpoint(self.model, self.num_timesteps, self.checkpoint_state())

@@ -200,10 +200,12 @@ class RunDir:
         """A checkpoint's ``state.json``, checked for the fields resume uses.
 
         Returns:
-            ``{"step": int, "episodes": int, "in_progress": [episode, ...]}``
-            (``in_progress``: the episodes running at the checkpoint, as
-            :meth:`EpisodeTracker.in_progress` gives them; empty for
-            checkpoints older than that field).
+            ``{"step": int, "episodes": int, "in_progress": [episode, ...],
+            "hours": float}`` (``in_progress``: the episodes running at the
+            checkpoint, as :meth:`EpisodeTracker.in_progress` gives them;
+            ``hours``: wall-clock hours trained up to the checkpoint, over
+            every process that trained the run; empty and 0 for checkpoints
+            older than those fields).
 
         Raises:
             CheckpointDamaged: The file is missing, unparseable, lacks a field,
@@ -230,7 +232,11 @@ class RunDir:
         m = _CHECKPOINT_NAME.fullmatch(ckpt.name)
         if m and int(m.group(1)) != state["step"]:
             raise damaged(f"says step {state['step']}, the directory name says {int(m.group(1))}")
-        return {"step": state["step"], "episodes": state.get("episodes", 0), "in_progress": in_progress}
+        hours = state.get("hours", 0.0)
+        if not isinstance(hours, (int, float)) or isinstance(hours, bool) or not 0 <= hours < float("inf"):
+            raise damaged(f"unparseable ('hours' is {hours!r}, not a duration)")
+        return {"step": state["step"], "episodes": state.get("episodes", 0), "in_progress": in_progress,
+                "hours": float(hours)}
 
     def set_aside(self, ckpt: Path) -> Path:
         """Renames a damaged checkpoint to ``damaged-<name>`` (kept for inspection, out of resume's way)."""

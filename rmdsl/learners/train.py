@@ -44,14 +44,20 @@ class TrainResult:
 
 
 def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
-    """Deterministic evaluation episodes: mean/min/max return and completions.
+    """Deterministic evaluation episodes: mean/min/max return, completions and successes.
+
+    ``successes`` counts the episodes that ended in a terminal accepting
+    machine state (a terminating task done; never for a repeating task);
+    ``min_completions`` is the fewest completions (rewards with a positive
+    constant) of any episode.
 
     Returns are the machine's unshaped rewards. Episodes are independent:
     the first step of each tells the model so (``episode_start``), which
     makes a stateful controller (HRM's running option) start afresh.
     """
-    returns, completions = [], []
+    returns, completions, successes = [], [], 0
     const = _constant_table(env)
+    accepting_end = _accepting_terminal(env)
     for k in range(episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + k)
         done = False
@@ -65,6 +71,7 @@ def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
             if const[info["rm_state"], info["rm_valuation"]] > 0:
                 count += 1
             done = terminated or truncated
+        successes += bool(accepting_end[info["rm_next_state"]])
         returns.append(total)
         completions.append(count)
     return {
@@ -72,14 +79,28 @@ def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
         "min_return": float(np.min(returns)),
         "max_return": float(np.max(returns)),
         "mean_completions": float(np.mean(completions)),
+        "min_completions": int(np.min(completions)),
+        "successes": successes,
     }
 
 
-def _constant_table(env) -> np.ndarray:
+def _machine_env(env):
     inner = env
     while not hasattr(inner, "tables"):
         inner = inner.env
-    return inner.tables.reward_constant
+    return inner
+
+
+def _constant_table(env) -> np.ndarray:
+    return _machine_env(env).tables.reward_constant
+
+
+def _accepting_terminal(env) -> np.ndarray:
+    """``bool [num_states]``: the states where a terminating task is done, its specification satisfied."""
+    machine = _machine_env(env).machine
+    ends = np.zeros(machine.num_states, dtype=bool)
+    ends[sorted(machine.terminal & machine.accepting)] = True
+    return ends
 
 
 @contextlib.contextmanager
@@ -138,6 +159,7 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
         rundir.create(config.to_yaml(), task.source, config.seed)
     model = setup.model
     in_progress: list[dict] = []
+    hours_done = 0.0
     if resume:
         model, state = _restore(rundir, run, setup)
         rundir.extend(config.to_yaml(), config.total_steps)
@@ -153,6 +175,7 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
             setup.env.close()
             return TrainResult(rundir.path, step, episodes_done, False)
         in_progress = state["in_progress"]
+        hours_done = state["hours"]
     model.set_logger(configure(str(rundir.path / "tb"), ["tensorboard"]))
     eval_env = build_env(run, shaped=False)
 
@@ -170,6 +193,7 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
         config.progress,
         episodes_done,
         config.log_every,
+        hours_done,
     )
     # The environment restarts now: the episodes running at the checkpoint end here.
     callback.log_interrupted(in_progress, model.num_timesteps)

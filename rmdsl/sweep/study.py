@@ -7,6 +7,8 @@ A study file is YAML::
     tasks:                          # task files or registered ids
       - rmdsl/Point1D-Task1-v0
       - ../../tasks/half_cheetah/task3.rm
+      - task: rmdsl/Ant-Task1-v0    # or a mapping with the task's own step budget
+        steps: 1e6
     methods:                        # method labels (rmdsl.learners.labels)
       - sac-crm
       - ddpg-crm-shaping
@@ -14,7 +16,7 @@ A study file is YAML::
         preset: original-ddpg-hrm   #   a shipped preset (rmc train --list-presets)
         set: {learning_starts: 500} #   settings of this method's runs
     seeds: 4                        # a count (seeds 0..3) or a list [0, 7, 9]
-    steps: 3e6                      # environment steps per run
+    steps: 3e6                      # environment steps per run (unless its task says)
     set: {checkpoint_every: 50000}  # settings of every run (config keys)
     out: ../../runs/study           # the sweep directory
     retries: 2                      # optional: attempts after a crash (default 2)
@@ -65,6 +67,7 @@ DEFAULT_RETRIES = 2
 TOP_KEYS = ("name", "description", "tasks", "methods", "seeds", "steps", "set", "out", "retries")
 REQUIRED = ("tasks", "methods", "seeds", "steps", "out")
 METHOD_KEYS = ("name", "set", "preset")
+TASK_KEYS = ("task", "steps")
 #: Keys the grid sets for each run -> where to say them instead.
 GRID_KEYS = {
     "task": "list the task under tasks:",
@@ -145,6 +148,7 @@ class _Task:
     label: str
     source: str
     node: Node
+    steps: int | None = None  # the task's own budget; None: the study's steps
 
 
 @dataclass(frozen=True)
@@ -217,7 +221,8 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
         for method in methods:
             for seed in seeds:
                 layers = (BASE_SETTINGS, method.settings.get("preset", {}), common, method.settings.get("set", {}))
-                fixed = {"task": task.config_task, **method.grid, "seed": seed, "total_steps": steps, "progress": False}
+                budget = steps if task.steps is None else task.steps
+                fixed = {"task": task.config_task, **method.grid, "seed": seed, "total_steps": budget, "progress": False}
                 try:
                     config = make_config(*layers, fixed)
                 except RmdslError as exc:
@@ -317,7 +322,20 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
         raise node.error("tasks: lists at least one task file or registered id")
     out: list[_Task] = []
     labels: dict[str, int] = {}
-    for item in items:
+    for entry in items:
+        item, budget = entry, None
+        if entry.kind == "mapping":
+            fields: dict[str, Node] = {}
+            for key, key_node, value in entry.items():
+                if key not in TASK_KEYS:
+                    raise key_node.error(f"unknown task key {key!r}{_suggest(key, TASK_KEYS)}",
+                                         hint="a task is a task file or id, or a mapping with task: and optionally steps:")
+                fields[key] = value
+            if "task" not in fields:
+                raise entry.error("a task given as a mapping needs a task: (a task file or registered id)")
+            item = fields["task"]
+            if "steps" in fields:
+                budget = _setting(fields["steps"], "total_steps", "steps")
         given = _text(item, "a task")
         file = folder / given
         if given.startswith("rmdsl/") and not file.exists():
@@ -343,7 +361,7 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
         if label in labels:
             raise item.error(f"task {label} is listed twice (first on line {labels[label]})")
         labels[label] = item.line
-        out.append(_Task(config_task, label, source, item))
+        out.append(_Task(config_task, label, source, item, budget))
     return out
 
 

@@ -1,0 +1,35 @@
+# All eight benchmark tasks solved (issue: "All eight tasks solved"): the
+# project's fastest learner, SBX CrossQ-CRM (CrossQ's own learning rate,
+# 1e-3), and the study's SAC-CRM (SB3, the defaults), two seeds each, with a
+# deterministic evaluation of 5 episodes every 10k steps (eval.csv, which
+# also records the wall-clock hours each run has trained).
+# Budgets: 400k steps on Half-Cheetah, 1M on the Ant.
+#   rmc sweep examples/studies/eight-tasks.yaml --workers 2            # make (or continue) every run
+#   rmc sweep examples/studies/eight-tasks.yaml --only '*/sbx-crossq-crm/seed0'   # part of the grid first
+#   rmc sweep examples/studies/eight-tasks.yaml --status               # from another shell
+#   python benchmarks/time_to_solve.py --runs runs/eight-tasks         # steps and hours to solved, per task
+#   rmc report runs/eight-tasks -o report/eight-tasks                  # curves and summary
+# The committed evidence (small files only) is under results/eight-tasks:
+#   rmc report results/eight-tasks -o report/eight-tasks
+name: eight-tasks
+description: "The eight benchmark tasks: SBX CrossQ-CRM and SAC-CRM, time to solve"
+tasks:
+  - {task: rmdsl/HalfCheetah-Task1-v0, steps: 400000}
+  - {task: rmdsl/HalfCheetah-Task2-v0, steps: 400000}
+  - {task: rmdsl/HalfCheetah-Task3-v0, steps: 400000}
+  - {task: rmdsl/HalfCheetah-Task4-v0, steps: 400000}
+  - {task: rmdsl/HalfCheetah-Task5-v0, steps: 400000}
+  - {task: rmdsl/Ant-Task1-v0, steps: 1000000}
+  - {task: rmdsl/Ant-Task2-v0, steps: 1000000}
+  - {task: rmdsl/Ant-Task3-v0, steps: 1000000}
+methods:
+  - name: sbx-crossq-crm
+    set: {learning_rate: 1e-3}
+  - sac-crm
+seeds: 2
+steps: 400000
+set:
+  eval_every: 10000
+  eval_episodes: 5
+  checkpoint_every: 50000
+out: ../../runs/eight-tasks     # relative to this file's folder: the repository's runs/eight-tasks

@@ -1,351 +1,261 @@
-"""Time to a solved task: steps and wall-clock hours until Half-Cheetah task 1 is solved, per learner.
+"""Time to a solved task: steps and wall-clock hours until each benchmark task is solved, per learner and seed.
 
-For each learner and seed, a CRM run of ``rmdsl/HalfCheetah-Task1-v0`` with
-a budget of ``--steps`` (400k) environment steps, evaluated every
-``--eval-every`` (10k) steps with ``--eval-episodes`` (5) deterministic
-episodes (``eval.csv``).
-Reported per run:
+The runs are a study's (``--study``, default ``examples/studies/eight-tasks.yaml``:
+the eight tasks x SBX CrossQ-CRM and SAC-CRM x 2 seeds, 400k steps on
+Half-Cheetah and 1M on the Ant, a deterministic evaluation of 5 episodes
+every 10k steps). This script makes or continues them with ``rmc sweep``
+(resumable: rerun it to go on) and then reads each run's ``eval.csv``, which
+records the evaluation's returns, completions, successes and the wall-clock
+hours the run had trained by then (over all its processes; work redone
+after a resume is counted once).
 
-* steps and hours to the first evaluation with >= 3 completions per
-  episode (three round trips), and to the first with mean return >= 8000
-  (the original DDPG-CRM's level after 3M steps);
-* the evaluation return at 100k/150k/200k/300k/400k steps, and the training
-  return measured as the reference data is (mean of the last 100 finished
-  episodes, ``rmdsl.report``), beside the reference DDPG-CRM curve
-  (``--reference``, the original code's published runs, 20 seeds). The study
-  claims SAC-CRM reaches about 8000 in 150k steps: the 150k column says how
-  close each learner comes.
+**Solved**, per kind of task (read from the compiled machine):
 
-Learners (``--learners``, default ``sb3-sac,sbx-sac,sbx-crossq``): SB3 SAC-CRM
-and SBX SAC-CRM with today's defaults (batch 100·n = 200, 2x256), and one of
-CrossQ-CRM/TQC-CRM. CrossQ is the default third: on the toy task it solved in
-about 3k steps where TQC needed about 4k (tests/test_tqc_crossq.py), it makes
-one update per step without target networks, and SBX runs it on JAX; it
-uses CrossQ's own learning rate (1e-3). ``sbx-tqc``, ``sb3-crossq`` and
-``sb3-tqc`` can be named instead or as well.
+* *repeating* tasks (no terminal state: Half-Cheetah 1-2, Ant 1-2): the
+  first evaluation in which every episode completes at least 3 cycles
+  (``min_completions >= 3``); its mean return is reported with it;
+* *terminating* tasks (Half-Cheetah 3-5, Ant 3): the first evaluation in
+  which at least 4 of 5 episodes (80%) end in the machine's success state
+  (terminal and accepting: ``successes``).
 
-Resumable: runs live in ``OUT/<learner>-seed<k>/`` (rmdsl run directories);
-a run that exists is continued with ``rmc train --resume`` up to the budget
-(a larger ``--steps`` trains it further), a finished one is only reported.
-Wall-clock time is measured by this script: it stamps each new row of a
-run's ``eval.csv`` with the hours the run has trained so far (polling every
-2 s) in ``OUT/<learner>-seed<k>.timing.csv``; a resumed run adds to the
-hours it had at the checkpoint it resumed from (work lost after that
-checkpoint is not counted). Hours include evaluation and process start.
+Reported per run: the steps reached, steps and hours to solved (and the
+return there), the evaluation return at 100k, 150k and 300k steps, and the
+best evaluation return with its step. For Half-Cheetah task 1 also the first
+evaluation with return >= 8000, the study's claim for SAC-CRM at 150k steps,
+and the reference DDPG-CRM training return (``--reference``, the original
+code's 20 published seeds) at the same steps.
 
-``--jobs N`` runs N runs at a time (one per core; each uses one torch thread,
-JAX its own pool). ``--table`` only prints the table of what is on disk.
+Usage::
 
-Usage: ``python benchmarks/time_to_solve.py --out runs/time_to_solve [--jobs 2]``;
-a smoke run: ``--steps 3000 --eval-every 1000 --out /tmp/tts``.
-Exit status 1 when a run failed, 130 when one was interrupted (the others still queued are not started).
+    python benchmarks/time_to_solve.py                    # make/continue every run (2 at a time), then the table
+    python benchmarks/time_to_solve.py --only '*/sbx-crossq-crm/seed0'   # part of the grid (rmc sweep --only)
+    python benchmarks/time_to_solve.py --table            # only the table of the runs on disk
+    python benchmarks/time_to_solve.py --table --runs results/eight-tasks   # the committed evidence
+    python benchmarks/time_to_solve.py --table --collect results/eight-tasks   # commit-sized copies + report
+
+``--collect DIR`` copies every run's small files (``config.yaml``,
+``task.rm``, ``versions.yaml``, ``episodes.csv``, ``eval.csv``; never
+models, buffers or TensorBoard logs) to ``DIR/<task>/<method>/seed<k>/``,
+writes this table to ``DIR/time_to_solve.md`` and runs ``rmc report DIR -o
+DIR/report``; ``tests/test_results.py`` checks that both equal what the
+committed runs give. Exit status: that of ``rmc sweep`` (1: a run failed,
+130: interrupted), else 0.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import math
 import os
-import signal
+import shutil
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
-from rmdsl.cli import EXIT_INTERRUPTED
-from rmdsl.errors import RmdslError
-from rmdsl.fileio import write_text_atomic
-from rmdsl.learners.run_dir import RunDir
-from rmdsl.report.curves import read_reference, seed_curve
-from rmdsl.report.runs import read_episodes
+from rmdsl.compiler.task import load_task  # noqa: E402
+from rmdsl.errors import RmdslError  # noqa: E402
+from rmdsl.fileio import write_text_atomic  # noqa: E402
+from rmdsl.learners.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir  # noqa: E402
+from rmdsl.report.curves import read_reference  # noqa: E402
+from rmdsl.report.runs import find_runs, read_run  # noqa: E402
+from rmdsl.sweep.study import load_study  # noqa: E402
 
-TASK = "rmdsl/HalfCheetah-Task1-v0"
+DEFAULT_STUDY = ROOT / "examples" / "studies" / "eight-tasks.yaml"
+DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 REFERENCE_TASK, REFERENCE_METHOD = "half_cheetah_task1", "ddpg-crm"
-DEFAULT_REFERENCE = Path(__file__).resolve().parents[1] / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 COMPLETIONS_GOAL = 3
+SUCCESS_SHARE = 0.8
 RETURN_GOAL = 8000.0
-MILESTONES = (100_000, 150_000, 200_000, 300_000, 400_000)
-POLL_S = 2.0
-
-#: Learner label -> the settings of its runs (everything else: rmdsl's defaults for CRM).
-LEARNERS: dict[str, dict] = {
-    "sb3-sac": {"algo": "sac", "backend": "sb3"},
-    "sbx-sac": {"algo": "sac", "backend": "sbx"},
-    "sbx-crossq": {"algo": "crossq", "backend": "sbx", "learning_rate": 1e-3},
-    "sb3-crossq": {"algo": "crossq", "backend": "sb3", "learning_rate": 1e-3},
-    "sbx-tqc": {"algo": "tqc", "backend": "sbx"},
-    "sb3-tqc": {"algo": "tqc", "backend": "sb3"},
-}
-DEFAULT_LEARNERS = "sb3-sac,sbx-sac,sbx-crossq"
+MILESTONES = (100_000, 150_000, 300_000)
+#: The files of a run that are evidence (small); everything else (models, buffers, tb/) is not copied.
+EVIDENCE = (CONFIG, TASK, VERSIONS, EPISODES, EVAL)
 
 
-@dataclass
-class Job:
-    """One run: a learner and a seed, its directory and its timing file."""
+@dataclass(frozen=True)
+class Evaluation:
+    """One ``eval.csv`` row."""
 
-    learner: str
-    seed: int
-    out: Path
-
-    @property
-    def name(self) -> str:
-        return f"{self.learner}-seed{self.seed}"
-
-    @property
-    def run_dir(self) -> Path:
-        return self.out / self.name
-
-    @property
-    def timing_path(self) -> Path:
-        return self.out / f"{self.name}.timing.csv"
-
-    @property
-    def log_path(self) -> Path:
-        return self.out / f"{self.name}.log"
+    step: int
+    mean_return: float
+    min_completions: float
+    successes: float
+    hours: float
 
 
-# -- timing -------------------------------------------------------------------
-def read_timing(path: Path) -> dict[int, float]:
-    """``{step: hours trained}`` of a timing file (empty when there is none)."""
-    if not path.is_file():
-        return {}
-    rows = csv.DictReader(io.StringIO(path.read_text(encoding="utf-8")))
-    return {int(r["step"]): float(r["hours"]) for r in rows}
-
-
-def write_timing(path: Path, timing: dict[int, float]) -> None:
-    text = "step,hours\n" + "".join(f"{s},{h:.6f}\n" for s, h in sorted(timing.items()))
-    write_text_atomic(path, text)
-
-
-def checkpoint_step(run: RunDir) -> int:
-    """The step of the newest complete checkpoint (what a resume starts from), or 0."""
-    ckpt = run.latest_checkpoint()
-    return int(ckpt.name.split("-")[1]) if ckpt is not None else 0
-
-
-def eval_steps(run: RunDir) -> list[int]:
-    return [int(float(r["step"])) for r in run.read_rows("eval.csv")]
-
-
-# -- running ------------------------------------------------------------------
-def command(job: Job, steps: int, eval_every: int, checkpoint_every: int, eval_episodes: int = 5) -> list[str] | None:
-    """The ``rmc train`` command that brings ``job`` to ``steps``, or ``None`` when it is there already."""
-    base = [sys.executable, "-m", "rmdsl", "train"]
-    run = RunDir(job.run_dir)
-    if (job.run_dir / "config.yaml").exists():
-        if checkpoint_step(run) >= steps:
-            return None
-        return [*base, "--resume", str(job.run_dir), "--steps", str(steps), "--no-progress"]
-    settings = {**LEARNERS[job.learner], "eval_every": eval_every, "checkpoint_every": checkpoint_every,
-                "eval_episodes": eval_episodes}
-    algo = settings.pop("algo")
-    sets = [x for k, v in settings.items() for x in ("--set", f"{k}={v}")]
-    return [*base, TASK, "--algo", algo, "--method", "crm", "--seed", str(job.seed), "--steps", str(steps),
-            "--out", str(job.run_dir), "--no-progress", *sets]
-
-
-class Running:
-    """A started ``rmc train`` process and the bookkeeping of its wall-clock time."""
-
-    def __init__(self, job: Job, cmd: list[str]) -> None:
-        self.job = job
-        run = RunDir(job.run_dir)
-        start_step = checkpoint_step(run) if (job.run_dir / "config.yaml").exists() else 0
-        # The hours at the resumed checkpoint (its evaluation was stamped); later rows are redone.
-        self.timing = {s: h for s, h in read_timing(job.timing_path).items() if s <= start_step}
-        self.base_hours = self.timing.get(start_step, 0.0)
-        self.seen = {s for s in eval_steps(run) if s <= start_step}
-        job.out.mkdir(parents=True, exist_ok=True)
-        self.log = job.log_path.open("a", encoding="utf-8")
-        self.log.write(f"\n$ {' '.join(cmd)}\n")
-        self.log.flush()
-        env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-        self.t0 = time.monotonic()
-        # Its own session: a Ctrl-C at the terminal reaches this script only, which
-        # passes on exactly one SIGINT (a second one would abort the run unsaved).
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        write_timing(job.timing_path, self.timing)
-
-    def hours(self) -> float:
-        return self.base_hours + (time.monotonic() - self.t0) / 3600.0
-
-    def stamp(self) -> None:
-        """Gives each evaluation logged since the last look the hours trained so far."""
-        new = [s for s in eval_steps(RunDir(self.job.run_dir)) if s not in self.seen]
-        if new:
-            now = self.hours()
-            for s in new:
-                self.timing[s] = now
-                self.seen.add(s)
-            write_timing(self.job.timing_path, self.timing)
-
-    def poll(self) -> int | None:
-        code = self.proc.poll()
-        self.stamp()
-        if code is not None:
-            self.log.close()
-        return code
-
-
-def run_all(jobs: list[Job], steps: int, eval_every: int, checkpoint_every: int, eval_episodes: int,
-            parallel: int) -> tuple[list[str], bool]:
-    """Runs every job that is short of ``steps``, ``parallel`` at a time; returns the failures and whether a run was interrupted."""
-    todo = [(job, cmd) for job in jobs if (cmd := command(job, steps, eval_every, checkpoint_every, eval_episodes)) is not None]
-    for job in jobs:
-        if all(job is not j for j, _ in todo):
-            print(f"{job.name}: already at {steps} steps", flush=True)
-    running: list[Running] = []
-    failures = []
-    interrupted = False
-    try:
-        while todo or running:
-            while todo and len(running) < parallel:
-                job, cmd = todo.pop(0)
-                print(f"{job.name}: {'resuming' if '--resume' in cmd else 'starting'} (log {job.log_path})", flush=True)
-                running.append(Running(job, cmd))
-            time.sleep(POLL_S)
-            for r in list(running):
-                code = r.poll()
-                if code is None:
-                    continue
-                running.remove(r)
-                if code == EXIT_INTERRUPTED:  # its rmc train was sent SIGINT and saved a checkpoint: the user is stopping
-                    print(f"{r.job.name}: interrupted after {r.hours():.2f} h trained; checkpoint saved, rerun to resume; "
-                          f"not starting the {len(todo)} runs still queued", flush=True)
-                    todo.clear()
-                    interrupted = True
-                    continue
-                state = "done" if code == 0 else f"FAILED (exit {code}; see {r.job.log_path})"
-                print(f"{r.job.name}: {state} after {r.hours():.2f} h trained", flush=True)
-                if code != 0:
-                    failures.append(r.job.name)
-    except KeyboardInterrupt:
-        for r in running:  # each run saves a checkpoint on SIGINT; the next start resumes it
-            r.proc.send_signal(signal.SIGINT)
-        for r in running:
-            r.proc.wait()
-            r.stamp()
-        raise
-    return failures, interrupted
-
-
-# -- the table ------------------------------------------------------------------
-@dataclass
+@dataclass(frozen=True)
 class Outcome:
     """What one run reached."""
 
-    name: str
+    task: str
+    method: str
+    seed: int
+    repeating: bool
+    budget: int
     steps_done: int
-    first_completions: tuple[int, float | None] | None
-    first_return: tuple[int, float | None] | None
-    eval_return: dict[int, float]
-    train_return: dict[int, float]
-    best: tuple[int, float] | None
+    solved: Evaluation | None
+    return_goal: Evaluation | None
+    at: dict[int, float]
+    best: Evaluation | None
+
+    @property
+    def name(self) -> str:
+        return f"{self.task}/{self.method}/seed{self.seed}"
 
 
-def outcome(job: Job) -> Outcome:
-    run = RunDir(job.run_dir)
-    rows = [(int(float(r["step"])), float(r["mean_return"]), float(r["mean_completions"])) for r in run.read_rows("eval.csv")]
-    timing = read_timing(job.timing_path)
-    reached = max([checkpoint_step(run), *(s for s, _, _ in rows)], default=0)
+def _cell(row: dict[str, str], key: str) -> float:
+    try:
+        return float(row.get(key) or "nan")
+    except ValueError:
+        return math.nan
 
-    def first(ok) -> tuple[int, float | None] | None:
-        return next(((s, timing.get(s)) for s, ret, c in rows if ok(ret, c)), None)
 
-    train: dict[int, float] = {}
-    if (job.run_dir / "episodes.csv").exists():
-        grid = np.array(MILESTONES)
-        values = seed_curve(read_episodes(run), reached, grid)
-        train = {int(s): float(v) for s, v in zip(grid, values) if not math.isnan(v)}
-    best = max(((s, ret) for s, ret, _ in rows), key=lambda x: x[1], default=None)
-    return Outcome(
-        job.name,
-        reached,
-        first(lambda ret, c: c >= COMPLETIONS_GOAL),
-        first(lambda ret, c: ret >= RETURN_GOAL),
-        {s: ret for s, ret, _ in rows if s in MILESTONES},
-        train,
-        best,
-    )
+def read_evaluations(run: Path) -> list[Evaluation]:
+    """A run's evaluations, in step order (rows without a step are left out)."""
+    rows = RunDir(run).read_rows(EVAL)
+    out = []
+    for r in rows:
+        step = _cell(r, "step")
+        if math.isfinite(step):
+            out.append(Evaluation(int(step), _cell(r, "mean_return"), _cell(r, "min_completions"), _cell(r, "successes"),
+                                  _cell(r, "hours")))
+    return sorted(out, key=lambda e: e.step)
+
+
+def is_solved(e: Evaluation, repeating: bool, episodes: int) -> bool:
+    """The solved criterion of the module docstring for one evaluation of ``episodes`` episodes."""
+    if repeating:
+        return e.min_completions >= COMPLETIONS_GOAL
+    return e.successes >= math.ceil(SUCCESS_SHARE * episodes - 1e-9)
+
+
+def outcome(path: Path) -> Outcome:
+    """What the run at ``path`` reached (see the module docstring)."""
+    run = read_run(path)
+    repeating = not load_task(path / TASK).machine.terminal
+    evals = read_evaluations(path)
+    episodes = int(run.config.get("eval_episodes", 5))
+    solved = next((e for e in evals if is_solved(e, repeating, episodes)), None)
+    goal = next((e for e in evals if e.mean_return >= RETURN_GOAL), None) if run.task == REFERENCE_TASK else None
+    at = {e.step: e.mean_return for e in evals if e.step in MILESTONES}
+    best = max(evals, key=lambda e: e.mean_return, default=None)
+    return Outcome(run.task, run.method, run.seed, repeating, run.total_steps, run.steps_done, solved, goal, at, best)
+
+
+def outcomes(root: Path, tasks: set[str] | None, methods: set[str] | None) -> list[Outcome]:
+    """Every run under ``root`` whose task and method are selected, in task, method, seed order."""
+    found = [outcome(p) for p in find_runs(root)] if root.is_dir() else []
+    keep = [o for o in found if (tasks is None or o.task in tasks) and (methods is None or o.method in methods)]
+    return sorted(keep, key=lambda o: (o.task, o.method, o.seed))
 
 
 def reference_curve(path: Path) -> dict[int, float]:
-    """The reference DDPG-CRM mean return at the milestones (empty, with a note, when unreadable)."""
+    """The reference DDPG-CRM mean training return at the milestones (empty, with a note, when unreadable)."""
     try:
         curve = read_reference(path)[REFERENCE_TASK][REFERENCE_METHOD]
     except (RmdslError, KeyError) as exc:
-        print(f"reference: not used ({exc})")
+        print(f"reference: not used ({exc})", file=sys.stderr)
         return {}
     return {int(s): float(m) for s, m in zip(curve.step, curve.mean) if int(s) in MILESTONES}
 
 
-def _reach(x: tuple[int, float | None] | None, done: int) -> str:
-    if x is None:
-        return f"not by {done // 1000}k"
-    step, hours = x
-    return f"{step // 1000}k / {'?' if hours is None else f'{hours:.2f} h'}"
+def _k(step: int) -> str:
+    return f"{step // 1000}k" if step % 1000 == 0 else f"{step / 1000:.1f}k"
 
 
-def _num(d: dict[int, float], s: int) -> str:
-    return f"{d[s]:.0f}" if s in d else "-"
+def _reached(e: Evaluation | None, done: int) -> str:
+    if e is None:
+        return f"not by {_k(done)}"
+    hours = "?" if math.isnan(e.hours) else f"{e.hours:.2f} h"
+    return f"{_k(e.step)} / {hours} ({e.mean_return:.0f})"
 
 
-def print_table(outcomes: list[Outcome], reference: dict[int, float], steps: int) -> None:
-    print(f"\nHalf-Cheetah task 1, CRM, budget {steps} steps; steps / hours to the first deterministic evaluation "
-          f"with >= {COMPLETIONS_GOAL} completions and with mean return >= {RETURN_GOAL:.0f}")
-    print(f"{'run':<22} {'steps':>7} {'>= 3 completions':>18} {'return >= 8000':>18} {'best eval':>14}")
-    for o in outcomes:
-        best = "-" if o.best is None else f"{o.best[1]:.0f} @{o.best[0] // 1000}k"
-        print(f"{o.name:<22} {o.steps_done:>7} {_reach(o.first_completions, o.steps_done):>18} "
-              f"{_reach(o.first_return, o.steps_done):>18} {best:>14}")
-    heads = "".join(f"{s // 1000:>9}k" for s in MILESTONES)
-    print(f"\nreturn at{'':<13}{heads}   (eval: deterministic; train: last 100 episodes, as the reference)")
-    print(f"{'DDPG-CRM reference':<22}" + "".join(f"{_num(reference, s):>10}" for s in MILESTONES) + "   (train, 20 seeds)")
-    for o in outcomes:
-        print(f"{o.name + ' eval':<22}" + "".join(f"{_num(o.eval_return, s):>10}" for s in MILESTONES))
-        print(f"{o.name + ' train':<22}" + "".join(f"{_num(o.train_return, s):>10}" for s in MILESTONES))
-    print("(the study's claim for SAC-CRM: about 8000 at 150k)")
+def table(found: list[Outcome], reference: dict[int, float]) -> str:
+    """The markdown table of the module docstring."""
+    heads = " | ".join(f"eval @{_k(s)}" for s in MILESTONES)
+    lines = [
+        "Solved: repeating tasks, every deterministic evaluation episode completes >= 3 cycles; terminating tasks, "
+        ">= 4 of 5 episodes end in the success state. Cells: steps / wall-clock hours trained (mean evaluation "
+        "return there).",
+        "",
+        f"| run | kind | steps reached / budget | solved | {heads} | best eval |",
+        "| --- | --- | --- | --- | " + " | ".join("---" for _ in MILESTONES) + " | --- |",
+    ]
+    for o in found:
+        best = "-" if o.best is None else f"{o.best.mean_return:.0f} @{_k(o.best.step)}"
+        cells = " | ".join(f"{o.at[s]:.0f}" if s in o.at else "-" for s in MILESTONES)
+        kind = "repeating" if o.repeating else "terminating"
+        lines.append(f"| {o.name} | {kind} | {_k(o.steps_done)} / {_k(o.budget)} | {_reached(o.solved, o.steps_done)} "
+                     f"| {cells} | {best} |")
+    hc1 = [o for o in found if o.task == REFERENCE_TASK]
+    if hc1:
+        lines += ["", f"Half-Cheetah task 1: first evaluation with mean return >= {RETURN_GOAL:.0f} (the study's claim "
+                  "for SAC-CRM: about 8000 at 150k steps), and the return at the milestones beside the reference "
+                  "DDPG-CRM (training return, mean of 20 seeds):", "",
+                  f"| run | return >= {RETURN_GOAL:.0f} | " + " | ".join(_k(s) for s in MILESTONES) + " |",
+                  "| --- | --- | " + " | ".join("---" for _ in MILESTONES) + " |"]
+        if reference:
+            lines.append("| reference DDPG-CRM (train) | - | " +
+                         " | ".join(f"{reference[s]:.0f}" if s in reference else "-" for s in MILESTONES) + " |")
+        for o in hc1:
+            cells = " | ".join(f"{o.at[s]:.0f}" if s in o.at else "-" for s in MILESTONES)
+            lines.append(f"| {o.name} (eval) | {_reached(o.return_goal, o.steps_done)} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def collect(source: Path, dest: Path) -> list[Path]:
+    """Copies the evidence files of every run under ``source`` to the same place under ``dest``."""
+    copied = []
+    for run in find_runs(source):
+        target = dest / run.relative_to(source)
+        target.mkdir(parents=True, exist_ok=True)
+        for name in EVIDENCE:
+            if (run / name).is_file():
+                shutil.copyfile(run / name, target / name)
+        copied.append(target)
+    return copied
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", default="runs/time_to_solve", help="folder of the runs (default: runs/time_to_solve)")
-    parser.add_argument("--steps", type=int, default=400_000, help="step budget of each run (default: 400000)")
-    parser.add_argument("--seeds", default="0,1", help="comma-separated seeds (default: 0,1)")
-    parser.add_argument("--learners", default=DEFAULT_LEARNERS, help=f"comma-separated, of {', '.join(LEARNERS)} (default: {DEFAULT_LEARNERS})")
-    parser.add_argument("--eval-every", type=int, default=10_000, help="steps between evaluations (default: 10000)")
-    parser.add_argument("--checkpoint-every", type=int, default=None, help="steps between checkpoints (default: 5 evaluations)")
-    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation (default: 5)")
-    parser.add_argument("--jobs", type=int, default=1, help="runs at a time (default: 1; one per core)")
-    parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE, help="reference CSV (default: examples/reference/ddpg_crm_halfcheetah.csv)")
+    parser.add_argument("--study", type=Path, default=DEFAULT_STUDY, help="the study file of the runs (default: eight-tasks.yaml)")
+    parser.add_argument("--runs", type=Path, default=None, help="the folder of the runs (default: the study's out)")
+    parser.add_argument("--task", default="all", help="comma-separated task labels, or all (default)")
+    parser.add_argument("--learners", default="all", help="comma-separated method labels (e.g. sbx-crossq-crm), or all")
+    parser.add_argument("--only", action="append", help="passed to rmc sweep --only (repeatable): make only these runs")
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2, one per core)")
+    parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE, help="reference CSV of HC task 1")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs on disk")
+    parser.add_argument("--collect", type=Path, default=None, metavar="DIR",
+                        help="copy each run's small files to DIR, write DIR/time_to_solve.md and DIR/report")
     args = parser.parse_args()
-    learners = [x.strip() for x in args.learners.split(",") if x.strip()]
-    unknown = [x for x in learners if x not in LEARNERS]
-    if unknown:
-        parser.error(f"unknown learner(s) {', '.join(unknown)}; choose from {', '.join(LEARNERS)}")
-    checkpoint_every = args.checkpoint_every or 5 * args.eval_every
-    if min(args.steps, args.eval_every, args.eval_episodes, args.jobs) < 1 or checkpoint_every % args.eval_every:
-        parser.error("--steps, --eval-every, --eval-episodes and --jobs must be positive, "
-                     "--checkpoint-every a multiple of --eval-every")
-    seeds = [int(s) for s in args.seeds.split(",")]
-    out = Path(args.out)
-    jobs = [Job(learner, seed, out) for learner in learners for seed in seeds]
-    failures: list[str] = []
-    interrupted = False
+    study = load_study(args.study)
+    root = args.runs or study.out
+    code = 0
     if not args.table:
-        failures, interrupted = run_all(jobs, args.steps, args.eval_every, checkpoint_every, args.eval_episodes, args.jobs)
-    present = [j for j in jobs if (j.run_dir / "config.yaml").exists()]
-    print_table([outcome(j) for j in present], reference_curve(args.reference), args.steps)
-    if failures:
-        print(f"failed: {', '.join(failures)}")
-    return 1 if failures else (EXIT_INTERRUPTED if interrupted else 0)
+        cmd = [sys.executable, "-m", "rmdsl", "sweep", str(args.study), "--workers", str(args.workers), "--no-progress",
+               "--out", str(root)]
+        for pattern in args.only or []:
+            cmd += ["--only", pattern]
+        env = dict(os.environ, OMP_NUM_THREADS="1",
+                   XLA_FLAGS=os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"))
+        code = subprocess.call(cmd, env=env)
+    tasks = None if args.task == "all" else {t.strip() for t in args.task.split(",") if t.strip()}
+    methods = None if args.learners == "all" else {m.strip() for m in args.learners.split(",") if m.strip()}
+    found = outcomes(root, tasks, methods)
+    text = table(found, reference_curve(args.reference))
+    print(text, end="")
+    if args.collect is not None:
+        dest = args.collect
+        copied = collect(root, dest)
+        write_text_atomic(dest / "time_to_solve.md", table(outcomes(dest, tasks, methods), reference_curve(args.reference)))
+        report = subprocess.call([sys.executable, "-m", "rmdsl", "report", str(dest), "-o", str(dest / "report")])
+        print(f"collected {len(copied)} runs into {dest} (rmc report exit {report})", file=sys.stderr)
+        code = code or report
+    return code
 
 
 if __name__ == "__main__":

@@ -15,14 +15,14 @@ from tests.conftest import TASKS
 ENV_DIM = 3
 
 
-def _setup(rel="half_cheetah/task3.rm", n_envs=2, size=64, prune=False, shaping=False, seed=0):
+def _setup(rel="half_cheetah/task3.rm", n_envs=2, size=64, prune=False, shaping=False, seed=0, env_end=0.0):
     task = rmdsl.load_task(TASKS / rel)
     m = task.machine
     n = m.num_states
     obs_space = spaces.Box(-10, 10, shape=(ENV_DIM + n,), dtype=np.float32)
     act_space = spaces.Box(-1, 1, shape=(2,), dtype=np.float32)
     phi = potentials(m.tables, 0.9) if shaping else None
-    cm = CounterfactualMachine(m.tables, phi, gamma=0.99)
+    cm = CounterfactualMachine(m.tables, phi, gamma=0.99, env_end=env_end)
     buf = CRMReplayBuffer(size, obs_space, act_space, device="cpu", n_envs=n_envs, machine=cm, prune=prune)
     rng = np.random.default_rng(seed)
     possible = np.flatnonzero(m.tables.possible)
@@ -33,7 +33,7 @@ def _setup(rel="half_cheetah/task3.rm", n_envs=2, size=64, prune=False, shaping=
         act = rng.uniform(-1, 1, size=(n_envs, 2)).astype(np.float32)
         vids = rng.choice(possible, size=n_envs)
         terms = rng.normal(-0.3, 0.1, size=n_envs)
-        env_term = rng.random(n_envs) < 0.05
+        env_term = rng.random(n_envs) < (0.3 if env_end else 0.05)
         truncated = rng.random(n_envs) < 0.05
         dones = env_term | truncated | (rng.random(n_envs) < 0.1)
         infos = [
@@ -50,26 +50,28 @@ def _setup(rel="half_cheetah/task3.rm", n_envs=2, size=64, prune=False, shaping=
     return task, m, buf, stored, phi
 
 
-def _reference(m, labels, u, term, env_term, phi, gamma=0.99):
-    """Straight from the machine's definition (BDD guards, no tables)."""
+def _reference(m, labels, u, term, env_term, phi, gamma=0.99, env_end=0.0):
+    """Straight from the machine's definition (BDD guards, no tables) and ``reward env_end``'s."""
     u2, r = m.step(u, labels, {"reward_ctrl": term})
     done = (u2 in m.terminal) or env_term
+    if env_term and u2 not in m.terminal:
+        r += env_end
     if phi is not None:
         after = 0.0 if env_term else phi[u2]
         r += gamma * after - phi[u]
     return u2, r, done
 
 
-@pytest.mark.parametrize("shaping", [False, True])
-def test_expansion_matches_machine(shaping):
-    task, m, buf, stored, phi = _setup(shaping=shaping)
+@pytest.mark.parametrize("shaping, env_end", [(False, 0.0), (True, 0.0), (False, -250.0), (True, -250.0)])
+def test_expansion_matches_machine(shaping, env_end):
+    task, m, buf, stored, phi = _setup(shaping=shaping, env_end=env_end)
     n = m.num_states
     tables = m.tables
     for t, (obs, nxt, act, vids, terms, env_term, _) in enumerate(stored):
         for e in range(buf.n_envs):
             for u in [s for s in m.states if s not in m.terminal]:
                 s = buf._expand(np.array([t]), np.array([e]), np.array([u]))
-                u2, r, done = _reference(m, tables.labels_of(int(vids[e])), u, terms[e], env_term[e], phi)
+                u2, r, done = _reference(m, tables.labels_of(int(vids[e])), u, terms[e], env_term[e], phi, env_end=env_end)
                 o, no = s.observations.numpy()[0], s.next_observations.numpy()[0]
                 np.testing.assert_allclose(o[:ENV_DIM], obs[e, :ENV_DIM])
                 np.testing.assert_allclose(no[:ENV_DIM], nxt[e, :ENV_DIM])

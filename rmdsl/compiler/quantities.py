@@ -22,12 +22,27 @@ class EnvQuantities:
         quantities: Quantity name -> the ``info`` key it is read from.
         reward_terms: ``info`` keys usable as per-step reward terms.
         reset_quantities: Quantities available in the ``info`` of ``reset``.
+        nonpositive_terms: Reward terms that are never positive (a cost such
+            as ``reward_ctrl``).
+        terminates: Whether the environment ends episodes by itself (besides
+            its time limit), with its default settings.
+        termination_switch: The keyword argument that turns that off (e.g.
+            ``terminate_when_unhealthy``), or ``None``.
     """
 
     position: tuple[str, ...]
     quantities: dict[str, str]
     reward_terms: frozenset[str]
     reset_quantities: frozenset[str]
+    nonpositive_terms: frozenset[str] = frozenset()
+    terminates: bool = False
+    termination_switch: str | None = None
+
+    def can_terminate(self, env_kwargs: dict) -> bool:
+        """Whether the environment made with ``env_kwargs`` may end an episode by itself."""
+        if not self.terminates:
+            return False
+        return self.termination_switch is None or bool(env_kwargs.get(self.termination_switch, True))
 
 
 _CHEETAH_LIKE = EnvQuantities(
@@ -35,6 +50,7 @@ _CHEETAH_LIKE = EnvQuantities(
     quantities={"x": "x_position", "x_velocity": "x_velocity"},
     reward_terms=frozenset({"reward_ctrl", "reward_forward"}),
     reset_quantities=frozenset({"x"}),
+    nonpositive_terms=frozenset({"reward_ctrl"}),
 )
 _ANT_LIKE = EnvQuantities(
     position=("x", "y"),
@@ -47,12 +63,16 @@ _ANT_LIKE = EnvQuantities(
     },
     reward_terms=frozenset({"reward_ctrl", "reward_forward", "reward_contact", "reward_survive"}),
     reset_quantities=frozenset({"x", "y", "distance_from_origin"}),
+    nonpositive_terms=frozenset({"reward_ctrl", "reward_contact"}),
+    terminates=True,  # Ant-v5 ends an episode when its torso leaves the healthy height range
+    termination_switch="terminate_when_unhealthy",
 )
 _POINT_2D = EnvQuantities(
     position=("x", "y"),
     quantities=dict(_ANT_LIKE.quantities),
     reward_terms=frozenset({"reward_ctrl", "reward_forward"}),
     reset_quantities=frozenset({"x", "y", "distance_from_origin"}),
+    nonpositive_terms=frozenset({"reward_ctrl"}),
 )
 
 KNOWN_ENVS: dict[str, EnvQuantities] = {

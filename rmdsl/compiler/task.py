@@ -74,9 +74,9 @@ START_DISTRIBUTIONS = {"uniform": 2, "fixed": 1}
 #: Which ``reward`` kinds each form of task pays; any other is an error, since
 #: it would be silently ignored.
 REWARD_KINDS = {
-    "spec": ("complete", "step", "fail"),
-    "forever": ("cycle", "step", "fail"),
-    "machine": ("step",),
+    "spec": ("complete", "step", "fail", "env_end"),
+    "forever": ("cycle", "step", "fail", "env_end"),
+    "machine": ("step", "env_end"),
 }
 
 
@@ -178,6 +178,10 @@ class _Compiler:
                         self.prop_spans[name],
                     )
                 )
+        env_end = rewards["env_end"].constant if "env_end" in rewards else 0.0
+        trap = _early_end_trap(machine, env_info, kwargs, env_end)
+        if trap is not None:
+            self.findings.append(Finding("early-end-trap", "warning", trap, env_stmt.span))
         keys = dict(env_info.quantities) if env_info else {}
         return Task(
             name=task_stmt.name,
@@ -196,6 +200,7 @@ class _Compiler:
             findings=tuple(self.findings),
             source=self.text,
             filename=self.filename,
+            env_end=env_end,
         )
 
     # -- declarations ---------------------------------------------------
@@ -343,6 +348,13 @@ class _Compiler:
                 if s.kind not in allowed:
                     raise self.error(s.span, *_unused_reward(s.kind, form))
                 rewards[s.kind] = self.reward(s.reward, env_info)
+                if s.kind == "env_end" and rewards[s.kind].terms:
+                    raise self.error(
+                        s.reward.span,
+                        "'reward env_end' is a constant: it is paid on top of the step's own reward, "
+                        "which already carries the env terms",
+                        "e.g. reward env_end -100",
+                    )
         step = rewards.get("step", Reward())
         rewards.setdefault("step", step)
         rewards.setdefault("fail", step)
@@ -540,6 +552,29 @@ def _task_form(spec: ast.SpecStmt | None) -> str:
     if isinstance(f, ast.Forever) or (isinstance(f, ast.Then) and isinstance(f.steps[-1], ast.Forever)):
         return "forever"
     return "spec"
+
+
+def _early_end_trap(machine: RewardMachine, env_info, env_kwargs: dict, env_end: float) -> str | None:
+    """Why ending the episode early beats every policy that completes nothing, or ``None``.
+
+    That is so when the environment may end episodes by itself, that end
+    costs nothing (``reward env_end`` >= 0), and every reward a policy that
+    completes nothing collects can only be <= 0: every edge whose constant
+    is <= 0 has only terms that are never positive. An agent then learns to
+    end its episodes (the Ant learns to fall) before it finds a completion.
+    """
+    if env_info is None or not env_info.can_terminate(env_kwargs) or env_end < 0:
+        return None
+    for e in machine.edges:
+        if e.reward.constant > 0:
+            continue  # a completion: not what a policy that completes nothing collects
+        if any(k > 0 and name not in env_info.nonpositive_terms or k < 0 for name, k in e.reward.terms):
+            return None
+    switch = env_info.termination_switch
+    turn_off = f"set {switch} = false in the env block, or " if switch else ""
+    return ("ending the episode early beats every policy that completes nothing: the environment may end "
+            "episodes by itself, that pays nothing, and every other step reward is <= 0 "
+            f"({turn_off}price the end with `reward env_end R`, R < 0)")
 
 
 def _unused_reward(kind: str, form: str) -> tuple[str, str]:

@@ -66,6 +66,12 @@ class Task:
         findings: Warnings found while compiling (e.g. unused propositions).
         source: The task file text.
         filename: Where it was read from.
+        env_end: ``reward env_end``: paid, on top of the step's own machine
+            reward, on a step where the environment terminates by itself
+            (``terminated`` from the env, e.g. the Ant's unhealthy end) while
+            the machine moves to a non-terminal state; 0 without the
+            statement. A step that also ends the machine pays only the
+            machine's reward (the task ended on its own terms).
     """
 
     name: str
@@ -84,6 +90,7 @@ class Task:
     findings: tuple[Finding, ...] = ()
     source: str = field(default="", repr=False)
     filename: str | None = None
+    env_end: float = 0.0
 
     @property
     def propositions(self) -> tuple[str, ...]:

@@ -98,6 +98,7 @@ class RewardMachineVecEnv(VecEnvWrapper):
         self.num_states = n
         self._eye = np.eye(n, dtype=base.dtype)
         self._terms = self.machine.reward_terms
+        self._env_end = float(task.env_end)
         if obs_mode == "flat":
             space: gym.spaces.Space = gym.spaces.Box(
                 low=np.concatenate([base.low, np.zeros(n, dtype=base.dtype)]),
@@ -184,6 +185,10 @@ class RewardMachineVecEnv(VecEnvWrapper):
         u2 = u2.astype(np.int64)
         machine_dones = self.tables.terminal[u2]
         dones = env_dones | machine_dones
+        if self._env_end and env_dones.any():
+            # reward env_end: the env ended by itself (not its time limit) while the machine did not.
+            own_end = env_dones & ~machine_dones & ~np.array([bool(i.get("TimeLimit.truncated", False)) for i in infos])
+            rewards = rewards + self._env_end * own_end
         # The env's last observation of a sub-env that ended (before its reset).
         final: dict[int, np.ndarray] = {}
         if dones.any():

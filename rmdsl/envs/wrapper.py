@@ -168,6 +168,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._width = self._next.shape[1]
         self._steps: dict[int, tuple] = {}
         self._terminal = frozenset(self.machine.terminal)
+        self._env_end = float(task.env_end)
         self._compares = self.labeller.thresholds
         self._more_labels = not self.labeller.thresholds_only
         self._one_term = len(self._terms) == 1
@@ -246,6 +247,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 reward += c * value
         self.state = u2
         env_terminated = bool(env_terminated)
+        if env_terminated and not machine_done:
+            reward += self._env_end
         info["rm_state"] = u
         info["rm_next_state"] = u2
         info["rm_labels"] = labels

@@ -2,8 +2,9 @@
 
 Every real step ``(s, a, s', labels)`` stands for one experience per machine
 state ``ū``: ``(s⊕ū, a, r̄, s'⊕ū', done̅)`` with ``ū' = δ(ū, labels)``, ``r̄`` the
-machine's reward for that transition and ``done̅`` true when ``ū'`` is terminal
-or the environment itself terminated. Following SB3's ``HerReplayBuffer``
+machine's reward for that transition (plus the task's ``reward env_end`` when
+the environment terminated by itself and ``ū'`` is not terminal) and ``done̅``
+true when ``ū'`` is terminal or the environment itself terminated. Following SB3's ``HerReplayBuffer``
 pattern, each real transition is stored once (environment observations, the
 valuation id and the env reward terms) and the expansion to ``(transition, ū)``
 pairs happens when sampling, with the machine's numpy tables. Memory therefore
@@ -38,9 +39,16 @@ class CounterfactualMachine:
         potentials: Optional shaping potentials ``Φ[u]`` (``Φ`` of terminal
             states must be 0); adds ``γΦ(ū') − Φ(ū)`` to rewards.
         gamma: Discount used by the shaping term.
+        env_end: The task's ``reward env_end`` (:attr:`rmdsl.Task.env_end`):
+            added to the reward of an experience whose environment terminated
+            by itself while ``ū'`` is not terminal, as the wrapper pays it.
     """
 
-    def __init__(self, tables: MachineTables, potentials: np.ndarray | None = None, gamma: float = 0.99) -> None:
+    #: Class-level default: machines pickled in replay buffers before ``reward env_end`` existed pay none.
+    env_end = 0.0
+
+    def __init__(self, tables: MachineTables, potentials: np.ndarray | None = None, gamma: float = 0.99,
+                 env_end: float = 0.0) -> None:
         self.next_state = tables.next_state
         self.reward_constant = tables.reward_constant
         self.reward_coef = tables.reward_coef
@@ -50,6 +58,7 @@ class CounterfactualMachine:
         self.states = np.flatnonzero(~tables.terminal)  # the ū of the expansion
         self.potentials = None if potentials is None else np.asarray(potentials, dtype=np.float64)
         self.gamma = float(gamma)
+        self.env_end = float(env_end)
         # reachable_after[v, k]: non-terminal state k can follow some state on valuation v.
         self.reachable_after = reachable_after(self.next_state, self.states)[:, self.states]
 
@@ -78,6 +87,8 @@ class CounterfactualMachine:
         for k in range(self.num_terms):
             r += self.reward_coef[k, u, vid] * terms[:, k]
         done = self.terminal[u2] | env_terminated
+        if self.env_end:
+            r = r + self.env_end * (env_terminated & ~self.terminal[u2])
         if self.potentials is not None:
             # The terminal potential (0) applies when the env itself ended, as in the original code.
             after = np.where(env_terminated, 0.0, self.potentials[u2])

@@ -385,7 +385,7 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
         if config.method == "crm":
             kwargs["replay_buffer_class"] = CRMReplayBuffer
             kwargs["replay_buffer_kwargs"] = {
-                "machine": CounterfactualMachine(task.machine.tables, run.potentials, config.gamma),
+                "machine": CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end),
                 "prune": config.crm_prune,
             }
         if uses_baselines_ddpg(config):
@@ -399,7 +399,7 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
             model = CRMPPO(
                 "MlpPolicy",
                 env,
-                machine=CounterfactualMachine(task.machine.tables, run.potentials, config.gamma),
+                machine=CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end),
                 max_counterfactuals=config.crm_max_counterfactuals,
                 **kwargs,
             )

@@ -29,7 +29,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.config import make_config
 from rmdsl.learners.labels import run_method_label, task_label
-from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir
+from rmdsl.learners.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, TASK, RunDir
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 
@@ -72,8 +72,10 @@ class Run:
             that is further: a run resumed to train longer (``rmc train
             --resume --steps``, a sweep whose ``steps`` grew) keeps its first
             ``total_steps`` in ``config.yaml``.
-        steps_done: How far it got: the later of its last logged episode and
-            its newest complete checkpoint.
+        steps_done: How far it got: the latest of its last logged episode,
+            its last evaluation and its newest complete checkpoint (a run
+            kept without its checkpoints, such as the committed evidence
+            under ``results/``, still says where it ended).
         episodes: What it logged.
         config: Its resolved configuration, as a plain mapping.
     """
@@ -137,7 +139,7 @@ def read_run(path: str | Path) -> Run:
     except RmdslError as exc:
         raise RmdslError(f"{run.path / CONFIG}: {exc}") from None
     episodes = read_episodes(run)
-    steps_done = episodes.last_step
+    steps_done = max(episodes.last_step, _last_evaluation(run))
     ckpt = run.latest_checkpoint()
     if ckpt is not None:
         try:
@@ -255,6 +257,20 @@ def wall_clock_hours(step: np.ndarray, steps_per_s: np.ndarray, interrupted: np.
     if last is not None:
         hours += close(*last)
     return hours
+
+
+def _last_evaluation(run: RunDir) -> int:
+    """The step of a run's last complete ``eval.csv`` row (0 for none or an unreadable log)."""
+    path = run.path / EVAL
+    if not path.is_file():
+        return 0
+    try:
+        rows = run.read_rows(EVAL)
+        if rows and not _ends_with_newline(path):
+            rows = rows[:-1]
+        return max((int(float(r["step"])) for r in rows), default=0)
+    except (OSError, ValueError, KeyError, TypeError, OverflowError, csv.Error):
+        return 0  # how far the run got is then told by its other files
 
 
 def _number(text: str | None, path: Path, line: int, column: str) -> float:

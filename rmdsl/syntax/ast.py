@@ -352,7 +352,7 @@ class SpecStmt(Statement):
 
 @dataclass(frozen=True)
 class RewardStmt(Statement):
-    """``reward complete|cycle|step|fail expr``."""
+    """``reward complete|cycle|step|fail|env_end expr``."""
 
     kind: str
     reward: RewardExpr

@@ -356,7 +356,7 @@ _FRIENDLY_TERMINALS = {
     "NUMBER": "a number",
     "STRING": 'a "string"',
     "CMP_OP": "a comparison (<, <=, >, >=, ==, !=)",
-    "REWARD_KIND": "complete, cycle, step or fail",
+    "REWARD_KIND": "complete, cycle, step, fail or env_end",
     "$END": "end of input",
 }
 _STATEMENT_KEYWORDS = {

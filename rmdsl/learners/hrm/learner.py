@@ -148,7 +148,8 @@ class HRM:
             # The potentials have one owner (ResolvedRun); never silently unshaped.
             raise RmdslError("HRM with shaping needs the run's potentials (rmdsl.learners.resolved_run.ResolvedRun.potentials)")
         self.option_machine = OptionMachine(
-            self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, potentials, config.gamma
+            self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, potentials, config.gamma,
+            task.env_end,
         )
         self.option_observation_space = spaces.Box(
             low=np.concatenate([space.low[: self.env_dim], np.zeros(self.num_options, dtype=space.dtype)]),

@@ -74,6 +74,7 @@ class OptionMachine:
         r_max: Added to an option's reward when it reaches its target.
         potentials: Optional shaping potentials ``Φ[u]`` (see :class:`CounterfactualMachine`).
         gamma: Discount used by the shaping term.
+        env_end: The task's ``reward env_end`` (see :class:`CounterfactualMachine`).
     """
 
     def __init__(
@@ -84,10 +85,11 @@ class OptionMachine:
         r_max: float = 1.0,
         potentials: np.ndarray | None = None,
         gamma: float = 0.99,
+        env_end: float = 0.0,
     ) -> None:
         if not options:
             raise RmdslError("the machine has no options (no edges leave its non-terminal states)")
-        self.machine = CounterfactualMachine(tables, potentials, gamma)
+        self.machine = CounterfactualMachine(tables, potentials, gamma, env_end)
         self.options = tuple((int(a), int(b)) for a, b in options)
         self.num_options = len(self.options)
         self.num_states = tables.num_states

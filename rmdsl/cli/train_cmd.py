@@ -33,7 +33,9 @@ def register(sub) -> None:
     p.add_argument("--method", choices=METHODS, help="how the machine is exploited (default: crm)")
     p.add_argument("--steps", help="environment steps, e.g. 3e6 (default: 3000000)")
     p.add_argument("--seed", help="random seed, 0 to 2147483647 (default: 0)")
-    p.add_argument("--shaping", action="store_true", default=None, help="add automated reward shaping")
+    p.add_argument("--shaping", nargs="?", const="machine", choices=("machine", "geometry"), default=None,
+                   help="add automated reward shaping; its potential: machine (default: value iteration over the "
+                        "machine) or geometry (also the distance to the next goal's region)")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
     p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-METHOD-SEED, with rmc sweep's task and method labels)")
     p.add_argument("--preset", type=nonempty, help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
@@ -142,10 +144,12 @@ def run(args: argparse.Namespace) -> int:
     flags: dict = {}
     if args.task:
         flags["task"] = args.task
-    for key in ("algo", "backend", "method", "shaping", "env_id"):
+    for key in ("algo", "backend", "method", "env_id"):
         value = getattr(args, key)
         if value is not None:
             flags[key] = value
+    if args.shaping is not None:
+        flags.update(shaping=True, shaping_potential=args.shaping)
     if args.seed is not None:
         from rmdsl.learners.config import coerce
 
@@ -170,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "
                   f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
         run = ResolvedRun.resolve(config)
-    print(f"rmc train: {config.algo}-{config.method}{' + shaping' if config.shaping else ''}"
+    shaping = f" + {config.shaping_potential} shaping" if config.shaping else ""
+    print(f"rmc train: {config.algo}-{config.method}{shaping}"
           f"{'' if config.backend == 'sb3' else f' ({config.backend})'} on {config.task}, "
           f"{config.total_steps} steps, seed {config.seed} -> {out}", file=sys.stderr)
     try:

@@ -112,6 +112,11 @@ class TrainConfig:
     #   possibly more steps to learn). An explicit batch_size wins in both.
     crm_batch: str = "per_state"
     shaping: bool = False
+    # With shaping on, the potential: machine (value iteration over the
+    # machine, the original code's) or geometry (also the distance to the next
+    # goal's region, rmdsl.learners.geometry_shaping), geometry_weight per unit.
+    shaping_potential: str = "machine"
+    geometry_weight: float = 100.0
     rs_gamma: float = 0.9
     rs_sign: int = -1  # potential = rs_sign * V; -1 is the original code's choice (see learners/shaping.py)
     total_steps: int = 3_000_000
@@ -194,6 +199,13 @@ class TrainConfig:
         if baselines and self.algo != "ddpg":
             verb = "applies" if len(baselines) == 1 else "apply"
             raise RmdslError(f"{', '.join(baselines)} {verb} only to --algo ddpg (DDPG as baselines ran it), not {self.algo}")
+        if self.shaping_potential == "geometry":
+            if not self.shaping:
+                raise RmdslError("shaping_potential geometry needs shaping on (--shaping geometry)")
+            if self.method == "hrm" or (self.method == "crm" and self.algo == "ppo"):
+                what = "HRM" if self.method == "hrm" else "PPO-CRM"
+                raise RmdslError(f"geometry shaping applies to crm with the off-policy learners and to cross, not {what} "
+                                 "(use --shaping machine)")
         if self.algo == "ppo":
             # SB3's PPO normalises advantages over each minibatch and the rollout.
             if self.n_steps < 2:
@@ -321,6 +333,9 @@ RULES: dict[str, Rule] = {
     "backend": Rule("str", choices=BACKENDS, why="sbx needs the jax extra"),
     "crm_batch": Rule("str", choices=CRM_BATCHES, why="per_state: 100 per machine state; fixed: 100"),
     "shaping": Rule("bool"),
+    "shaping_potential": Rule("str", choices=("machine", "geometry"),
+                              why="machine: value iteration over the machine; geometry: also the distance to the next goal"),
+    "geometry_weight": Rule("float", low=0.0, high=1e9, low_open=True),
     "rs_gamma": Rule("float", low=0.0, high=1.0, low_open=True),
     "rs_sign": Rule("int", choices=(-1, 1), why="-1: potential -V as in the original code; 1: potential V"),
     "total_steps": _count(),

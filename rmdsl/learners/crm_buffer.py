@@ -42,13 +42,20 @@ class CounterfactualMachine:
         env_end: The task's ``reward env_end`` (:attr:`rmdsl.Task.env_end`):
             added to the reward of an experience whose environment terminated
             by itself while ``ū'`` is not terminal, as the wrapper pays it.
+        geometry: Optional geometry potential ``Φ(ū, s)``
+            (:class:`rmdsl.learners.geometry_shaping.GeometryPotential`),
+            instead of ``potentials``; :meth:`step` then needs the env
+            observations.
     """
 
     #: Class-level default: machines pickled in replay buffers before ``reward env_end`` existed pay none.
     env_end = 0.0
 
+    #: Class-level default, for machines pickled before geometry shaping existed.
+    geometry = None
+
     def __init__(self, tables: MachineTables, potentials: np.ndarray | None = None, gamma: float = 0.99,
-                 env_end: float = 0.0) -> None:
+                 env_end: float = 0.0, geometry=None) -> None:
         self.next_state = tables.next_state
         self.reward_constant = tables.reward_constant
         self.reward_coef = tables.reward_coef
@@ -59,6 +66,9 @@ class CounterfactualMachine:
         self.potentials = None if potentials is None else np.asarray(potentials, dtype=np.float64)
         self.gamma = float(gamma)
         self.env_end = float(env_end)
+        if potentials is not None and geometry is not None:
+            raise ValueError("one shaping potential: the machine's or the geometry's")
+        self.geometry = geometry
         # reachable_after[v, k]: non-terminal state k can follow some state on valuation v.
         self.reachable_after = reachable_after(self.next_state, self.states)[:, self.states]
 
@@ -78,8 +88,9 @@ class CounterfactualMachine:
         """The pruning rule: :attr:`reachable_after`."""
         return self.reachable_after
 
-    def step(self, u: np.ndarray, vid: np.ndarray, terms: np.ndarray, env_terminated: np.ndarray):
-        """Counterfactual next states, rewards and dones for a batch."""
+    def step(self, u: np.ndarray, vid: np.ndarray, terms: np.ndarray, env_terminated: np.ndarray,
+             env_obs: np.ndarray | None = None, next_env_obs: np.ndarray | None = None):
+        """Counterfactual next states, rewards and dones for a batch (``env_obs``: for geometry shaping)."""
         u2 = self.next_state[u, vid]
         if (u2 < 0).any():
             raise ValueError("a stored valuation is impossible under the machine's domain constraints")
@@ -93,6 +104,11 @@ class CounterfactualMachine:
             # The terminal potential (0) applies when the env itself ended, as in the original code.
             after = np.where(env_terminated, 0.0, self.potentials[u2])
             r = r + self.gamma * after - self.potentials[u]
+        elif self.geometry is not None:
+            if env_obs is None or next_env_obs is None:
+                raise ValueError("geometry shaping needs the env observations of the batch")
+            after = np.where(env_terminated, 0.0, self.geometry(u2, next_env_obs))
+            r = r + self.gamma * after - self.geometry(u, env_obs)
         return u2, r, done
 
 
@@ -127,7 +143,8 @@ class CRMReplayBuffer(ExpandingReplayBuffer):
     def _expand(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         """The counterfactual experiences of stored transitions ``(t, e)`` for machine states ``u``."""
         vid = self.valuations[t, e]
-        u2, r, done = self.machine.step(u, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e])
+        u2, r, done = self.machine.step(u, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e],
+                                        self.env_obs[t, e], self.next_env_obs[t, e])
         obs = np.concatenate((self.env_obs[t, e], self._eye[u]), axis=1)
         next_obs = np.concatenate((self.next_env_obs[t, e], self._eye[u2]), axis=1)
         return self._samples(obs, self.actions[t, e], next_obs, done, r, env)

@@ -134,8 +134,8 @@ def build_env(run: ResolvedRun, shaped: bool) -> gym.Env:
         env.close()
         raise
     env = Monitor(env)  # records the unshaped machine return
-    if shaped and run.potentials is not None and config.method != "crm":
-        env = ShapedRewardEnv(env, run.potentials, config.gamma)
+    if shaped and (run.potentials is not None or run.geometry is not None) and config.method != "crm":
+        env = ShapedRewardEnv(env, run.potentials, config.gamma, geometry=run.geometry)
     return env
 
 
@@ -385,7 +385,7 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
         if config.method == "crm":
             kwargs["replay_buffer_class"] = CRMReplayBuffer
             kwargs["replay_buffer_kwargs"] = {
-                "machine": CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end),
+                "machine": CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end, run.geometry),
                 "prune": config.crm_prune,
             }
         if uses_baselines_ddpg(config):
@@ -399,7 +399,7 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
             model = CRMPPO(
                 "MlpPolicy",
                 env,
-                machine=CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end),
+                machine=CounterfactualMachine(task.machine.tables, run.potentials, config.gamma, task.env_end, run.geometry),
                 max_counterfactuals=config.crm_max_counterfactuals,
                 **kwargs,
             )

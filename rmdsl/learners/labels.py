@@ -33,6 +33,8 @@ from rmdsl.learners.config import ALGOS, BACKENDS, METHODS, TrainConfig
 __all__ = ["MethodSpec", "method_label", "parse_method", "run_method_label", "task_label"]
 
 SHAPING_SUFFIX = "shaping"
+#: The suffix of geometry shaping (``shaping_potential: geometry``).
+GEOMETRY_SUFFIX = "geoshaping"
 #: The backend a label without one means: the configuration's default.
 DEFAULT_BACKEND = TrainConfig.backend
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -46,26 +48,30 @@ class MethodSpec:
     method: str
     shaping: bool = False
     backend: str = DEFAULT_BACKEND
+    potential: str = "machine"
 
     @property
     def label(self) -> str:
         """The label, e.g. ``ddpg-crm-shaping`` or ``sbx-sac-crm``."""
-        return method_label(self.algo, self.method, self.shaping, self.backend)
+        return method_label(self.algo, self.method, self.shaping, self.backend, self.potential)
 
     def settings(self) -> dict:
         """The configuration keys this method sets."""
-        return {"algo": self.algo, "method": self.method, "shaping": self.shaping, "backend": self.backend}
+        return {"algo": self.algo, "method": self.method, "shaping": self.shaping, "backend": self.backend,
+                "shaping_potential": self.potential}
 
 
-def method_label(algo: str, method: str, shaping: bool = False, backend: str = DEFAULT_BACKEND) -> str:
-    """``ALGO-METHOD``, plus ``-shaping`` when shaping is on, after ``BACKEND-`` unless it is SB3."""
+def method_label(algo: str, method: str, shaping: bool = False, backend: str = DEFAULT_BACKEND,
+                 potential: str = "machine") -> str:
+    """``ALGO-METHOD``, plus ``-shaping`` (``-geoshaping`` for geometry shaping), after ``BACKEND-`` unless it is SB3."""
     prefix = "" if backend == DEFAULT_BACKEND else f"{backend}-"
-    return f"{prefix}{algo}-{method}" + (f"-{SHAPING_SUFFIX}" if shaping else "")
+    suffix = (GEOMETRY_SUFFIX if potential == "geometry" else SHAPING_SUFFIX) if shaping else None
+    return f"{prefix}{algo}-{method}" + (f"-{suffix}" if suffix else "")
 
 
 def run_method_label(config: TrainConfig) -> str:
     """The method label of what a configuration trains (its backend, algorithm, method and shaping)."""
-    return method_label(config.algo, config.method, config.shaping, config.backend)
+    return method_label(config.algo, config.method, config.shaping, config.backend, config.shaping_potential)
 
 
 def parse_method(text: str) -> MethodSpec:
@@ -82,14 +88,15 @@ def parse_method(text: str) -> MethodSpec:
         backend, parts = parts[0], parts[1:]
     if len(parts) >= 2 and parts[0] in METHODS and parts[1] in ALGOS:
         parts[0], parts[1] = parts[1], parts[0]  # the original code's order: hrm-ddpg
-    shaping = len(parts) == 3 and parts[2] == SHAPING_SUFFIX
+    shaping = len(parts) == 3 and parts[2] in (SHAPING_SUFFIX, GEOMETRY_SUFFIX)
     if len(parts) not in (2, 3) or (len(parts) == 3 and not shaping) or parts[0] not in ALGOS or parts[1] not in METHODS:
         raise RmdslError(
-            f"unknown method {text!r}: write ALGO-METHOD or ALGO-METHOD-shaping with ALGO one of "
+            f"unknown method {text!r}: write ALGO-METHOD, ALGO-METHOD-shaping or ALGO-METHOD-geoshaping with ALGO one of "
             f"{', '.join(ALGOS)} and METHOD one of {', '.join(METHODS)}, optionally after a backend "
             f"({'- or '.join(BACKENDS)}-; default {DEFAULT_BACKEND}) (e.g. sac-crm, ddpg-hrm, ddpg-crm-shaping, sbx-sac-crm)"
         )
-    return MethodSpec(parts[0], parts[1], shaping, backend)
+    potential = "geometry" if shaping and parts[2] == GEOMETRY_SUFFIX else "machine"
+    return MethodSpec(parts[0], parts[1], shaping, backend, potential)
 
 
 def task_label(task: str, env_id: str | None = None) -> str:

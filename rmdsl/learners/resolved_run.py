@@ -31,6 +31,7 @@ from rmdsl.envs.factory import make_env, registered_env_override, resolve_task
 from rmdsl.errors import RmdslError
 from rmdsl.learners.config import KEYS, TrainConfig, make_config
 from rmdsl.learners.run_dir import TASK, RunDir
+from rmdsl.learners.geometry_shaping import GeometryPotential
 from rmdsl.learners.shaping import potentials
 
 __all__ = ["RESUMABLE_KEYS", "ResolvedRun", "stored_differences"]
@@ -50,13 +51,18 @@ class ResolvedRun:
             binding (``config.env_id``, or the one a registered id names), or
             ``None``.
         potentials: The shaping potentials ``Φ[u]`` when ``config.shaping``
-            is on (see :mod:`rmdsl.learners.shaping`), else ``None``.
+            is on with the machine potential (see :mod:`rmdsl.learners.shaping`),
+            else ``None``.
+        geometry: The potential ``Φ(u, s)`` when ``config.shaping`` is on with
+            ``shaping_potential: geometry`` (:mod:`rmdsl.learners.geometry_shaping`),
+            else ``None``.
     """
 
     config: TrainConfig
     task: Task
     env_id: str | None
     potentials: np.ndarray | None
+    geometry: GeometryPotential | None = None
 
     @classmethod
     def resolve(cls, config: TrainConfig, task: Task | None = None) -> ResolvedRun:
@@ -73,6 +79,9 @@ class ResolvedRun:
         if task is None:
             task = resolve_task(config.task)
         env_id = config.env_id or registered_env_override(config.task)
+        if config.shaping and config.shaping_potential == "geometry":
+            geometry = GeometryPotential.for_task(task, env_id, config.geometry_weight, config.rs_gamma)
+            return cls(config, task, env_id, None, geometry)
         phi = potentials(task.machine.tables, config.rs_gamma, config.rs_sign) if config.shaping else None
         return cls(config, task, env_id, phi)
 

@@ -59,17 +59,28 @@ def potentials(tables: MachineTables, rs_gamma: float, sign: int = -1) -> np.nda
 class ShapedRewardEnv(gym.Wrapper):
     """Adds ``γΦ(u') − Φ(u)`` to the reward of a :class:`RewardMachineEnv`.
 
+    ``Φ`` is the machine's (``phi[u]``) or the task geometry's
+    (``geometry(u, env_obs)``, :class:`rmdsl.learners.geometry_shaping.GeometryPotential`).
+
     The unshaped reward stays in ``info["rm_reward"]`` for logging.
     """
 
-    def __init__(self, env: gym.Env, phi: np.ndarray, gamma: float) -> None:
+    def __init__(self, env: gym.Env, phi: np.ndarray | None, gamma: float, geometry=None) -> None:
         super().__init__(env)
-        self.phi = np.asarray(phi, dtype=np.float64)
+        if (phi is None) == (geometry is None):
+            raise ValueError("ShapedRewardEnv needs either machine potentials phi or a geometry potential")
+        self.phi = None if phi is None else np.asarray(phi, dtype=np.float64)
+        self.geometry = geometry
         self.gamma = float(gamma)
+
+    def _potential(self, u: int, env_obs) -> float:
+        if self.geometry is not None:
+            return float(self.geometry(np.array([u]), np.asarray(env_obs)[None])[0])
+        return float(self.phi[u])
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        after = 0.0 if info["rm_env_terminated"] else self.phi[info["rm_next_state"]]
-        shaping = self.gamma * after - self.phi[info["rm_state"]]
+        after = 0.0 if info["rm_env_terminated"] else self._potential(info["rm_next_state"], info["rm_env_next_obs"])
+        shaping = self.gamma * after - self._potential(info["rm_state"], info["rm_env_obs"])
         info["rm_shaping"] = shaping
         return obs, reward + shaping, terminated, truncated, info

@@ -74,6 +74,7 @@ GRID_KEYS = {
     "algo": "the method label sets it (e.g. ddpg-crm)",
     "method": "the method label sets it (e.g. sac-hrm)",
     "shaping": "append -shaping to the method label (e.g. ddpg-crm-shaping)",
+    "shaping_potential": "append -geoshaping to the method label for geometry shaping (e.g. sac-crm-geoshaping)",
     "backend": "put it before the method label (e.g. sbx-sac-crm)",
     "seed": "give the seeds under seeds:",
     "total_steps": "give the step count under steps:",

@@ -313,6 +313,30 @@ def test_a_real_training_run_is_read(tmp_path):
     np.testing.assert_allclose(c.mean, [direct_value(run, int(g)) for g in c.step])
     (s,) = rep.rows
     assert s.final_step == 600 and s.hours > 0 and s.completions_per_episode >= 0
+    assert s.hours == pytest.approx(float(RunDir(run).read_rows("eval.csv")[-1]["hours"]))  # the run's own clock
+
+
+def test_a_run_kept_without_its_checkpoints_and_models_is_complete(tmp_path):
+    """The committed evidence under results/ keeps only a run's small files: it still says where the run ended."""
+    import shutil
+
+    from rmdsl.learners import train
+    from rmdsl.report.runs import read_run
+
+    cfg = make_config({
+        "task": "rmdsl/Point1D-Task5-v0", "algo": "sac", "method": "crm", "total_steps": 600, "progress": False,
+        "net_arch": [32, 32], "learning_starts": 100, "max_episode_steps": 70, "eval_episodes": 1,
+        "buffer_size": 5000, "eval_every": 300, "checkpoint_every": 300,
+    })
+    run = tmp_path / "x"
+    train(cfg, run)
+    shutil.rmtree(run / "checkpoints")
+    shutil.rmtree(run / "tb")
+    (run / "final_model.zip").unlink()
+    last_episode = int(RunDir(run).read_rows("episodes.csv")[-1]["step"])
+    r = read_run(run)
+    assert last_episode < 600 or r.steps_done == 600
+    assert r.steps_done == 600 and r.complete
 
 
 # -- bad inputs: exit 2 with the path ------------------------------------------

@@ -256,3 +256,18 @@ def test_only_makes_the_matching_runs_and_refuses_a_pattern_matching_none(tmp_pa
     assert main(["sweep", str(path), "--only", "*/ppo-crm/*"]) == 2
     err = capsys.readouterr().err
     assert "--only '*/ppo-crm/*' matches no run" in err and "Point1D-Task1-v0/sac-crm/seed0" in err
+
+
+def test_a_finished_run_whose_checkpoints_were_deleted_is_finished(tmp_path, capsys):
+    import shutil
+
+    path = write_study(tmp_path)
+    assert main(["sweep", str(path), "--only", "*/sac-crm/seed0", "--no-progress", "--workers", "1"]) == 0
+    run = tmp_path / "runs" / "Point1D-Task1-v0" / "sac-crm" / "seed0"
+    shutil.rmtree(run / "checkpoints")  # to save disk; final_model.zip and the logs stay
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--status"]) == 0
+    status = capsys.readouterr().out
+    assert "Point1D-Task1-v0/sac-crm/seed0" in status and "done" in status.split("Point1D-Task1-v0/sac-crm/seed0")[1].split("\n")[0]
+    assert main(["sweep", str(path), "--only", "*/sac-crm/seed0", "--no-progress"]) == 0
+    assert "all 1 runs" in capsys.readouterr().err

@@ -404,6 +404,48 @@ class RunDir:
             return list(csv.DictReader(f))
 
 
+def last_row(path: Path, max_bytes: int = 65_536) -> dict[str, str] | None:
+    """The newest complete row of a CSV log, reading its header and its end only."""
+    try:
+        with open(path, "rb") as f:
+            header = f.readline()
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            start = max(len(header), size - max_bytes)
+            f.seek(start)
+            tail = f.read()
+    except OSError:
+        return None
+    if not header.endswith(b"\n"):
+        return None
+    lines = tail.split(b"\n")
+    # The last piece follows the last newline: empty, or a row still being written. Read from the
+    # middle of the file, the first piece may be the end of a cut row.
+    complete = [ln for ln in lines[1 if start > len(header) else 0 : -1] if ln.strip()]
+    if not complete:
+        return None
+    text = (header + complete[-1] + b"\n").decode("utf-8", errors="replace")
+    rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    return rows[0] if rows else None
+
+
+def last_evaluation(run: Path) -> tuple[int, float]:
+    """The step of a run's last complete ``eval.csv`` row and the hours it had trained by then.
+
+    ``(0, nan)`` without such a row, NaN hours for a log written before
+    evaluations recorded them. Reads the log's end only.
+    """
+    row = last_row(Path(run) / EVAL)
+    if row is None:
+        return 0, float("nan")
+    step = _count(row.get("step"))
+    try:
+        hours = float(row.get("hours") or "nan")
+    except ValueError:
+        hours = float("nan")
+    return (step or 0), (hours if 0 <= hours < float("inf") else float("nan"))
+
+
 def _count(text: str | None) -> int | None:
     """A CSV cell as a whole number (``"600"`` or ``"600.0"``), or ``None``."""
     try:

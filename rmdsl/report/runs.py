@@ -18,6 +18,7 @@ newline is a row being appended: it is left out) and strict about damage
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.config import make_config
 from rmdsl.learners.labels import run_method_label, task_label
-from rmdsl.learners.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, TASK, RunDir
+from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 
@@ -139,7 +140,11 @@ def read_run(path: str | Path) -> Run:
     except RmdslError as exc:
         raise RmdslError(f"{run.path / CONFIG}: {exc}") from None
     episodes = read_episodes(run)
-    steps_done = max(episodes.last_step, _last_evaluation(run))
+    evaluated, hours = last_evaluation(run.path)
+    steps_done = max(episodes.last_step, evaluated)
+    if math.isfinite(hours) and evaluated >= episodes.last_step:
+        # The run's own clock (eval.csv's hours) beats the estimate from steps_per_s.
+        episodes = dataclasses.replace(episodes, hours=hours)
     ckpt = run.latest_checkpoint()
     if ckpt is not None:
         try:
@@ -257,20 +262,6 @@ def wall_clock_hours(step: np.ndarray, steps_per_s: np.ndarray, interrupted: np.
     if last is not None:
         hours += close(*last)
     return hours
-
-
-def _last_evaluation(run: RunDir) -> int:
-    """The step of a run's last complete ``eval.csv`` row (0 for none or an unreadable log)."""
-    path = run.path / EVAL
-    if not path.is_file():
-        return 0
-    try:
-        rows = run.read_rows(EVAL)
-        if rows and not _ends_with_newline(path):
-            rows = rows[:-1]
-        return max((int(float(r["step"])) for r in rows), default=0)
-    except (OSError, ValueError, KeyError, TypeError, OverflowError, csv.Error):
-        return 0  # how far the run got is then told by its other files
 
 
 def _number(text: str | None, path: Path, line: int, column: str) -> float:

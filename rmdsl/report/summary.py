@@ -12,9 +12,10 @@ Definitions (each also stated in ``summary.md``):
   (best among our methods, by the same statistic). Undefined when the best
   final return is not positive (a fraction of a negative return is no
   target); empty when never reached.
-* **wall-clock hours**: per run, estimated from ``episodes.csv``'s
-  ``steps_per_s`` column (runs record no timestamps; see
-  :func:`rmdsl.report.runs.wall_clock_hours`); the mean across the group's runs.
+* **wall-clock hours**: per run, the hours it recorded at its last
+  evaluation (``eval.csv``), else estimated from ``episodes.csv``'s
+  ``steps_per_s`` column (:func:`rmdsl.report.runs.wall_clock_hours`); the
+  mean across the group's runs.
 * **completions per episode**: per seed, the mean completions over the
   final window of episodes at the final step; then the mean across seeds.
 * **all tasks** (``--stat iqm``, two or more tasks): per method present on
@@ -236,8 +237,9 @@ def summary_markdown(
     out.append(
         f"Final: the last grid step every seed with data reached. Steps to 50% / 90%: first grid step (reached by every seed) "
         f"where the {word} curve reaches that fraction of the best method's final {word} on the task (— : never, or the best "
-        f"final return is not positive). Hours: wall-clock training time per run (mean over runs), estimated from "
-        f"episodes.csv's steps_per_s (runs record no timestamps). Completions: per episode, over the final window."
+        f"final return is not positive). Hours: wall-clock training time per run (mean over runs): "
+        f"the hours the run recorded at its last evaluation (eval.csv), else from episodes.csv's steps_per_s. "
+        "Completions: per episode, over the final window."
     )
     out.append("")
     for task in sorted({r.task for r in rows}):

@@ -42,7 +42,8 @@ from rmdsl.errors import RmdslError
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import SweepProgress
-from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive, last_row
+from rmdsl.learners.run_dir import last_row
+from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
 
 #: Lines of a failed run's log shown with its failure.

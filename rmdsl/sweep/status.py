@@ -19,9 +19,6 @@ Steps, last return and steps/s come from the newest row of the run's
 
 from __future__ import annotations
 
-import csv
-import io
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,38 +36,13 @@ class RunFacts:
     exists: bool  # it holds a run (config.yaml)
     checkpoint_step: int  # the newest checkpoint's step (0: none)
     final: bool  # final_model.zip exists
-    last_step: int  # the newest episodes.csv row's step (0: none)
+    last_step: int  # the step of the newest episodes.csv or eval.csv row (0: none)
     last_return: float | None
     steps_per_s: float | None
 
     @property
     def steps(self) -> int:
         return max(self.checkpoint_step, self.last_step)
-
-
-def last_row(path: Path, max_bytes: int = 65_536) -> dict[str, str] | None:
-    """The newest complete row of a CSV log, reading its header and its end only."""
-    try:
-        with open(path, "rb") as f:
-            header = f.readline()
-            f.seek(0, os.SEEK_END)
-            size = f.tell()
-            start = max(len(header), size - max_bytes)
-            f.seek(start)
-            tail = f.read()
-    except OSError:
-        return None
-    if not header.endswith(b"\n"):
-        return None
-    lines = tail.split(b"\n")
-    # The last piece follows the last newline: empty, or a row still being written. Read from the
-    # middle of the file, the first piece may be the end of a cut row.
-    complete = [ln for ln in lines[1 if start > len(header) else 0 : -1] if ln.strip()]
-    if not complete:
-        return None
-    text = (header + complete[-1] + b"\n").decode("utf-8", errors="replace")
-    rows = list(csv.DictReader(io.StringIO(text, newline="")))
-    return rows[0] if rows else None
 
 
 def _float(text: str | None) -> float | None:
@@ -83,7 +55,7 @@ def _float(text: str | None) -> float | None:
 def run_facts(run_dir: Path) -> RunFacts:
     """Reads a run directory's progress (missing files mean no progress)."""
     from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
-    from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir
+    from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir, last_evaluation, last_row
 
     run = RunDir(run_dir)
     exists = (run_dir / CONFIG).is_file()
@@ -95,10 +67,10 @@ def run_facts(run_dir: Path) -> RunFacts:
         except CheckpointDamaged:
             step = 0
     row = last_row(run_dir / EPISODES) if exists else None
-    last_step = 0
+    last_step = last_evaluation(run_dir)[0] if exists else 0  # a run kept without its checkpoints ends at its last evaluation
     if row is not None:
         s = _float(row.get("step"))
-        last_step = int(s) if s is not None else 0
+        last_step = max(last_step, int(s) if s is not None and s == s and abs(s) < 1e18 else 0)
     return RunFacts(
         exists,
         step,
@@ -110,8 +82,8 @@ def run_facts(run_dir: Path) -> RunFacts:
 
 
 def is_done(facts: RunFacts, total_steps: int) -> bool:
-    """Whether a run has finished the study's step count."""
-    return facts.final and facts.checkpoint_step >= total_steps
+    """Whether a run has finished the study's step count (its final model written, its logs or checkpoints that far)."""
+    return facts.final and facts.steps >= total_steps
 
 
 def heartbeat_alive(layout: SweepLayout, run_id: str, now: float | None = None) -> dict | None:

@@ -70,7 +70,7 @@ REFERENCE_TASK, REFERENCE_METHOD = "half_cheetah_task1", "ddpg-crm"
 COMPLETIONS_GOAL = 3
 SUCCESS_SHARE = 0.8
 RETURN_GOAL = 8000.0
-MILESTONES = (100_000, 150_000, 300_000)
+DEFAULT_MILESTONES = (100_000, 150_000, 300_000)
 #: The files of a run that are evidence (small); everything else (models, buffers, tb/) is not copied.
 EVIDENCE = (CONFIG, TASK, VERSIONS, EPISODES, EVAL)
 
@@ -100,6 +100,7 @@ class Outcome:
     return_goal: Evaluation | None
     at: dict[int, float]
     best: Evaluation | None
+    milestones: tuple[int, ...] = DEFAULT_MILESTONES
 
     @property
     def name(self) -> str:
@@ -132,7 +133,7 @@ def is_solved(e: Evaluation, repeating: bool, episodes: int) -> bool:
     return e.successes >= math.ceil(SUCCESS_SHARE * episodes - 1e-9)
 
 
-def outcome(path: Path) -> Outcome:
+def outcome(path: Path, milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> Outcome:
     """What the run at ``path`` reached (see the module docstring)."""
     run = read_run(path)
     repeating = not load_task(path / TASK).machine.terminal
@@ -140,26 +141,28 @@ def outcome(path: Path) -> Outcome:
     episodes = int(run.config.get("eval_episodes", 5))
     solved = next((e for e in evals if is_solved(e, repeating, episodes)), None)
     goal = next((e for e in evals if e.mean_return >= RETURN_GOAL), None) if run.task == REFERENCE_TASK else None
-    at = {e.step: e.mean_return for e in evals if e.step in MILESTONES}
+    at = {e.step: e.mean_return for e in evals if e.step in milestones}
     best = max(evals, key=lambda e: e.mean_return, default=None)
-    return Outcome(run.task, run.method, run.seed, repeating, run.total_steps, run.steps_done, solved, goal, at, best)
+    return Outcome(run.task, run.method, run.seed, repeating, run.total_steps, run.steps_done, solved, goal, at, best,
+                   milestones)
 
 
-def outcomes(root: Path, tasks: set[str] | None, methods: set[str] | None) -> list[Outcome]:
+def outcomes(root: Path, tasks: set[str] | None, methods: set[str] | None,
+             milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> list[Outcome]:
     """Every run under ``root`` whose task and method are selected, in task, method, seed order."""
-    found = [outcome(p) for p in find_runs(root)] if root.is_dir() else []
+    found = [outcome(p, milestones) for p in find_runs(root)] if root.is_dir() else []
     keep = [o for o in found if (tasks is None or o.task in tasks) and (methods is None or o.method in methods)]
     return sorted(keep, key=lambda o: (o.task, o.method, o.seed))
 
 
-def reference_curve(path: Path) -> dict[int, float]:
+def reference_curve(path: Path, milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> dict[int, float]:
     """The reference DDPG-CRM mean training return at the milestones (empty, with a note, when unreadable)."""
     try:
         curve = read_reference(path)[REFERENCE_TASK][REFERENCE_METHOD]
     except (RmdslError, KeyError) as exc:
         print(f"reference: not used ({exc})", file=sys.stderr)
         return {}
-    return {int(s): float(m) for s, m in zip(curve.step, curve.mean) if int(s) in MILESTONES}
+    return {int(s): float(m) for s, m in zip(curve.step, curve.mean) if int(s) in milestones}
 
 
 def _k(step: int) -> str:
@@ -173,8 +176,9 @@ def _reached(e: Evaluation | None, done: int) -> str:
     return f"{_k(e.step)} / {hours} ({e.mean_return:.0f})"
 
 
-def table(found: list[Outcome], reference: dict[int, float]) -> str:
+def table(found: list[Outcome], reference: dict[int, float], milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> str:
     """The markdown table of the module docstring."""
+    MILESTONES = milestones  # noqa: N806
     heads = " | ".join(f"eval @{_k(s)}" for s in MILESTONES)
     lines = [
         "Solved: repeating tasks, every deterministic evaluation episode completes >= 3 cycles; terminating tasks, "
@@ -229,6 +233,8 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2, one per core)")
     parser.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE, help="reference CSV of HC task 1")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs on disk")
+    parser.add_argument("--milestones", default=",".join(str(m) for m in DEFAULT_MILESTONES),
+                        help="comma-separated steps of the evaluation-return columns (default: 100000,150000,300000)")
     parser.add_argument("--collect", type=Path, default=None, metavar="DIR",
                         help="copy each run's small files to DIR, write DIR/time_to_solve.md and DIR/report")
     args = parser.parse_args()
@@ -245,13 +251,16 @@ def main() -> int:
         code = subprocess.call(cmd, env=env)
     tasks = None if args.task == "all" else {t.strip() for t in args.task.split(",") if t.strip()}
     methods = None if args.learners == "all" else {m.strip() for m in args.learners.split(",") if m.strip()}
-    found = outcomes(root, tasks, methods)
-    text = table(found, reference_curve(args.reference))
+    milestones = tuple(int(float(m)) for m in args.milestones.split(",") if m.strip())
+    found = outcomes(root, tasks, methods, milestones)
+    text = table(found, reference_curve(args.reference, milestones), milestones)
     print(text, end="")
     if args.collect is not None:
         dest = args.collect
         copied = collect(root, dest)
-        write_text_atomic(dest / "time_to_solve.md", table(outcomes(dest, tasks, methods), reference_curve(args.reference)))
+        head = f"<!-- python benchmarks/time_to_solve.py --table --runs {dest} --milestones {args.milestones} -->\n"
+        write_text_atomic(dest / "time_to_solve.md",
+                          head + table(outcomes(dest, tasks, methods, milestones), reference_curve(args.reference, milestones), milestones))
         report = subprocess.call([sys.executable, "-m", "rmdsl", "report", str(dest), "-o", str(dest / "report")])
         print(f"collected {len(copied)} runs into {dest} (rmc report exit {report})", file=sys.stderr)
         code = code or report

@@ -37,9 +37,9 @@ import time
 import numpy as np
 import torch as th
 
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.factory import build
-from rmdsl.learners.presets import load_preset
+from rmdsl.runs.presets import load_preset
 
 TASK = "rmdsl/HalfCheetah-Task1-v0"
 SUBNORMAL_GOAL = 5.0

@@ -38,7 +38,7 @@ import time
 import numpy as np
 import torch as th
 
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.factory import build
 
 HC1 = "rmdsl/HalfCheetah-Task1-v0"

@@ -9,7 +9,7 @@ seeds. Writes ``OUT/report/``: ``curves.csv`` (the columns of
 ``summary.md``/``summary.csv``; prints the reference's landmarks and each
 method's final figures.
 
-Task and method names are the shared labels (:mod:`rmdsl.learners.labels`),
+Task and method names are the shared labels (:mod:`rmdsl.runs.names`),
 so ``rmdsl/HalfCheetah-Task1-v0`` meets the reference's
 ``half_cheetah_task1`` without being told.
 
@@ -31,9 +31,9 @@ import sys
 from pathlib import Path
 
 from rmdsl.learners import make_config, train
-from rmdsl.learners.config import parse_set
-from rmdsl.learners.labels import parse_method, run_method_label, task_label
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.config import parse_set
+from rmdsl.runs.names import parse_method, run_method_label, task_label
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.report.build import build_report
 from rmdsl.report.curves import read_reference
 

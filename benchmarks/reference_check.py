@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from rmdsl.cli import EXIT_INTERRUPTED
-from rmdsl.learners.labels import parse_method
+from rmdsl.runs.names import parse_method
 from rmdsl.report.curves import read_reference, seed_curve
 from rmdsl.report.runs import read_run
 

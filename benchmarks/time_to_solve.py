@@ -59,7 +59,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 from rmdsl.compiler.task import load_task  # noqa: E402
 from rmdsl.errors import RmdslError  # noqa: E402
 from rmdsl.fileio import write_text_atomic  # noqa: E402
-from rmdsl.learners.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir  # noqa: E402
+from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir  # noqa: E402
 from rmdsl.report.curves import read_reference  # noqa: E402
 from rmdsl.report.runs import find_runs, read_run  # noqa: E402
 from rmdsl.sweep.study import load_study  # noqa: E402

@@ -13,6 +13,10 @@ machine or compiled task shows as its diagram (needs Graphviz's ``dot``;
 without it, the text ``repr``).
 """
 
+import importlib.abc
+import importlib.util
+import sys
+
 import rmdsl.render  # noqa: F401  # installs the notebook display: machines show as diagrams in Jupyter
 from rmdsl.automaton.equivalence import Difference, equivalent, find_difference, rename_machine
 from rmdsl.automaton.guards import Guard
@@ -57,7 +61,36 @@ def _register_gymnasium_ids() -> None:
         pass
 
 
-_register_gymnasium_ids()
+class _RegisterWithGymnasium(importlib.abc.MetaPathFinder):
+    """Registers rmdsl's ids the moment Gymnasium is imported, so ``import rmdsl`` need not import it.
+
+    The run layer and reports (``rmdsl.runs``, ``rmdsl.report``) import no
+    Gymnasium; ``import gymnasium`` before or after ``import rmdsl`` still
+    finds the ids registered.
+    """
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)  # once: the import below must not come back here
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _register_gymnasium_ids()
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_gymnasium_ids()
+else:
+    sys.meta_path.insert(0, _RegisterWithGymnasium())
 
 
 def make_env(*args, **kwargs):

@@ -18,7 +18,7 @@ import pytest
 
 from rmdsl.cli import main
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import KEYS, MAX_STEPS, REMOVED_KEYS, RULES, TrainConfig, coerce, load_yaml, make_config, parse_set
+from rmdsl.runs.config import KEYS, MAX_STEPS, REMOVED_KEYS, RULES, TrainConfig, coerce, load_yaml, make_config, parse_set
 from tests.conftest import ROOT, TASKS
 
 CONFIGS = ROOT / "tests" / "bad_inputs" / "configs"

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import load_yaml
+from rmdsl.runs.config import load_yaml
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file kinds")
 

@@ -17,7 +17,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rmdsl.learners.config import KEYS, RULES, TrainConfig, coerce, make_config, parse_set
+from rmdsl.runs.config import KEYS, RULES, TrainConfig, coerce, make_config, parse_set
 
 _KIND_OF_TYPE = {int: "int", float: "float", bool: "bool", str: "str"}
 

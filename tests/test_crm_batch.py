@@ -7,7 +7,7 @@ import pytest
 
 from rmdsl.errors import RmdslError
 from rmdsl.learners import make_config
-from rmdsl.learners.config import FIXED_CRM_BATCH
+from rmdsl.runs.config import FIXED_CRM_BATCH
 from rmdsl.learners.factory import build, default_batch_size
 from rmdsl.learners.resolved_run import ResolvedRun
 

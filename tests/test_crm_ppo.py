@@ -275,7 +275,7 @@ def test_gae_per_column(name, n_steps):
 
 # (4) learn, save, load, predict ---------------------------------------------------------
 def test_learn_save_load_predict(tmp_path):
-    from rmdsl.learners.config import make_config
+    from rmdsl.runs.config import make_config
     from rmdsl.learners.factory import build_env, load_model
     from rmdsl.learners.train import train
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.monitor import Monitor
 
 import rmdsl
 from rmdsl.envs.factory import make_env
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.hrm import HRM
 from rmdsl.learners.train import evaluate
 from tests.conftest import TASKS

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from rmdsl.cli import main
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import KEYS, REMOVED_KEYS, RULES, TrainConfig, coerce, make_config, parse_set
+from rmdsl.runs.config import KEYS, REMOVED_KEYS, RULES, TrainConfig, coerce, make_config, parse_set
 
 FUZZ = settings(max_examples=300, deadline=10_000, suppress_health_check=[HealthCheck.too_slow])
 

@@ -141,7 +141,7 @@ def test_geometry_shaping_needs_positions_in_the_observation(tmp_path):
 
 def test_rmc_train_with_geometry_shaping(tmp_path, capsys):
     from rmdsl.cli import main
-    from rmdsl.learners.run_dir import RunDir
+    from rmdsl.runs.run_dir import RunDir
 
     out = tmp_path / "run"
     code = main(["train", "rmdsl/Point2D-Task1-v0", "--shaping", "geometry", "--steps", "300", "--out", str(out),
@@ -157,7 +157,7 @@ def test_rmc_train_with_geometry_shaping(tmp_path, capsys):
 
 
 def test_labels_name_geometry_shaping():
-    from rmdsl.learners.labels import parse_method
+    from rmdsl.runs.names import parse_method
 
     spec = parse_method("sbx-crossq-crm-geoshaping")
     assert spec.settings()["shaping_potential"] == "geometry" and spec.shaping and spec.label == "sbx-crossq-crm-geoshaping"

@@ -11,7 +11,7 @@ from stable_baselines3.common.monitor import Monitor
 
 import rmdsl
 from rmdsl.envs.factory import make_env
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.hrm import HRM, Controller, OptionMachine, OptionReplayBuffer, hrm_options, option_edges
 from rmdsl.learners.shaping import potentials
 from tests.conftest import TASKS
@@ -404,7 +404,7 @@ def test_load_rejects_other_tasks(tmp_path):
 
 
 def test_train_driver_checkpoints_and_resumes(tmp_path):
-    from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
+    from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
     from rmdsl.learners.train import train
 
     cfg = make_config(

@@ -63,8 +63,8 @@ def test_controller_net_arch_falls_back_to_net_arch(tmp_path, capsys):
 
 
 def test_estimate_counts_the_controller_for_hrm_only():
-    from rmdsl.envs.factory import resolve_task
-    from rmdsl.learners.config import make_config
+    from rmdsl.compiler.shipped import resolve_task
+    from rmdsl.runs.config import make_config
 
     task = resolve_task("rmdsl/Point1D-Task5-v0")
     hrm = make_config({"task": "rmdsl/Point1D-Task5-v0", "method": "hrm"})

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
-from rmdsl.learners.labels import MethodSpec, method_label, parse_method, task_label
+from rmdsl.runs.config import ALGOS, BACKENDS, METHODS
+from rmdsl.runs.names import MethodSpec, method_label, parse_method, task_label
 
 from tests.conftest import REFERENCE_CURVES as REFERENCE
 

@@ -3,7 +3,7 @@
 The graph (``a <- b``: ``b`` may import ``a``; transitively, so ``cli`` may
 import ``compiler``)::
 
-    {syntax, automaton} <- compiler <- {render, envs} <- learners <- cli
+    {syntax, automaton} <- compiler <- {render, envs, runs} <- learners <- cli
 
 Modules at the top of the package, :data:`BASE` (``errors``, ``resources``,
 ``extras``, ``fileio``), are usable from every layer and import only each
@@ -50,8 +50,9 @@ DIRECT = {
     "compiler": frozenset({"syntax", "automaton"}),
     "render": frozenset({"compiler"}),
     "envs": frozenset({"compiler"}),
-    "learners": frozenset({"render", "envs"}),
-    "report": frozenset({"learners"}),  # reads run directories; no torch
+    "runs": frozenset({"compiler"}),  # configs, names, run directories; no torch, Gymnasium, JAX or Ray
+    "learners": frozenset({"render", "envs", "runs"}),
+    "report": frozenset({"runs"}),  # reads run directories; no torch
     "sweep": frozenset({"learners"}),
     "cli": frozenset({"sweep", "report", "rmdsl"}),
     "rmdsl": frozenset({"render", "envs"}),  # the façade: rmdsl/__init__.py
@@ -294,7 +295,7 @@ def _planted(real, name: str, extra: str, *, is_package: bool = False) -> list[s
         ("rmdsl.automaton.bdd", "import rmdsl", "imports rmdsl (rmdsl)"),  # the façade pulls in everything
         ("rmdsl.render.graphviz_render", "from rmdsl.envs import make_env", "(render) imports rmdsl.envs (envs)"),
         ("rmdsl.envs.wrapper", "from .. import render", "(envs) imports rmdsl (render)"),
-        ("rmdsl.compiler.task", "import importlib\nimportlib.import_module('rmdsl.learners.config')", "imports rmdsl.learners.config"),
+        ("rmdsl.compiler.task", "import importlib\nimportlib.import_module('rmdsl.runs.config')", "imports rmdsl.runs.config"),
         ("rmdsl.errors", "from rmdsl.syntax import ast", "rmdsl.errors (errors) imports rmdsl.syntax"),
         ("rmdsl.compiler.task", "def f():\n    import torch", "imports torch outside"),
         ("rmdsl.envs.wrapper", "import graphviz", "imports graphviz, confined"),
@@ -337,3 +338,28 @@ def test_relative_imports_resolve_from_packages_and_modules(real):
         assert got == [("rmdsl.envs", "wrapper"), ("rmdsl", "errors"), ("rmdsl.compiler.task", "Task")]
     with pytest.raises(ValueError, match="beyond the top package"):
         list(imports(Module("rmdsl.errors", False, "from .. import x"), real))
+
+
+def test_the_run_layer_and_reports_import_no_heavy_package():
+    """``rmdsl.runs`` and ``rmdsl.report`` in a fresh interpreter: no torch, Gymnasium, JAX or Ray loaded."""
+    import subprocess
+    import sys
+
+    code = ("import sys, rmdsl.runs.config, rmdsl.runs.names, rmdsl.runs.presets, rmdsl.runs.run_dir, "
+            "rmdsl.runs.stored, rmdsl.runs.checkpoint_manifest, rmdsl.report, rmdsl.report.build, rmdsl.report.runs, "
+            "rmdsl.report.summary, rmdsl.report.curves; "
+            "print(sorted(m for m in ('torch', 'gymnasium', 'jax', 'ray', 'stable_baselines3', 'mujoco', 'sbx') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PKG.parent)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_gymnasium_ids_are_registered_whichever_is_imported_first():
+    import subprocess
+    import sys
+
+    for code in ("import rmdsl, gymnasium as gym; print(gym.spec('rmdsl/Point1D-Task1-v0').id)",
+                 "import gymnasium as gym, rmdsl; print(gym.spec('rmdsl/Point1D-Task1-v0').id)",
+                 "import rmdsl.runs.config, stable_baselines3, gymnasium as gym; print(gym.spec('rmdsl/Ant-Task1-v0').id)"):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PKG.parent)
+        assert out.returncode == 0 and out.stdout.strip().startswith("rmdsl/"), code + out.stderr

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import pytest
 
-from rmdsl.envs.factory import resolve_task
+from rmdsl.compiler.shipped import resolve_task
 from rmdsl.learners import evaluate, make_config, train
 from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun

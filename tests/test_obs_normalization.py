@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from rmdsl.cli import main
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.factory import build, load_model
 from rmdsl.learners.obs_normalization import ObservationNormalizer, ObsNormalizationCallback, find_normalizer
 from rmdsl.learners.resolved_run import ResolvedRun

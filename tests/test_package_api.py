@@ -23,7 +23,7 @@ def test_every_public_name_resolves():
 
 
 def test_the_cli_parser_and_config_need_no_torch():
-    code = "import sys, rmdsl.cli, rmdsl.learners.config; rmdsl.cli.build_parser(); print('torch' in sys.modules)"
+    code = "import sys, rmdsl.cli, rmdsl.runs.config; rmdsl.cli.build_parser(); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"

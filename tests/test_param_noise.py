@@ -122,9 +122,9 @@ def test_exploration_uses_one_perturbation_per_episode():
 
 
 def test_hrm_options_learn_with_baselines_ddpg_and_keep_sigma_across_save(tmp_path):
-    from rmdsl.learners.config import make_config
+    from rmdsl.runs.config import make_config
     from rmdsl.learners.factory import build, load_model
-    from rmdsl.learners.presets import load_preset
+    from rmdsl.runs.presets import load_preset
 
     config = make_config(load_preset("original-ddpg-hrm").settings, {"task": "rmdsl/Point1D-Task5-v0", "total_steps": 400})
     setup = build(config)

@@ -7,9 +7,9 @@ import yaml
 
 from rmdsl.cli import main
 from rmdsl.learners.baselines_ddpg import uses_baselines_ddpg
-from rmdsl.learners.config import make_config
-from rmdsl.learners.presets import list_presets, load_preset, preset_names
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.config import make_config
+from rmdsl.runs.presets import list_presets, load_preset, preset_names
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.resources import data_path
 
 

@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from rmdsl.cli import main
-from rmdsl.learners.config import make_config
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.config import make_config
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.report.build import build_report
 
 TASK = "rmdsl/Point1D-Task1-v0"

@@ -7,8 +7,9 @@ import pytest
 
 from rmdsl.compiler.shipped import load_shipped
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import make_config
-from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun, stored_differences
+from rmdsl.runs.config import make_config
+from rmdsl.learners.resolved_run import ResolvedRun
+from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
 from rmdsl.learners.shaping import potentials
 from rmdsl.learners.train import train
 
@@ -63,7 +64,7 @@ def test_stored_runs_and_their_differences(tmp_path):
 
 
 def test_extending_a_run_records_the_new_budget_and_unfinalises_the_old_model(tmp_path):
-    from rmdsl.learners.run_dir import RunDir
+    from rmdsl.runs.run_dir import RunDir
 
     out = tmp_path / "run"
     train(make_config(TINY), out)

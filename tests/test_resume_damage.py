@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 
 from rmdsl.cli import main
-from rmdsl.learners.checkpoint_manifest import MANIFEST, CheckpointDamaged, verify
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.checkpoint_manifest import MANIFEST, CheckpointDamaged, verify
+from rmdsl.runs.run_dir import RunDir
 from tests.test_train import FAST as TRAIN_FAST
 
 FAST = [*TRAIN_FAST, "--set", "eval_every=0"]
@@ -213,7 +213,7 @@ def test_eval_skips_a_damaged_final_model(run, capsys):
 
 
 def test_verify_names_each_file(tmp_path):
-    from rmdsl.learners import checkpoint_manifest
+    from rmdsl.runs import checkpoint_manifest
 
     ckpt = tmp_path / "step-000000001"
     ckpt.mkdir()

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from rmdsl.cli import main
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.resources import data_path
 from tests.test_train import FAST as TRAIN_FAST
 

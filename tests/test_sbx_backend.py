@@ -30,7 +30,7 @@ from rmdsl.learners import evaluate, make_config, train
 from rmdsl.learners.crm_buffer import CRMReplayBuffer
 from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.run_dir import RunDir
 from tests.test_learning import BUDGET, SETTINGS
 
 HAVE_SBX = importlib.util.find_spec("sbx") is not None and importlib.util.find_spec("jax") is not None

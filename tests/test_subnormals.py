@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from rmdsl.learners.config import make_config
+from rmdsl.runs.config import make_config
 from rmdsl.learners.subnormals import flushing, flushing_subnormals
 
 TINY_RUN = {

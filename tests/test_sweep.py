@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from rmdsl.cli import main
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.sweep import load_study, run_sweep
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import RESUME, differences, plan_study

@@ -22,7 +22,7 @@ from rmdsl.learners.crm_buffer import CRMReplayBuffer
 from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.obs_normalization import ObsNormalizationCallback, find_normalizer
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.run_dir import RunDir
 from tests.test_learning import SETTINGS
 
 TOY = "rmdsl/Point1D-Task1-v0"
@@ -72,7 +72,7 @@ def test_crm_uses_the_counterfactual_buffer_with_shaping():
 
 
 def test_hrm_learns_options_with_tqc_not_crossq():
-    from rmdsl.learners.config import HRM_OPTION_ALGOS
+    from rmdsl.runs.config import HRM_OPTION_ALGOS
     from rmdsl.learners.hrm import OPTION_ALGOS
 
     assert tuple(OPTION_ALGOS) == HRM_OPTION_ALGOS  # one list, two views: names in config, classes in hrm

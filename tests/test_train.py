@@ -15,8 +15,8 @@ import yaml
 
 from rmdsl.cli import main
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import make_config, parse_set
-from rmdsl.learners.run_dir import RunDir
+from rmdsl.runs.config import make_config, parse_set
+from rmdsl.runs.run_dir import RunDir
 from tests.conftest import ROOT
 
 FAST = [
@@ -200,7 +200,7 @@ def test_eval_records_a_video(tmp_path, capsys):
 def test_resume_of_a_run_stopped_after_its_last_checkpoint_saves_the_final_model(tmp_path):
     """A kill (or a Ctrl-C on the last step) between the last checkpoint and final_model.zip: resuming has
     nothing to train, but must leave the final model, or a sweep calls the run unfinished for ever."""
-    from rmdsl.learners.run_dir import FINAL_MODEL
+    from rmdsl.runs.run_dir import FINAL_MODEL
     from rmdsl.learners.train import train
     from rmdsl.sweep.status import is_done, run_facts
 

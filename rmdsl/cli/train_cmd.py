@@ -14,7 +14,7 @@ from rmdsl.errors import RmdslError
 
 def register(sub) -> None:
     """Adds the ``train`` subcommand."""
-    from rmdsl.learners.config import ALGOS, BACKENDS, METHODS
+    from rmdsl.runs.config import ALGOS, BACKENDS, METHODS
 
     p = sub.add_parser(
         "train",
@@ -49,7 +49,7 @@ def register(sub) -> None:
 
 def _parse_steps(text: str) -> int:
     """``--steps`` by the rule of ``total_steps``, so ``3e6`` means the same here as in a config file."""
-    from rmdsl.learners.config import coerce
+    from rmdsl.runs.config import coerce
 
     return coerce("total_steps", text, label="--steps")
 
@@ -77,19 +77,19 @@ def check_out_dir(path: Path, flag: str = "--out") -> None:
 def default_out(config) -> Path:
     """``runs/<task label>-<method label>-<seed>``, e.g. ``runs/half_cheetah_task1-sbx-sac-crm-shaping-0``.
 
-    The labels are :mod:`rmdsl.learners.labels`', the names sweeps and
+    The labels are :mod:`rmdsl.runs.names`', the names sweeps and
     reports give the same runs, so the task is named alike whether it was
     given as a file or as its registered id, and an ``env_id`` override or
     the JAX backend gets a folder of its own.
     """
-    from rmdsl.learners.labels import run_method_label, task_label
+    from rmdsl.runs.names import run_method_label, task_label
 
     return Path("runs") / f"{task_label(config.task, config.env_id)}-{run_method_label(config)}-{config.seed}"
 
 
 def coerce_key(key: str, value):
     """One preset setting, checked like a config-file entry."""
-    from rmdsl.learners.config import check_key, coerce
+    from rmdsl.runs.config import check_key, coerce
 
     check_key(key)
     return coerce(key, value)
@@ -97,7 +97,7 @@ def coerce_key(key: str, value):
 
 def list_presets_text() -> int:
     """Prints every shipped preset: name, what it reproduces, departures and settings."""
-    from rmdsl.learners.presets import list_presets
+    from rmdsl.runs.presets import list_presets
 
     for i, preset in enumerate(list_presets()):
         if i:
@@ -112,7 +112,7 @@ def list_presets_text() -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.learners.config import load_yaml, make_config, parse_set
+    from rmdsl.runs.config import load_yaml, make_config, parse_set
     from rmdsl.learners.train import train
 
     if args.list_presets:
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
             )
     layers: list[dict] = []
     if args.preset:
-        from rmdsl.learners.presets import load_preset
+        from rmdsl.runs.presets import load_preset
 
         preset = load_preset(args.preset)
         try:
@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     if args.shaping is not None:
         flags.update(shaping=True, shaping_potential=args.shaping)
     if args.seed is not None:
-        from rmdsl.learners.config import coerce
+        from rmdsl.runs.config import coerce
 
         flags["seed"] = coerce("seed", args.seed, label="--seed")
     if args.steps is not None:

@@ -16,7 +16,8 @@ from rmdsl.compiler.task import Task, load_task
 from rmdsl.errors import RmdslError
 from rmdsl.resources import data_path
 
-__all__ = ["SHIPPED_TASKS", "ShippedTask", "is_task_id", "load_shipped", "shipped_task"]
+__all__ = ["SHIPPED_TASKS", "ShippedTask", "is_task_id", "load_shipped", "registered_env_override", "resolve",
+           "resolve_task", "shipped_task"]
 
 
 @dataclass(frozen=True)
@@ -71,3 +72,34 @@ def load_shipped(task_id: str) -> Task:
         RmdslError: Not a registered task id.
     """
     return _load(shipped_task(task_id).task_file)
+
+
+def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
+    """The compiled task a name means and, for a registered id, the environment it runs on.
+
+    The one resolver of task names: a compiled task is itself; ``rmdsl/...``
+    that is not a file is a registered id; anything else is a task file's
+    path (relative to the current folder).
+
+    Raises:
+        RmdslError: ``task`` looks like an rmdsl id but is not a registered one.
+        SourceError: Problems in the task file.
+    """
+    if isinstance(task, Task):
+        return task, None
+    text = str(task)
+    if is_task_id(text):
+        return load_shipped(text), shipped_task(text).env_id
+    return load_task(text), None
+
+
+def resolve_task(task: str | Path | Task) -> Task:
+    """The compiled task a name means (see :func:`resolve`)."""
+    return resolve(task)[0]
+
+
+def registered_env_override(task: str) -> str | None:
+    """The environment a registered task id runs on, when it overrides its task file's (else ``None``)."""
+    if not is_task_id(task) or task not in SHIPPED_TASKS:
+        return None
+    return SHIPPED_TASKS[task].env_id

@@ -7,37 +7,10 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id, load_shipped, shipped_task
-from rmdsl.compiler.task import Task, load_task
+from rmdsl.compiler.shipped import is_task_id, resolve
+from rmdsl.compiler.task import Task
 from rmdsl.envs.wrapper import RewardMachineEnv
 from rmdsl.errors import RmdslError
-
-
-def resolve_task(task: str | Path | Task) -> Task:
-    """A compiled task from a task, a task-file path or a registered rmdsl id."""
-    return resolve(task)[0]
-
-
-def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
-    """The compiled task and, for a registered id, the environment it runs on.
-
-    Raises:
-        RmdslError: ``task`` looks like an rmdsl id but is not a registered one.
-        SourceError: Problems in the task file.
-    """
-    if isinstance(task, Task):
-        return task, None
-    text = str(task)
-    if is_task_id(text):
-        return load_shipped(text), shipped_task(text).env_id
-    return load_task(text), None
-
-
-def registered_env_override(task: str) -> str | None:
-    """The environment a registered task id runs on, when it overrides its task file's (else ``None``)."""
-    if not is_task_id(task) or task not in SHIPPED_TASKS:
-        return None
-    return SHIPPED_TASKS[task].env_id
 
 
 def make_base_env(

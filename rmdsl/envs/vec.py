@@ -26,7 +26,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from rmdsl.compiler.task_data import Task
 from rmdsl.envs.adapters import task_quantity_keys
-from rmdsl.envs.factory import env_settings, make_base_env, resolve
+from rmdsl.compiler.shipped import resolve
+from rmdsl.envs.factory import env_settings, make_base_env
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.start import StartStateWrapper
 from rmdsl.envs.wrapper import OBS_MODES, RewardMachineEnv, check_finite_action

@@ -117,7 +117,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         super().__init__(env)
         if not isinstance(task, Task):
-            from rmdsl.envs.factory import resolve_task
+            from rmdsl.compiler.shipped import resolve_task
 
             task = resolve_task(task)
         if obs_mode not in OBS_MODES:

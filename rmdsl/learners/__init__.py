@@ -1,9 +1,9 @@
 """The learner layer: CRM, HRM, cross-product baselines and reward shaping over SB3.
 
 Imports torch and stable-baselines3; nothing below this layer does. The names
-below are imported on first use, so ``rmdsl.learners.config`` (the settings
-and their validation, which the CLI needs to build its parser) imports
-without the ``rl`` extra.
+below are imported on first use, so importing the package costs nothing;
+``TrainConfig`` and ``make_config`` come from the run layer
+(:mod:`rmdsl.runs.config`), which imports without the ``rl`` extra.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import types
 
 #: Public name -> module that defines it.
 _EXPORTS = {
-    "TrainConfig": "rmdsl.learners.config",
-    "make_config": "rmdsl.learners.config",
+    "TrainConfig": "rmdsl.runs.config",
+    "make_config": "rmdsl.runs.config",
     "CounterfactualMachine": "rmdsl.learners.crm_buffer",
     "CRMReplayBuffer": "rmdsl.learners.crm_buffer",
     "CRMPPO": "rmdsl.learners.crm_ppo",

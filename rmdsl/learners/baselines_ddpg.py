@@ -40,7 +40,7 @@ from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.utils import polyak_update
 
-from rmdsl.learners.config import BASELINES_DDPG_KEYS, TrainConfig
+from rmdsl.runs.config import BASELINES_DDPG_KEYS, TrainConfig
 from rmdsl.learners.param_noise import AdaptiveParamNoise, action_distance, perturb_into, perturbed_copy
 
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 
 
 class EpisodeTracker:
@@ -74,7 +74,7 @@ class EpisodeTracker:
 
 
 def episode_row(step: int, episode: int, ep: dict, steps_per_s: float, num_states: int, interrupted: bool) -> dict:
-    """One ``episodes.csv`` row (see :mod:`rmdsl.learners.run_dir` for the columns).
+    """One ``episodes.csv`` row (see :mod:`rmdsl.runs.run_dir` for the columns).
 
     Args:
         step: The training step the row is logged at.

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners import checkpoint_manifest
-from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
+from rmdsl.runs import checkpoint_manifest
+from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.learners.run_dir import FINAL_MODEL, RunDir
+from rmdsl.runs.run_dir import FINAL_MODEL, RunDir
 from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.train import evaluate
 

@@ -16,7 +16,7 @@ that chooses between them.
 Every algorithm uses its library's own policies with 2×256 ReLU networks by
 default (for CrossQ too: sb3-contrib's own default critic is 1024 wide).
 
-:func:`build` checks what :mod:`rmdsl.learners.config` cannot check alone,
+:func:`build` checks what :mod:`rmdsl.runs.config` cannot check alone,
 before any model exists: that the algorithm fits the environment's action
 space, that the device exists, that an explicit ``batch_size`` does not exceed
 what the buffer or rollout can hold, and that the run fits in this machine's
@@ -41,7 +41,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from rmdsl.compiler.task_data import Task
 from rmdsl.errors import RmdslError
 from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
-from rmdsl.learners.config import FIXED_CRM_BATCH, OFF_POLICY, TrainConfig
+from rmdsl.runs.config import FIXED_CRM_BATCH, OFF_POLICY, TrainConfig
 from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
 from rmdsl.learners.resolved_run import ResolvedRun

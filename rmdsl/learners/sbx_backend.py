@@ -17,7 +17,7 @@ Everything that imports JAX lives here, and this module is imported only for
 ``pip install "rmdsl[jax]"``.
 
 SBX has SAC, TD3, DDPG, TQC and CrossQ (and DQN and PPO, which rmdsl does
-not route here; see :data:`rmdsl.learners.config.SBX_ALGOS`). Deliberate
+not route here; see :data:`rmdsl.runs.config.SBX_ALGOS`). Deliberate
 choices, where SBX's defaults differ from SB3's:
 
 * DDPG: SBX's critic learning rate defaults to 1e-3; here both networks use
@@ -32,7 +32,7 @@ choices, where SBX's defaults differ from SB3's:
 
 Keys SBX cannot honour (``normalize_obs``, the baselines-DDPG keys, torch
 device names) are refused by :meth:`TrainConfig.validate
-<rmdsl.learners.config.TrainConfig.validate>`, never ignored.
+<rmdsl.runs.config.TrainConfig.validate>`, never ignored.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Training runs: start, checkpoint, resume, stop cleanly on Ctrl-C.
 
 Resume uses the newest checkpoint that is intact: one whose files match its
-manifest (see :mod:`rmdsl.learners.checkpoint_manifest`) and load. Newer
+manifest (see :mod:`rmdsl.runs.checkpoint_manifest`) and load. Newer
 damaged ones are reported (which file, and why) and set aside as
 ``damaged-step-...``; when no checkpoint is intact, resume fails with an
 :class:`~rmdsl.errors.RmdslError` listing every damaged file. Checkpoints
@@ -23,14 +23,15 @@ from stable_baselines3.common.logger import configure
 
 from rmdsl.errors import RmdslError
 from rmdsl.learners.callbacks import TrainingCallback
-from rmdsl.learners.config import TrainConfig
+from rmdsl.runs.config import TrainConfig
 from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.obs_normalization import ObsNormalizationCallback
-from rmdsl.learners import checkpoint_manifest
-from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
-from rmdsl.learners.resolved_run import RESUMABLE_KEYS, ResolvedRun, stored_differences
+from rmdsl.runs import checkpoint_manifest
+from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
+from rmdsl.learners.resolved_run import ResolvedRun
+from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.learners.run_dir import EPISODES, EVAL, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 
 
 @dataclass

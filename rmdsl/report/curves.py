@@ -14,7 +14,7 @@ left out.
 The CSV format, shared with the reference data: columns ``task, method,
 step, seeds, mean_return, min_return, max_return``; methods may be written in
 the original code's order (``hrm-ddpg``) and are normalised by
-:func:`rmdsl.learners.labels.parse_method`.
+:func:`rmdsl.runs.names.parse_method`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text
-from rmdsl.learners.labels import parse_method
+from rmdsl.runs.names import parse_method
 from rmdsl.report.runs import Episodes, Run
 from rmdsl.report.stats import DEFAULT_REPS, iqm, stratified_bootstrap_ci
 

@@ -4,8 +4,8 @@ A run directory is recognised by its files, not by where it lies: a folder
 with ``config.yaml`` and ``episodes.csv`` or ``task.rm`` (what ``rmc
 train`` writes first; a run that has not finished an episode yet has no
 ``episodes.csv``). Its task and method labels come from its stored
-configuration through :mod:`rmdsl.learners.labels`, resolved by
-:func:`rmdsl.learners.config.make_config` (so an HRM run whose ``algo`` is
+configuration through :mod:`rmdsl.runs.names`, resolved by
+:func:`rmdsl.runs.config.make_config` (so an HRM run whose ``algo`` is
 ``null`` is ``ddpg-hrm``, as training resolved it). Sweeps put runs at
 ``OUT/<task>/<method>/seed<k>``, but nothing here depends on that layout.
 
@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
-from rmdsl.learners.config import make_config
-from rmdsl.learners.labels import run_method_label, task_label
-from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation
+from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
+from rmdsl.runs.config import make_config
+from rmdsl.runs.names import run_method_label, task_label
+from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 

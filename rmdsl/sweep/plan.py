@@ -2,7 +2,7 @@
 
 A run directory that already exists must have been made with the settings
 the study gives it now. Its stored ``config.yaml`` is read through the same
-rules as any config (:func:`rmdsl.learners.config.make_config`) and compared
+rules as any config (:func:`rmdsl.runs.config.make_config`) and compared
 key by key with the run's resolved configuration, except
 
 * ``total_steps``, which may grow (the run resumes and trains longer; a
@@ -43,11 +43,11 @@ class Planned:
 def differences(spec, run_dir: Path) -> list[str]:
     """How the run in ``run_dir`` differs from ``spec`` (one line per key; empty: the same run).
 
-    The rule is :func:`rmdsl.learners.resolved_run.stored_differences`, the
+    The rule is :func:`rmdsl.runs.stored.stored_differences`, the
     one that resuming a run checks too.
     """
-    from rmdsl.learners.resolved_run import stored_differences
-    from rmdsl.learners.run_dir import TASK
+    from rmdsl.runs.stored import stored_differences
+    from rmdsl.runs.run_dir import TASK
 
     try:
         found = stored_differences(run_dir, spec.config, spec.task_source)
@@ -74,7 +74,7 @@ def plan_study(study) -> list[Planned]:
             difference listed, naming the run and the key), or a run's
             folder is a file.
     """
-    from rmdsl.learners.run_dir import CONFIG
+    from rmdsl.runs.run_dir import CONFIG
 
     layout = SweepLayout(study.out)
     if study.out.exists() and not study.out.is_dir():

@@ -42,7 +42,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import SweepProgress
-from rmdsl.learners.run_dir import last_row
+from rmdsl.runs.run_dir import last_row
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
 
@@ -322,7 +322,7 @@ def _indent(text: str, prefix: str) -> str:
 def _training_now(layout: SweepLayout, active: dict[str, Job], session: str) -> tuple[int, float]:
     """How many runs train now (a live heartbeat of this sweep: Ray's queued tasks do not count), and
     the sum of their newest steps/s (their episodes.csv)."""
-    from rmdsl.learners.run_dir import EPISODES
+    from rmdsl.runs.run_dir import EPISODES
 
     running, total = 0, 0.0
     now = time.time()

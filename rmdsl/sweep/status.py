@@ -54,8 +54,8 @@ def _float(text: str | None) -> float | None:
 
 def run_facts(run_dir: Path) -> RunFacts:
     """Reads a run directory's progress (missing files mean no progress)."""
-    from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
-    from rmdsl.learners.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir, last_evaluation, last_row
+    from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
+    from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir, last_evaluation, last_row
 
     run = RunDir(run_dir)
     exists = (run_dir / CONFIG).is_file()

@@ -9,7 +9,7 @@ A study file is YAML::
       - ../../tasks/half_cheetah/task3.rm
       - task: rmdsl/Ant-Task1-v0    # or a mapping with the task's own step budget
         steps: 1e6
-    methods:                        # method labels (rmdsl.learners.labels)
+    methods:                        # method labels (rmdsl.runs.names)
       - sac-crm
       - ddpg-crm-shaping
       - name: ddpg-hrm              # or a mapping with per-method settings
@@ -26,7 +26,7 @@ a study means the same runs whatever the current folder (``--status`` from
 another shell finds the same directory).
 
 **Settings** of a run, later layers winning: the study's defaults of
-``rmc train`` (:class:`~rmdsl.learners.config.TrainConfig`), one torch
+``rmc train`` (:class:`~rmdsl.runs.config.TrainConfig`), one torch
 thread per run, the method's ``preset``, the study's ``set``, the method's
 ``set``, then what the grid fixes: ``task``, ``backend``/``algo``/``method``/``shaping``
 (from the label), ``seed``, ``total_steps`` (``steps``) and ``progress``
@@ -41,7 +41,7 @@ under two spellings, e.g. its file and its id, too); a combination of
 settings that ``rmc train`` would refuse (at the method's entry).
 
 Each run is named ``<task>/<method>/seed<k>`` with the labels of
-:mod:`rmdsl.learners.labels`, which is also its folder below ``out``.
+:mod:`rmdsl.runs.names`, which is also its folder below ``out``.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ class RunSpec:
         task_label: The task's label.
         method_label: The method's label.
         seed: The run's seed.
-        config: The resolved, validated configuration (``rmdsl.learners.config.TrainConfig``).
+        config: The resolved, validated configuration (``rmdsl.runs.config.TrainConfig``).
         task_source: The task file's text (a rerun compares it with the run's ``task.rm``).
         line: The line of the method's entry in the study file.
     """
@@ -184,7 +184,7 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
     Raises:
         SourceError: A problem in the text, at its ``file:line:col``.
     """
-    from rmdsl.learners.config import make_config
+    from rmdsl.runs.config import make_config
 
     filename = str(path)
     folder = path.resolve().parent
@@ -228,7 +228,7 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
                     config = make_config(*layers, fixed)
                 except RmdslError as exc:
                     raise method.node.error(f"{method.label} on {task.label}: {exc}") from None
-                from rmdsl.learners.labels import task_label
+                from rmdsl.runs.names import task_label
 
                 t_label = task_label(config.task, config.env_id)
                 run_id = f"{t_label}/{method.label}/seed{seed}"
@@ -253,7 +253,7 @@ def _text(node: Node, what: str) -> str:
 
 
 def _count(node: Node, what: str, low: int, high: int) -> int:
-    from rmdsl.learners.config import Rule, check_value
+    from rmdsl.runs.config import Rule, check_value
 
     try:
         return check_value(node.value(), Rule("int", low=low, high=high), what)
@@ -265,7 +265,7 @@ def _count(node: Node, what: str, low: int, high: int) -> int:
 
 def _setting(node: Node, key: str, label: str | None = None) -> Any:
     """One config value, checked by its rule (errors at the value's position)."""
-    from rmdsl.learners.config import coerce
+    from rmdsl.runs.config import coerce
 
     value = node.value()
     try:
@@ -276,7 +276,7 @@ def _setting(node: Node, key: str, label: str | None = None) -> Any:
 
 def _settings(node: Node) -> dict[str, Any]:
     """A ``set:`` mapping: known, non-grid keys, each value checked."""
-    from rmdsl.learners.config import REMOVED_KEYS, check_key
+    from rmdsl.runs.config import REMOVED_KEYS, check_key
 
     if node.kind != "mapping":
         raise node.error("set: is a mapping of settings, e.g. set: {checkpoint_every: 50000}")
@@ -316,7 +316,7 @@ def _seeds(node: Node) -> list[int]:
 def _tasks(node: Node, folder: Path) -> list[_Task]:
     from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped
     from rmdsl.compiler.task import load_task
-    from rmdsl.learners.labels import task_label
+    from rmdsl.runs.names import task_label
 
     items = node.sequence()
     if not items:
@@ -367,7 +367,7 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
 
 
 def _methods(node: Node) -> list[_Method]:
-    from rmdsl.learners.labels import parse_method
+    from rmdsl.runs.names import parse_method
 
     items = node.sequence()
     if not items:
@@ -406,8 +406,8 @@ def _methods(node: Node) -> list[_Method]:
 
 def _preset(node: Node, spec) -> dict[str, Any]:
     """A shipped preset's settings for a method: its algorithm and method must be the label's."""
-    from rmdsl.learners.config import check_key, coerce
-    from rmdsl.learners.presets import load_preset
+    from rmdsl.runs.config import check_key, coerce
+    from rmdsl.runs.presets import load_preset
 
     name = _text(node, "preset")
     try:

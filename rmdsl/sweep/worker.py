@@ -213,7 +213,7 @@ def prepare(run_dir: Path) -> bool:
     run starts again from step 0. Only a folder that is a run (it has
     ``config.yaml``) without any checkpoint or final model is removed.
     """
-    from rmdsl.learners.run_dir import CONFIG, FINAL_MODEL, RunDir
+    from rmdsl.runs.run_dir import CONFIG, FINAL_MODEL, RunDir
 
     run = RunDir(run_dir)
     if not (run_dir / CONFIG).is_file():
@@ -251,7 +251,7 @@ def execute(job: Job) -> Outcome:
         t0 = time.perf_counter()
         steps = 0
         try:
-            from rmdsl.learners.config import make_config
+            from rmdsl.runs.config import make_config
             from rmdsl.learners.train import train
 
             t0 = time.perf_counter()  # a worker's first job imports torch: worker start-up, not training

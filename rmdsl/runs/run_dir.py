@@ -14,7 +14,7 @@ Layout::
 
 A checkpoint directory is written under a temporary name, closed by its
 manifest (sizes and SHA-256 of its files, see
-:mod:`rmdsl.learners.checkpoint_manifest`) and renamed when complete;
+:mod:`rmdsl.runs.checkpoint_manifest`) and renamed when complete;
 ``LATEST`` is then replaced atomically. A run killed at any moment therefore
 resumes from the last complete checkpoint, and one damaged afterwards (a
 truncated copy, a full disk) is detected before it is loaded. ``LATEST`` is
@@ -50,8 +50,8 @@ import yaml
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
-from rmdsl.learners import checkpoint_manifest
-from rmdsl.learners.checkpoint_manifest import CheckpointDamaged
+from rmdsl.runs import checkpoint_manifest
+from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 
 CONFIG = "config.yaml"
 TASK = "task.rm"
@@ -152,7 +152,7 @@ class RunDir:
             SourceError: ``task.rm`` does not compile.
         """
         from rmdsl.compiler.task import parse_and_compile
-        from rmdsl.envs.factory import resolve_task
+        from rmdsl.compiler.shipped import resolve_task
 
         p = self.path / TASK
         if not p.exists():

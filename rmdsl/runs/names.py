@@ -3,7 +3,7 @@
 These names are shared by study files (``rmc sweep``), sweep directories
 (``OUT/<task>/<method>/seed<k>``), reports (``rmc report``) and the reference
 CSVs of the original study, so they have one owner: this module. It is plain
-text handling over :mod:`rmdsl.learners.config`'s choices and needs no torch.
+text handling over :mod:`rmdsl.runs.config`'s choices and needs no torch.
 
 A method label is ``ALGO-METHOD`` with ``-shaping`` appended when automated
 reward shaping is on, e.g. ``sac-crm``, ``ddpg-hrm``, ``td3-cross-shaping``,
@@ -28,7 +28,7 @@ from pathlib import PurePath
 
 from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id
 from rmdsl.errors import RmdslError
-from rmdsl.learners.config import ALGOS, BACKENDS, METHODS, TrainConfig
+from rmdsl.runs.config import ALGOS, BACKENDS, METHODS, TrainConfig
 
 __all__ = ["MethodSpec", "method_label", "parse_method", "run_method_label", "task_label"]
 

@@ -1,0 +1,60 @@
+"""Is this the stored run? How a run of a configuration differs from the run stored in a directory.
+
+The rule that ``--resume`` and a sweep's rerun apply alike: a stored run
+keeps its settings, except :data:`RESUMABLE_KEYS` (``total_steps`` may
+grow), and its task is compared by the text it stored.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rmdsl.errors import RmdslError
+from rmdsl.runs.config import KEYS, TrainConfig, make_config
+from rmdsl.runs.run_dir import TASK, RunDir
+
+__all__ = ["RESUMABLE_KEYS", "stored_differences"]
+
+#: The settings a resumed run may change: train longer, show or hide the progress bar.
+RESUMABLE_KEYS = ("total_steps", "progress")
+
+
+def stored_differences(path: str | Path, config: TrainConfig, task_source: str) -> list[tuple[str, Any, Any]]:
+    """How the run stored in ``path`` differs from a run of ``config`` on the task ``task_source``.
+
+    Returns:
+        ``(key, stored value, new value)`` for every setting that differs
+        (:data:`RESUMABLE_KEYS` are free, except that ``total_steps`` may
+        not shrink), and ``("task.rm", stored text, new text)`` when the
+        task text differs; empty for the same run. ``config.task`` itself is
+        not compared: the task is compared by its text (for runs older than
+        ``task.rm``, by ``config.task``, reported as ``("task", stored path,
+        new path)``).
+
+    Raises:
+        RmdslError: The stored ``config.yaml`` is missing or not a valid
+            configuration, or ``task.rm`` cannot be read.
+    """
+    run = RunDir(path)
+    stored = make_config(run.read_config())
+    out: list[tuple[str, Any, Any]] = []
+    for key in KEYS:
+        if key in RESUMABLE_KEYS or key == "task":
+            continue
+        was, now = getattr(stored, key), getattr(config, key)
+        if was != now:
+            out.append((key, was, now))
+    if config.total_steps < stored.total_steps:
+        out.append(("total_steps", stored.total_steps, config.total_steps))
+    try:
+        text = (run.path / TASK).read_text(encoding="utf-8")
+    except FileNotFoundError:  # runs older than task.rm: their config names the task
+        if stored.task != config.task:
+            out.append(("task", stored.task, config.task))
+    except (OSError, ValueError) as exc:
+        raise RmdslError(f"{run.path / TASK} cannot be read ({exc})") from None
+    else:
+        if text != task_source:
+            out.append((TASK, text, task_source))
+    return out

@@ -42,7 +42,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "rmdsl"
 
 #: Top-level modules usable from everywhere; they import only each other.
-BASE = frozenset({"errors", "resources", "extras", "fileio"})
+BASE = frozenset({"errors", "resources", "extras", "fileio", "locks"})
 #: Package -> the packages it imports directly (besides :data:`BASE`).
 DIRECT = {
     "syntax": frozenset(),

@@ -51,7 +51,7 @@ def test_stored_runs_and_their_differences(tmp_path):
     edited = stored.task.source + "\n# edited\n"
     assert [k for k, _, _ in stored_differences(out, stored.config, edited)] == ["task.rm"]
     # Resuming with a run that is not the stored one is refused, naming the keys.
-    with pytest.raises(RmdslError, match=r"other settings \(gamma\)"):
+    with pytest.raises(RmdslError, match=r"another run than this one: gamma was 0.99, now 0.9"):
         train(ResolvedRun.resolve(make_config(TINY, {"gamma": 0.9, "total_steps": 300})), out, resume=True)
     # The stored one resumes, and the run now says it trains to 300.
     assert train(ResolvedRun.stored(out, total_steps=300), out, resume=True).steps == 300

@@ -265,3 +265,59 @@ def test_eval_rows_record_hours_trained_across_resumes(tmp_path):
     assert [int(r["step"]) for r in rows] == [300, 600, 900]
     assert rows[:2] == first  # the resumed process keeps the rows of the work it does not redo
     assert 0 < hours[0] < hours[1] <= state["hours"] < hours[2] < 1  # the second process adds to the first's hours
+
+
+def test_a_run_has_one_writer_at_a_time(tmp_path, capsys):
+    out = tmp_path / "run"
+    proc = _start(out, 1500)
+    try:
+        _wait_for_checkpoint(out, proc, 400)
+        before = (out / "episodes.csv").read_text()
+        assert main(["train", "--resume", str(out), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert f"{out} is being trained by pid {proc.pid}" in err and "rmc train" in err
+        assert (out / "episodes.csv").read_text().startswith(before)  # nothing written by the refused one
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=120)
+    # The holder is gone (its lock went with it): the run resumes.
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    rows = _episodes(out)
+    assert [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))  # no episode twice
+
+
+def test_a_killed_writer_leaves_no_stale_lock(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, 1200)
+    _wait_for_checkpoint(out, proc, 400)
+    proc.kill()
+    proc.wait()
+    assert (out / ".writer.lock").exists()
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+
+
+def test_a_failed_new_run_leaves_no_folder(tmp_path):
+    out = tmp_path / "new"
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--out", str(out), "--set", "batch_size=10000000",
+                 "--set", "buffer_size=100", "--no-progress"]) == 2
+    assert not out.exists()
+
+
+def test_a_lock_file_that_is_not_a_regular_file_is_named(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "200", "--out", str(out), "--no-progress", *FAST]) == 0
+    (out / ".writer.lock").unlink()
+    (out / ".writer.lock").symlink_to("/dev/zero")
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--steps", "300", "--no-progress"]) == 2
+    assert f"lock file {out / '.writer.lock'}" in capsys.readouterr().err
+
+
+def test_resuming_with_fewer_steps_says_what_to_do(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--steps", "300", "--out", str(out), "--no-progress", *FAST]) == 0
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--steps", "200", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "it trains to 300 steps, and resuming may only train longer (asked for 200)" in err
+    assert "ResolvedRun" not in err

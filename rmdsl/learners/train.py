@@ -31,7 +31,7 @@ from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, TASK, WRITER_LOCK, RunDir
 
 
 @dataclass
@@ -143,11 +143,30 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
 
     Raises:
         RmdslError: Bad configuration, an existing run without ``resume``, a
-            resolved run that is not the stored one, or nothing to resume (no
+            resolved run that is not the stored one, nothing to resume (no
             checkpoint, or every one damaged: the message names each damaged
-            file and why).
+            file and why), or another process training the same run (its
+            writer lock, :meth:`RunDir.writer_lock`, names it).
     """
     rundir = RunDir(out)
+    if resume and not rundir.path.is_dir():
+        return _train(run, rundir, resume)  # nothing to lock: it fails with the stored run's message
+    made = not rundir.path.exists()
+    rundir.path.mkdir(parents=True, exist_ok=True)
+    try:
+        with rundir.writer_lock():
+            return _train(run, rundir, resume)
+    except BaseException:
+        if made and [p.name for p in rundir.path.iterdir()] == [WRITER_LOCK]:
+            # A run that failed before its first file leaves no folder behind.
+            (rundir.path / WRITER_LOCK).unlink(missing_ok=True)
+            rundir.path.rmdir()
+        raise
+
+
+def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> TrainResult:
+    """:func:`train`'s body, with the run's writer lock held."""
+    out = rundir.path
     episodes_done = 0
     if isinstance(run, TrainConfig):
         changes = {k: getattr(run, k) for k in RESUMABLE_KEYS}
@@ -217,11 +236,15 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
 
 def _check_is_stored(run: ResolvedRun, rundir: RunDir) -> None:
     """Fails unless ``run`` is the run stored in ``rundir`` (never mixed results)."""
-    differ = [key for key, _, _ in stored_differences(rundir.path, run.config, run.task.source)]
-    if differ:
-        raise RmdslError(
-            f"{rundir.path} was started with other settings ({', '.join(differ)}); resume it with ResolvedRun.stored"
+    found = stored_differences(rundir.path, run.config, run.task.source)
+    if found:
+        said = "; ".join(
+            f"it trains to {was} steps, and resuming may only train longer (asked for {now})" if key == "total_steps"
+            else f"{key} was {was!r}, now {now!r}" if key != TASK else "its task text differs"
+            for key, was, now in found
         )
+        raise RmdslError(f"{rundir.path} is another run than this one: {said}; resume it with its stored settings "
+                         "(rmc train --resume, --steps to train longer) or start a new run")
 
 
 def _restore(run: RunDir, resolved: ResolvedRun, setup) -> tuple[object, dict]:

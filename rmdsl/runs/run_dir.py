@@ -11,6 +11,7 @@ Layout::
     RUN/checkpoints/LATEST            name of the newest complete checkpoint
     RUN/checkpoints/step-000050000/   model.zip, replay_buffer.pkl, state.json, manifest.json
     RUN/checkpoints/damaged-step-.../ checkpoints that resume found damaged, set aside
+    RUN/.writer.lock      held by whoever trains the run (one writer at a time)
 
 A checkpoint directory is written under a temporary name, closed by its
 manifest (sizes and SHA-256 of its files, see
@@ -63,6 +64,8 @@ FINAL_MODEL = "final_model.zip"
 LATEST = "LATEST"
 STATE = "state.json"
 DAMAGED_PREFIX = "damaged-"
+#: The lock of the one process that may write a run (rmc train, a sweep's worker).
+WRITER_LOCK = ".writer.lock"
 KEEP_CHECKPOINTS = 2
 _CHECKPOINT_NAME = re.compile(r"step-(\d+)")
 #: Values of columns added after a log was started, for its older rows (rows
@@ -100,7 +103,7 @@ class RunDir:
         """
         if (self.path / CONFIG).exists():
             raise RmdslError(f"{self.path} already holds a run; use --resume {self.path} to continue it or pick another --out")
-        if self.path.is_dir() and any(self.path.iterdir()):
+        if self.path.is_dir() and any(p.name != WRITER_LOCK for p in self.path.iterdir()):
             # Not a run, yet not empty: writing task.rm, logs and models here would overwrite someone's files.
             raise RmdslError(f"{self.path} is a folder with other files in it, not a run; pick an empty or new --out")
         self.path.mkdir(parents=True, exist_ok=True)
@@ -108,6 +111,18 @@ class RunDir:
         write_text_atomic(self.path / TASK, task_text)
         info = {"versions": package_versions(), "seed": seed, "command": sys.argv}
         write_text_atomic(self.path / VERSIONS, yaml.safe_dump(info, sort_keys=False))
+
+    def writer_lock(self):
+        """A context manager holding the run's writer lock (:mod:`rmdsl.locks`): one trainer per run.
+
+        Raises:
+            RmdslError: Another process trains the run (naming it).
+        """
+        from rmdsl.locks import exclusive_lock
+
+        return exclusive_lock(self.path / WRITER_LOCK, lambda holder: (
+            f"{self.path} is being trained by {holder}; wait for it to finish or stop it (Ctrl-C saves a checkpoint) "
+            "before resuming it"))
 
     def extend(self, config_yaml: str, total_steps: int) -> None:
         """Records that a resumed run now trains to ``total_steps``, more than it was started for.

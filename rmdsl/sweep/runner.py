@@ -26,7 +26,6 @@ checkpoint); a third stops waiting for them.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import secrets
 import signal
@@ -42,6 +41,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import SweepProgress
+from rmdsl.locks import exclusive_lock
 from rmdsl.runs.run_dir import last_row
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
@@ -77,28 +77,11 @@ class SweepResult:
     jobs: int = 0
 
 
-@contextlib.contextmanager
 def _locked(layout: SweepLayout):
-    """Holds ``OUT/.sweep/lock`` (an advisory ``flock``; where there is none, no lock)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows
-        yield
-        return
+    """Holds ``OUT/.sweep/lock`` (see :mod:`rmdsl.locks`): one sweep per directory."""
     layout.meta.mkdir(parents=True, exist_ok=True)
-    fd = os.open(layout.lock, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = os.pread(fd, 200, 0).decode("utf-8", errors="replace").strip() or "another process"
-            raise RmdslError(f"a sweep is already running in {layout.out} ({holder}); "
-                             "watch it with rmc sweep STUDY --status, or stop it first") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
-        yield
-    finally:
-        os.close(fd)  # releases the lock
+    return exclusive_lock(layout.lock, lambda holder: (
+        f"a sweep is already running in {layout.out} ({holder}); watch it with rmc sweep STUDY --status, or stop it first"))
 
 
 class _Interrupts:

@@ -684,3 +684,19 @@ def test_discrete_point_mass_for_dqn():
         env.step(3)
     two = make_env("tasks/ant/task1.rm", env_id="rmdsl/PointMass2DDiscrete-v0")
     assert two.action_space.n == 9
+
+
+@pytest.mark.parametrize("env_id", ["rmdsl/Point1D-Task1-v0", "rmdsl/HalfCheetah-Task1-v0"])
+def test_envs_pickle_and_step_alike_after_a_reset(env_id):
+    import pickle
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    copy = pickle.loads(pickle.dumps(env))
+    obs = [e.reset(seed=3)[0] for e in (env, copy)]
+    np.testing.assert_array_equal(obs[0], obs[1])
+    action = np.full(env.action_space.shape, 0.5, dtype=np.float32)
+    for _ in range(5):
+        a, b = env.step(action), copy.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4] and a[4]["rm_labels"] == b[4]["rm_labels"]

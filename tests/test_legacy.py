@@ -565,3 +565,23 @@ def test_random_text_never_crashes(text):
         parse_legacy(text)
     except SourceError as exc:
         assert exc.render()
+
+
+def test_legacy_export_renames_to_letters_and_round_trips(tmp_path, capsys):
+    from rmdsl.cli import main
+
+    out = tmp_path / "t3.txt"
+    from tests.conftest import TASKS
+
+    task = str(TASKS / "ant/task3.rm")
+    assert main(["compile", task, "-o", str(out), "--summary"]) == 0
+    err = capsys.readouterr().err
+    assert "renamed a=at_a,b=at_b,c=at_c,d=at_d" in err
+    assert main(["check", "--equiv", task, str(out), "--rename", "a=at_a,b=at_b,c=at_c,d=at_d"]) == 0
+
+
+def test_legacy_letters_keep_letters_and_fill_the_rest():
+    from rmdsl.compiler.legacy import legacy_letters
+
+    assert legacy_letters(("a", "b")) == {}
+    assert legacy_letters(("a", "at_b", "c", "long")) == {"at_b": "b", "long": "d"}

@@ -31,13 +31,19 @@ def register(sub) -> None:
 
 
 def export_text(machine, fmt: str) -> str:
-    """The machine in an export format."""
+    """The machine in an export format (legacy: propositions renamed to letters where needed, said on stderr)."""
     if fmt == "json":
         return machine.to_json() + "\n"
     if fmt == "legacy":
-        from rmdsl.compiler.legacy import to_legacy
+        from rmdsl.automaton.equivalence import rename_machine
+        from rmdsl.compiler.legacy import legacy_letters, to_legacy
 
-        return to_legacy(machine)
+        rename = legacy_letters(machine.propositions)
+        if rename:
+            pairs = ",".join(f"{new}={old}" for old, new in rename.items())
+            print(f"rmc compile: the legacy format has one-letter propositions; renamed {pairs} "
+                  f"(compare with rmc check --equiv TASK FILE.txt --rename {pairs})", file=sys.stderr)
+        return to_legacy(rename_machine(machine, rename))
     from rmdsl.render import to_dot
 
     return to_dot(machine)

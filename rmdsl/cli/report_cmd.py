@@ -19,7 +19,7 @@ def register(sub) -> None:
             "configurations, and write per-task learning-curve figures (PNG, SVG), summary.md, summary.csv and "
             "curves.csv (the reference CSV's columns). Curves: per seed, at every grid step, the mean return of the "
             "last --window finished episodes; across seeds the mean with the min-max band, or (--stat iqm) the "
-            "interquartile mean with a 95%% stratified-bootstrap interval. Runs still going are reported as incomplete."
+            "interquartile mean with a 95% stratified-bootstrap interval. Runs still going are reported as incomplete."
         ),
     )
     p.add_argument("dir", type=nonempty, metavar="DIR", help="a folder holding run directories (e.g. a sweep's out folder)")

@@ -382,6 +382,27 @@ def _dnf(cubes: list[dict[str, bool]], order: tuple[str, ...]) -> str:
     )
 
 
+def legacy_letters(propositions: tuple[str, ...]) -> dict[str, str]:
+    """A renaming of ``propositions`` to single letters, for :func:`to_legacy`; empty when they are letters already.
+
+    Letters already used keep their name; every other proposition gets the
+    first unused letter (``a``-``z``, then ``A``-``Z``), in proposition order.
+
+    Raises:
+        RmdslError: More than 52 propositions (the format has no more names).
+    """
+    def letter(p: str) -> bool:
+        return len(p) == 1 and p.isascii() and p.isalpha()
+
+    if all(letter(p) for p in propositions):
+        return {}
+    free = [c for c in "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ" if c not in propositions]
+    others = [p for p in propositions if not letter(p)]
+    if len(others) > len(free):
+        raise RmdslError(f"{len(propositions)} propositions cannot be written in the legacy format (52 letters at most)")
+    return dict(zip(others, free))
+
+
 def to_legacy(machine: RewardMachine) -> str:
     """The machine in the original code's text format.
 

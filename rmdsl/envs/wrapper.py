@@ -176,6 +176,21 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.state = self.machine.initial
         self._env_obs: np.ndarray | None = None
 
+    # -- pickling -------------------------------------------------------------
+    #: Built from the task: compiled predicates are closures, so they are rebuilt rather than pickled.
+    _FROM_TASK = ("labeller", "_compares", "_steps")
+
+    def __getstate__(self) -> dict:
+        # A pickled env (vector envs with subprocesses send them) carries its task as source text
+        # (a Task pickles so) and its state; the labelling is compiled again on loading.
+        return {k: v for k, v in self.__dict__.items() if k not in self._FROM_TASK}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.labeller = Labeller(self.task, self.quantity_keys)
+        self._compares = self.labeller.thresholds
+        self._steps = {}
+
     # -- helpers ------------------------------------------------------------
     def observation(self, env_obs: np.ndarray, state: int) -> Any:
         """The wrapped observation for an env observation and a machine state."""

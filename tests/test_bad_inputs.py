@@ -232,3 +232,20 @@ def test_many_overlapping_edges_are_reported_briefly_and_fast(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("[nondeterministic]") == 21  # 20 listed, then one line counting the rest
     assert "1979 more edges overlap earlier ones" in out
+
+
+def test_rmc_check_fails_a_task_with_more_propositions_than_tables_hold(tmp_path, capsys):
+    """Issue: a 21-proposition chain compiled and passed rmc check, then rmc env refused it."""
+    def chain(n: int) -> str:
+        props = "".join(f"prop p{i} = x >= {i}\n" for i in range(n))
+        return 'task chain\nenv "rmdsl/PointMass1D-v0"\n' + props + "spec " + " then ".join(f"p{i}" for i in range(n)) + "\n"
+
+    ok, too_many = tmp_path / "ok.rm", tmp_path / "big.rm"
+    ok.write_text(chain(20))
+    too_many.write_text(chain(21))
+    assert main(["check", str(too_many)]) == 1
+    err = capsys.readouterr()
+    text = err.out + err.err
+    assert f"{too_many}:23:6: error: 21 propositions" in text and "[too-many-for-tables]" in text
+    assert main(["check", str(ok)]) == 0
+    assert main(["env", str(ok), "--steps", "5"]) == 0

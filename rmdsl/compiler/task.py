@@ -51,6 +51,7 @@ from pathlib import Path
 from rmdsl.automaton.guards import Guard
 from rmdsl.automaton.machine import Edge, Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
+from rmdsl.automaton.tables import MAX_TABLE_PROPOSITIONS
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.compiler.domain import derive_domain
 from rmdsl.compiler.guards import guard_from_ast
@@ -178,6 +179,16 @@ class _Compiler:
                         self.prop_spans[name],
                     )
                 )
+        if len(order) > MAX_TABLE_PROPOSITIONS:
+            # The compiler handles more, but environments and learners tabulate the machine: say so here,
+            # where the culprit is, rather than when rmc env or rmc train refuses it.
+            first = list(predicates)[MAX_TABLE_PROPOSITIONS]
+            self.findings.append(Finding(
+                "too-many-for-tables", "error",
+                f"{len(order)} propositions: environments and learners tabulate a machine's 2**k valuations for "
+                f"k <= {MAX_TABLE_PROPOSITIONS}, so this task cannot run (merge propositions or split the task)",
+                self.prop_spans[first],
+            ))
         env_end = rewards["env_end"].constant if "env_end" in rewards else 0.0
         trap = _early_end_trap(machine, env_info, kwargs, env_end)
         if trap is not None:

@@ -249,3 +249,33 @@ def test_rmc_check_fails_a_task_with_more_propositions_than_tables_hold(tmp_path
     assert f"{too_many}:23:6: error: 21 propositions" in text and "[too-many-for-tables]" in text
     assert main(["check", str(ok)]) == 0
     assert main(["env", str(ok), "--steps", "5"]) == 0
+
+
+@pytest.mark.parametrize("predicate, column, why", [
+    ("x >= 1/0", 15, "divides by zero"),
+    ("x >= 0/0", 15, "divides by zero"),
+    ("x >= 1/(2-2)", 15, "divides by zero"),
+    ("near(B, 1/0)", 18, "divides by zero"),
+    ("x >= 1e308*10", 15, "overflows"),
+    ("x - 1e308 * 1e308 > 0", 14, "overflows"),
+])
+def test_a_constant_that_is_not_finite_is_a_located_error(tmp_path, capsys, predicate, column, why):
+    path = tmp_path / "c.rm"
+    path.write_text(f'task t\nenv "rmdsl/PointMass2D-v0"\npoint B = (1, 1)\nprop p = {predicate}\nspec F p\n')
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:4:{column}: error: this constant {why}" in err
+
+
+def test_constant_arithmetic_is_folded_to_what_the_run_would_compute(tmp_path):
+    import rmdsl
+
+    path = tmp_path / "c.rm"
+    path.write_text('task t\nenv "rmdsl/PointMass1D-v0"\npoint A = 3\nprop p = x >= A / 3 + 0.1 * 2\nprop q = x / 0 > 1\nspec F p & F q\n')
+    task = rmdsl.load_task(path)
+    import numpy as np
+
+    # numpy floats: IEEE division, as the environments evaluate predicates (x / 0 is +inf).
+    with np.errstate(divide="ignore"):
+        assert task.labels({"x": np.float64(1.2)}) == {"p", "q"} and task.labels({"x": np.float64(1.1)}) == {"q"}
+        assert task.labels({"x": np.float64(-0.5)}) == set()  # only constants are refused, not a division by one

@@ -159,6 +159,9 @@ class _Checker:
                 self.expect(a, NUM, ta, f"the left operand of '{op}'")
                 self.expect(b, NUM, tb, f"the right operand of '{op}'")
                 arith = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}[op]
+                ca, cb = self.constant(a), self.constant(b)
+                if ca is not None and cb is not None:
+                    return NUM, self.folded(node, op, arith, ca, cb)
                 return NUM, lambda v: arith(fa(v), fb(v))
             case ast.Compare(operands=operands, ops=ops):
                 fns = []
@@ -183,6 +186,41 @@ class _Checker:
             case ast.TupleExpr():
                 raise self.error(node, "type error: a coordinate tuple can only define a point")
         raise self.error(node, "unsupported expression")  # pragma: no cover
+
+    def constant(self, node: ast.Expr) -> float | None:
+        """The value of a subexpression that reads no quantity (numbers, 1D points, arithmetic), else ``None``."""
+        match node:
+            case ast.Number(value=v):
+                return float(v)
+            case ast.Name(name=n) if len(self.scope.points.get(n, ())) == 1:
+                return float(self.scope.points[n][0])
+            case ast.Unary(op="-", arg=a):
+                c = self.constant(a)
+                return None if c is None else -c
+            case ast.Binary(op=op, left=a, right=b) if op in "+-*/":
+                ca, cb = self.constant(a), self.constant(b)
+                if ca is None or cb is None:
+                    return None
+                arith = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}[op]
+                with np.errstate(all="ignore"):
+                    return float(arith(np.float64(ca), np.float64(cb)))
+        return None
+
+    def folded(self, node: ast.Expr, op: str, arith, a: float, b: float) -> Evaluator:
+        """The evaluator of a constant ``a op b``, refused at its span when it is not a finite number.
+
+        Evaluated as at run time (IEEE 754 on ``float64``); a constant
+        division by zero or an overflow would otherwise compile, pass
+        ``rmc check`` and only fail, or silently compare with an infinity,
+        when an environment runs the task.
+        """
+        with np.errstate(all="ignore"):
+            value = float(arith(np.float64(a), np.float64(b)))
+        if not math.isfinite(value):
+            why = "divides by zero" if op == "/" and b == 0 else "overflows" if math.isinf(value) else "is not a number"
+            raise self.error(node, f"this constant {why} ({a:g} {op} {b:g} = {value})",
+                             "constants in predicates must be finite numbers")
+        return lambda _: value
 
     def name(self, node: ast.Expr, n: str) -> tuple[str, Evaluator]:
         s = self.scope

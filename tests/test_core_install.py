@@ -59,6 +59,7 @@ def test_no_rl_stack_in_the_core_venv(core_venv):
         ["check", "task1.rm", "rmdsl/HalfCheetah-Task5-v0"],
         ["render", "rmdsl/Point2D-Task3-v0", "-o", "t3.dot"],
         ["train", "--help"],
+        ["train", "--list-presets"],  # presets are YAML
     ],
 )
 def test_compiler_commands_work(core_venv, args):
@@ -82,6 +83,15 @@ def test_rl_commands_name_the_extra(core_venv, args):
     assert proc.returncode == 2, proc.stderr
     assert 'pip install "rmdsl[rl]"' in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_a_sweep_on_the_core_install_is_refused_at_once(core_venv):
+    _, rmc, work = core_venv
+    (work / "study.yaml").write_text("tasks: [rmdsl/Point1D-Task1-v0]\nmethods: [sac-crm]\nseeds: 2\nsteps: 100\nout: sweep-out\n")
+    proc = _run([str(rmc), "sweep", "study.yaml"], cwd=work)
+    assert proc.returncode == 2, proc.stderr
+    assert 'pip install "rmdsl[rl]"' in proc.stderr and "Traceback" not in proc.stderr
+    assert not (work / "sweep-out").exists()  # nothing started, nothing retried
 
 
 def test_python_compiler_api(core_venv):

@@ -53,8 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs ``rmc`` with ``argv`` (default: the process arguments); returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        # Building the parser imports the subcommands: a Ctrl-C there is an interruption too, not a traceback.
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("rmc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         code = int(args.run(args) or 0)
         sys.stdout.flush()  # a full disk behind `> file` must fail here, not silently at exit

@@ -93,10 +93,17 @@ def run(args: argparse.Namespace) -> int:
 
         print(format_table(sweep_status(study)))
         return 0
+    # A missing extra is reported before anything runs: never a crash retried in every run.
+    import gymnasium  # noqa: F401
+    import stable_baselines3  # noqa: F401
+    import torch  # noqa: F401
+
+    if any(r.config.backend == "sbx" for r in study.runs):
+        import sbx  # noqa: F401
     if args.backend == "ray":
         from rmdsl.sweep.ray_backend import require_ray
 
-        require_ray()  # a missing extra is reported before anything runs
+        require_ray()
     if args.only:
         study = _selected(study, args.only)
     from rmdsl.sweep.runner import run_sweep

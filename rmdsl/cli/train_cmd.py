@@ -112,11 +112,11 @@ def list_presets_text() -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.config import load_yaml, make_config, parse_set
-    from rmdsl.learners.train import train
-
-    if args.list_presets:
+    if args.list_presets:  # presets are YAML: no rl extra needed
         return list_presets_text()
+    from rmdsl.learners.train import train
+    from rmdsl.runs.config import load_yaml, make_config, parse_set
+
     if args.resume:
         given = [name for name, value in (
             ("a task", args.task), ("--preset", args.preset), ("--config", args.config), ("--out", args.out),

@@ -700,3 +700,22 @@ def test_envs_pickle_and_step_alike_after_a_reset(env_id):
         a, b = env.step(action), copy.step(action)
         np.testing.assert_array_equal(a[0], b[0])
         assert a[1:4] == b[1:4] and a[4]["rm_labels"] == b[4]["rm_labels"]
+
+
+@pytest.mark.parametrize("env_id", ["rmdsl/Point1D-Task1-v0", "rmdsl/HalfCheetah-Task1-v0", "rmdsl/Ant-Task1-v0"])
+@pytest.mark.parametrize("batched", [None, True, False])
+def test_out_of_range_actions_are_clipped_to_the_action_space_on_every_env(env_id, batched):
+    """Issue: 1e308 gave a reward of -inf on the MuJoCo envs, which charged the control cost on the unclipped value."""
+    def first_step(value: float):
+        if batched is None:
+            env = make_env(env_id)
+            env.reset(seed=0)
+            _, r, *_ = env.step(np.full(env.action_space.shape, value, dtype=np.float64))
+            return r
+        venv = make_vec_env(env_id, 1, seed=0, batched=batched)
+        venv.reset()
+        _, r, _, _ = venv.step(np.full((1, *venv.action_space.shape), value, dtype=np.float32))
+        return float(r[0])
+
+    big, edge = first_step(1e30), first_step(1.0)
+    assert np.isfinite(big) and big == pytest.approx(edge)

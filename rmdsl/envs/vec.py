@@ -30,7 +30,7 @@ from rmdsl.compiler.shipped import resolve
 from rmdsl.envs.factory import env_settings, make_base_env
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.start import StartStateWrapper
-from rmdsl.envs.wrapper import OBS_MODES, RewardMachineEnv, check_finite_action
+from rmdsl.envs.wrapper import OBS_MODES, RewardMachineEnv, action_bounds, check_finite_action, clip_action
 from rmdsl.errors import RmdslError
 
 __all__ = ["RewardMachineVecEnv", "make_vec_env"]
@@ -100,6 +100,7 @@ class RewardMachineVecEnv(VecEnvWrapper):
         self._eye = np.eye(n, dtype=base.dtype)
         self._terms = self.machine.reward_terms
         self._env_end = float(task.env_end)
+        self._bounds = action_bounds(venv.action_space)
         if obs_mode == "flat":
             space: gym.spaces.Space = gym.spaces.Box(
                 low=np.concatenate([base.low, np.zeros(n, dtype=base.dtype)]),
@@ -162,7 +163,7 @@ class RewardMachineVecEnv(VecEnvWrapper):
         if self._env_obs is None:
             raise RmdslError("call reset() before step()")
         check_finite_action(actions)
-        self.venv.step_async(actions)
+        self.venv.step_async(clip_action(actions, self._bounds))
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, env_rewards, env_dones, infos = self.venv.step_wait()

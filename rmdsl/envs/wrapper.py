@@ -77,6 +77,25 @@ def check_finite_action(action: Any) -> None:
     )
 
 
+def action_bounds(space: gym.Space) -> tuple[np.ndarray, np.ndarray] | None:
+    """The bounds actions are clipped to (a float ``Box``'s), or ``None`` for other spaces."""
+    if isinstance(space, gym.spaces.Box) and space.dtype.kind == "f":
+        return space.low.astype(np.float64), space.high.astype(np.float64)
+    return None
+
+
+def clip_action(action: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """``action`` inside the action space: every env alike, where MuJoCo's would charge the control cost on
+    the unclipped value (``1e308`` gave a reward of ``-inf``) and the point mass clipped."""
+    if bounds is None:
+        return action
+    low, high = bounds
+    a = np.asarray(action)
+    if (a >= low).all() and (a <= high).all():
+        return action
+    return np.clip(a, low, high).astype(a.dtype if a.dtype.kind == "f" else np.float32)
+
+
 class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Wraps an environment with a task's reward machine.
 
@@ -169,6 +188,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps: dict[int, tuple] = {}
         self._terminal = frozenset(self.machine.terminal)
         self._env_end = float(task.env_end)
+        self._bounds = action_bounds(env.action_space)
         self._compares = self.labeller.thresholds
         self._more_labels = not self.labeller.thresholds_only
         self._one_term = len(self._terms) == 1
@@ -236,6 +256,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self._env_obs is None:
             raise RmdslError("call reset() before step()")
         check_finite_action(action)
+        action = clip_action(action, self._bounds)
         obs, env_reward, env_terminated, truncated, info = self.env.step(action)
         u = self.state
         vid = 0

@@ -45,6 +45,7 @@ import yaml
 from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import read_text_file
+from rmdsl.runs import bounded_yaml
 
 ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn", "tqc", "crossq")
 METHODS = ("crm", "hrm", "cross")
@@ -403,7 +404,7 @@ REMOVED_KEYS: dict[str, tuple[Any, str]] = {
 }
 
 
-def _show(value: Any) -> str:
+def shown(value: Any) -> str:
     """``repr(value)``, shortened so that a 400-digit number does not flood the terminal."""
     text = repr(value)
     return text if len(text) <= 40 else text[:30] + f"... ({len(text)} characters)"
@@ -412,12 +413,12 @@ def _show(value: Any) -> str:
 def _bad(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
     """A value of the right kind outside its range: ``seed must be an integer in [0, ...], got -1``."""
     why = f" ({rule.why})" if rule.why and not detail else ""
-    return RmdslError(f"{label} must be {rule.describe()}{why}, got {_show(value)}{detail}")
+    return RmdslError(f"{label} must be {rule.describe()}{why}, got {shown(value)}{detail}")
 
 
 def _wrong_kind(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
     """A value of the wrong kind: ``bad value for batch_size: 'big' (expected an integer >= 1 or null)``."""
-    return RmdslError(f"bad value for {label}: {_show(value)} (expected {rule.describe()}){detail}")
+    return RmdslError(f"bad value for {label}: {shown(value)} (expected {rule.describe()}){detail}")
 
 
 def _number_from_text(text: str) -> int | float | None:
@@ -541,11 +542,11 @@ def check_value(value: Any, rule: Rule, label: str) -> Any:
 def check_key(key: Any) -> None:
     """Raises a helpful error for unknown keys (naming the closest valid key)."""
     if not isinstance(key, str):
-        raise RmdslError(f"config keys are names, got {_show(key)}")
+        raise RmdslError(f"config keys are names, got {shown(key)}")
     if key not in KEYS and key not in REMOVED_KEYS:
         close = difflib.get_close_matches(key, KEYS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise RmdslError(f"unknown config key {_show(key)}{hint}")
+        raise RmdslError(f"unknown config key {shown(key)}{hint}")
 
 
 def _check_removed(key: str, value: Any) -> None:
@@ -555,19 +556,19 @@ def _check_removed(key: str, value: Any) -> None:
     except RmdslError:
         same = False
     if not same:
-        raise RmdslError(f"{key} is not a setting any more: {why}; remove {key}={_show(value)}")
+        raise RmdslError(f"{key} is not a setting any more: {why}; remove {key}={shown(value)}")
 
 
 def parse_scalar(text: str) -> Any:
     """Parses a ``--set`` value as a YAML scalar or flow list (never code)."""
     try:
-        value = yaml.safe_load(text)
+        value = bounded_yaml.safe_load(text)
     except RecursionError:
-        raise RmdslError(f"cannot parse value {_show(text)}: nested too deeply") from None
+        raise RmdslError(f"cannot parse value {shown(text)}: nested too deeply") from None
     except (yaml.YAMLError, ValueError) as exc:
         # ValueError: an integer of thousands of digits.
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RmdslError(f"cannot parse value {_show(text)}: {detail}") from None
+        raise RmdslError(f"cannot parse value {shown(text)}: {detail}") from None
     if isinstance(value, str):
         # YAML 1.1 reads 3e6 as a string; numbers like that are meant as numbers.
         number = _number_from_text(value) if any(c.isdigit() for c in value) else None
@@ -586,7 +587,7 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items or ():
         if "=" not in item:
-            raise RmdslError(f"--set expects key=value, got {_show(item)}")
+            raise RmdslError(f"--set expects key=value, got {shown(item)}")
         key, text = item.split("=", 1)
         key = key.strip()
         check_key(key)
@@ -610,7 +611,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     """
     text = read_text_file(path, MAX_CONFIG_BYTES, "config file")
     try:
-        loaded = yaml.safe_load(text)
+        loaded = bounded_yaml.safe_load(text)
     except RecursionError:
         raise RmdslError(f"{path}: not valid YAML: nested too deeply") from None
     except (yaml.YAMLError, ValueError) as exc:

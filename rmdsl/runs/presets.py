@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
 
 from rmdsl.errors import RmdslError
 from rmdsl.resources import data_path
+from rmdsl.runs import bounded_yaml
 
 __all__ = ["Preset", "list_presets", "load_preset", "preset_names"]
 
@@ -52,7 +52,7 @@ def preset_names() -> list[str]:
 
 
 def _parse(path: Path) -> Preset:
-    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    data = bounded_yaml.safe_load(path.read_text(encoding="utf-8"))
     if not isinstance(data, dict) or set(data) != set(_KEYS):
         raise RmdslError(f"{path}: a preset has exactly the keys {', '.join(_KEYS)}")
     if data["name"] != path.stem:

@@ -51,7 +51,7 @@ import yaml
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
-from rmdsl.runs import checkpoint_manifest
+from rmdsl.runs import bounded_yaml, checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 
 CONFIG = "config.yaml"
@@ -145,7 +145,7 @@ class RunDir:
         if not p.is_file():
             raise RmdslError(f"{self.path} is not a run directory (no {CONFIG})")
         try:
-            data = yaml.safe_load(p.read_text(encoding="utf-8"))
+            data = bounded_yaml.safe_load(p.read_text(encoding="utf-8"))
         except (OSError, ValueError, yaml.YAMLError) as exc:  # ValueError: bad UTF-8
             raise RmdslError(f"{p}: unparseable ({exc})") from None
         if data is None:

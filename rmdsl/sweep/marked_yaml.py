@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 from rmdsl.errors import SourceError, Span
+from rmdsl.runs.bounded_yaml import MAX_EXPANDED, TooLarge, expanded_size
 
 __all__ = ["Node", "compose"]
 
@@ -150,7 +151,8 @@ def compose(text: str, filename: str) -> Node | None:
 
     Raises:
         SourceError: Not valid YAML (at the position PyYAML reports), more
-            than one document, or nested deeper than :data:`MAX_DEPTH`.
+            than one document, nested deeper than :data:`MAX_DEPTH`, or
+            larger than :data:`MAX_EXPANDED` once its aliases are expanded.
     """
     loader = yaml.SafeLoader(text)
     try:
@@ -168,4 +170,7 @@ def compose(text: str, filename: str) -> Node | None:
         return None
     if _depth(raw) > MAX_DEPTH:
         raise SourceError(f"nested more than {MAX_DEPTH} levels deep", text=text, filename=filename)
+    if expanded_size(raw) > MAX_EXPANDED:
+        raise SourceError(str(TooLarge()), text=text, filename=filename,
+                          hint="a study file needs few aliases; write the values out")
     return Node(raw, loader, text, filename)

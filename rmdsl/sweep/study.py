@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from rmdsl.errors import RmdslError, SourceError
+from rmdsl.runs.config import shown
 from rmdsl.sweep.marked_yaml import Node, compose
 
 __all__ = ["RunSpec", "Study", "load_study", "parse_study"]
@@ -248,7 +249,7 @@ def _suggest(word: str, choices) -> str:
 def _text(node: Node, what: str) -> str:
     value = node.value()
     if not isinstance(value, str) or not value.strip():
-        raise node.error(f"{what} must be non-empty text, got {value!r}")
+        raise node.error(f"{what} must be non-empty text, got {shown(value)}")
     return value
 
 
@@ -342,14 +343,14 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
         if given.startswith("rmdsl/") and not file.exists():
             if given not in SHIPPED_TASKS:
                 raise item.error(
-                    f"unknown task {given!r}{_suggest(given, SHIPPED_TASKS)}",
+                    f"unknown task {shown(given)}{_suggest(given, SHIPPED_TASKS)}",
                     hint="a task is a task file (relative to the study file's folder) or one of " + ", ".join(SHIPPED_TASKS),
                 )
             config_task, source = given, load_shipped(given).source
         else:
             if not file.is_file():
                 why = "no such file" if not file.exists() else "not a file"
-                raise item.error(f"unknown task {given!r}: {why} ({file})",
+                raise item.error(f"unknown task {shown(given)}: {why} ({shown(str(file))})",
                                  hint="task files are relative to the study file's folder; registered ids start with rmdsl/")
             try:
                 task = load_task(file)

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     import torch  # noqa: F401
 
     if any(r.config.backend == "sbx" for r in study.runs):
-        import sbx  # noqa: F401
+        import rmdsl.learners.sbx_backend  # noqa: F401 - imports SBX and JAX (the jax extra)
     if args.backend == "ray":
         from rmdsl.sweep.ray_backend import require_ray
 

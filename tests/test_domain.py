@@ -203,3 +203,90 @@ def test_concentric_discs_imply_each_other():
     d = task.machine.domain
     assert d.implies(rmdsl.Guard.var("small") >> rmdsl.Guard.var("big"))
     assert d.implies(~(rmdsl.Guard.var("big") & rmdsl.Guard.var("far")))
+
+
+# ------------------------------------------- linear predicates over one quantity: exact
+COEFFICIENTS = ["2", "-1", "0.5", "3", "-0.1", "7"]
+
+
+@st.composite
+def linear_tasks(draw):
+    """Tasks whose propositions compare monotone expressions of x (2*x, x - c, -x, x + x, x / k) with constants."""
+    c = st.sampled_from(CONSTANTS + [0.1, 1 / 3]).map(lambda v: repr(v))
+    expr = st.one_of(
+        st.tuples(st.sampled_from(COEFFICIENTS), st.just("*x")).map("".join),
+        st.tuples(st.just("x*"), st.sampled_from(COEFFICIENTS)).map("".join),
+        c.map(lambda v: f"x - {v}"),
+        c.map(lambda v: f"{v} - x"),
+        st.just("x + x"),
+        st.sampled_from(COEFFICIENTS).map(lambda k: f"x / {k}"),
+        st.just("-x"),
+    )
+    op = st.sampled_from(["<", "<=", ">", ">=", "==", "!="])
+    atom = st.one_of(st.tuples(expr, op, c).map(lambda t: f"{t[0]} {t[1]} {t[2]}"),
+                     st.tuples(c, op, expr).map(lambda t: f"{t[0]} {t[1]} {t[2]}"))
+    lines = ["task linear", 'env "HalfCheetah-v5"']
+    n = draw(st.integers(1, 5))
+    for i in range(n):
+        lines.append(f"prop p{i} = {draw(atom)}")
+    lines.append("spec " + " | ".join(f"F p{i}" for i in range(n)))
+    return "\n".join(lines) + "\n"
+
+
+def _line_samples_around() -> list[float]:
+    """Every float within 4 ulps of where the strategy's predicates can switch, and a wide spread of others.
+
+    From the strategy's own vocabulary, not from the analysis under test: a
+    comparison of ``k*x``, ``x*k``, ``x/k``, ``x - c``, ``c - x``, ``x + x`` or
+    ``-x`` with ``d`` switches near ``d/k``, ``d*k``, ``c + d``, ``c - d``,
+    ``d/2`` or ``-d``.
+    """
+    consts = [float(v) for v in CONSTANTS + [0.1, 1 / 3]]
+    ks = [float(k) for k in COEFFICIENTS]
+    centres = set()
+    for d in consts:
+        centres |= {d, -d, d / 2}
+        centres |= {d / k for k in ks} | {d * k for k in ks}
+        centres |= {c + d for c in consts} | {c - d for c in consts}
+    values = set(LINE_SAMPLES) | set(np.random.default_rng(1).uniform(-50, 50, 200).tolist())
+    for centre in centres:
+        for direction in (-math.inf, math.inf):
+            v = centre
+            for _ in range(4):
+                values.add(v)
+                v = math.nextafter(v, direction)
+    return sorted(values, key=lambda v: (math.isnan(v), v))
+
+
+LINEAR_SAMPLES = _line_samples_around()
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(text=linear_tasks())
+def test_linear_predicates_get_an_exact_line_domain(text):
+    try:
+        task = rmdsl.parse_and_compile(text)
+    except rmdsl.SourceError as exc:
+        assert "decided before the first step" in str(exc)
+        return
+    seen = set()
+    with np.errstate(all="ignore"):
+        for v in LINEAR_SAMPLES:
+            seen.add(task.labels({"x": np.float64(v)}))
+    never = {f.message.split()[1] for f in task.findings if f.code == "never-holds"}
+    allowed = {v for v in _allowed(task) if not v & never}
+    assert seen <= allowed, text  # sound: every valuation that occurs is in the domain
+    assert seen == allowed, text  # and exact: the domain rules out every one that cannot occur
+
+
+def test_scaled_thresholds_give_the_machine_plain_thresholds_give():
+    def machine(b: str, a: str):
+        text = (f'task t\nenv "rmdsl/PointMass1D-v0"\nprop at_b = {b}\nprop at_a = {a}\n'
+                "spec either(at_b then at_a, at_a then at_b)\n")
+        m = rmdsl.parse_and_compile(text).machine
+        return len(m.states), len(m.edges)
+
+    assert machine("x >= 2", "x <= -2") == (4, 7)
+    for b, a in [("2*x >= 4", "-x >= 2"), ("x - 2 >= 0", "x + 2 <= 0"), ("0.5*x >= 1", "4 <= -2*x"),
+                 ("x + x >= 4", "x / 2 <= -1"), ("3*x >= 6", "x*3 <= -6")]:
+        assert machine(b, a) == (4, 7), (b, a)

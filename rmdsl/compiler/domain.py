@@ -136,6 +136,105 @@ def _const_value(node: ast.Expr, points: Mapping[str, tuple[float, ...]]) -> flo
     return None
 
 
+def _monotone(node: ast.Expr, scope: Scope) -> tuple[str, int] | None:
+    """``(quantity, +1 or -1)`` when ``node`` is a monotone function of one quantity built from it and constants.
+
+    Sums, differences, negations, and products and quotients by non-zero
+    constants of the quantity (``2*x``, ``x - 2``, ``-x``, ``x + x``,
+    ``x / 4``): float rounding is monotone, so each such expression is a
+    non-decreasing (+1) or non-increasing (-1) function of the quantity,
+    which is what :func:`_crossings` needs. Anything else: ``None``.
+    """
+    match node:
+        case ast.Name(name=n) if n not in scope.points and n not in scope.props:
+            return (n, 1) if scope.quantities is None or n in scope.quantities else None
+        case ast.Unary(op="-", arg=a):
+            inner = _monotone(a, scope)
+            return None if inner is None else (inner[0], -inner[1])
+        case ast.Binary(op=op, left=a, right=b) if op in "+-":
+            ma, mb = _monotone(a, scope), _monotone(b, scope)
+            ca, cb = _const(a, scope.points), _const(b, scope.points)
+            sign = 1 if op == "+" else -1
+            if ma is not None and cb is not None:
+                return ma
+            if mb is not None and ca is not None:
+                return (mb[0], sign * mb[1])
+            if ma is not None and mb is not None and ma[0] == mb[0] and ma[1] == sign * mb[1]:
+                return ma
+        case ast.Binary(op=op, left=a, right=b) if op in "*/":
+            ma, cb = _monotone(a, scope), _const(b, scope.points)
+            if ma is not None and cb is not None and cb != 0:
+                return (ma[0], ma[1] * (1 if cb > 0 else -1))
+            if op == "*":
+                mb, ca = _monotone(b, scope), _const(a, scope.points)
+                if mb is not None and ca is not None and ca != 0:
+                    return (mb[0], mb[1] * (1 if ca > 0 else -1))
+    return None
+
+
+def _evaluate(node: ast.Expr, q: np.float64, scope: Scope) -> np.float64:
+    """A :func:`_monotone` expression at ``q``, with the float64 arithmetic the compiled predicate uses."""
+    match node:
+        case ast.Name(name=n) if n not in scope.points:
+            return q
+        case ast.Unary(op="-", arg=a):
+            return -_evaluate(a, q, scope)
+        case ast.Binary(op=op, left=a, right=b):
+            x, y = _evaluate(a, q, scope), _evaluate(b, q, scope)
+            return {"+": x + y, "-": x - y, "*": x * y, "/": x / y}[op]
+    return np.float64(_const(node, scope.points))
+
+
+def _ordered(x: float) -> int:
+    """Floats as integers in the same order (``-inf`` smallest, ``+inf`` largest; no NaN)."""
+    i = int(np.float64(x).view(np.int64))
+    return i if i >= 0 else -(i & 0x7FFFFFFFFFFFFFFF)
+
+
+def _from_ordered(i: int) -> float:
+    return float(np.int64(i if i >= 0 else (-i) | -0x8000000000000000).view(np.float64))
+
+
+def _crossings(node: ast.Expr, shape: tuple[str, int], c: float, scope: Scope) -> frozenset[float]:
+    """The floats of the quantity where ``f(q) >= c`` and ``f(q) > c`` switch, and the floats just below.
+
+    ``f`` is monotone (:func:`_monotone`), so each comparison of ``f(q)`` with
+    ``c`` changes at most at these points (``==``/``!=`` between the two):
+    found exactly by bisection over the ordered floats, evaluating ``f`` as
+    the predicate does, so the line's cells remain exact however ``f``
+    rounds.
+    """
+    direction = shape[1]
+    lo0, hi0 = _ordered(-math.inf), _ordered(math.inf)
+    out: set[float] = set()
+    with np.errstate(all="ignore"):
+        for strict in (False, True):
+            def holds(i: int) -> bool:
+                v = _evaluate(node, np.float64(_from_ordered(i)), scope)
+                return bool(v > c) if strict else bool(v >= c)
+
+            # The first float where the comparison holds when f rises (or stops holding when it falls).
+            want = direction > 0
+            lo, hi = lo0, hi0
+            if holds(lo) == want:
+                edge = lo
+            elif holds(hi) != want:
+                continue  # never switches
+            else:
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    if holds(mid) == want:
+                        hi = mid
+                    else:
+                        lo = mid
+                edge = hi
+            for i in (edge - 1, edge):
+                value = _from_ordered(i)
+                if math.isfinite(value):
+                    out.add(value)
+    return frozenset(out)
+
+
 def _merge(a: tuple[str | None, frozenset[float]] | None, b: tuple[str | None, frozenset[float]] | None):
     if a is None or b is None:
         return None
@@ -166,22 +265,37 @@ def _line_of(expr: ast.Expr, scope: Scope, known: Mapping[str, tuple[str, frozen
                 out: tuple[str | None, frozenset[float]] | None = (None, frozenset())
                 quantity: list[str | None] = []
                 values: list[float | None] = []
+                shapes: list[tuple[str, int] | None] = []
                 for o in operands:
                     if isinstance(o, ast.Name) and o.name not in scope.points and o.name not in scope.props:
                         quantity.append(o.name)
                         values.append(None)
+                        shapes.append(None)
                         continue
                     c = _const(o, scope.points)
                     if c is None:
-                        return None
+                        shape = _monotone(o, scope)  # 2*x, x - 2, -x, x + x: one quantity, monotone
+                        if shape is None:
+                            return None
+                        quantity.append(shape[0])
+                        values.append(None)
+                        shapes.append(shape)
+                        continue
                     quantity.append(None)
                     values.append(c)
+                    shapes.append(None)
                 for i in range(len(operands) - 1):
                     pair = [(quantity[j], values[j]) for j in (i, i + 1)]
                     qs = {q for q, _ in pair if q is not None}
                     cs = frozenset(v for q, v in pair if q is None and v is not None)
                     if len(qs) > 1:
                         return None
+                    for j, other in ((i, i + 1), (i + 1, i)):
+                        if shapes[j] is not None and values[other] is not None:
+                            # f(q) compared with c switches where f crosses c: those floats are the cuts.
+                            cs = cs | _crossings(operands[j], shapes[j], values[other], scope)
+                        elif shapes[j] is not None and (values[other] is None or shapes[other] is not None):
+                            return None  # f(q) against q or g(q): not analysed
                     out = _merge(out, (next(iter(qs)) if qs else None, cs if qs else frozenset()))
                 return out
         return None

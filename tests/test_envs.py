@@ -719,3 +719,19 @@ def test_out_of_range_actions_are_clipped_to_the_action_space_on_every_env(env_i
 
     big, edge = first_step(1e30), first_step(1.0)
     assert np.isfinite(big) and big == pytest.approx(edge)
+
+
+def test_rmc_train_on_half_cheetah_leaves_the_folder_clean_and_the_output_quiet(tmp_path):
+    """Issue: MuJoCo 4 printed a deprecation of Gymnasium's model files and wrote MUJOCO_LOG.TXT into the folder."""
+    import os
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "rmdsl", "train", "rmdsl/HalfCheetah-Task1-v0", "--steps", "50", "--out", "run",
+           "--no-progress", "--set", "learning_starts=20", "--set", "net_arch=[16, 16]", "--set", "eval_every=0",
+           "--set", "buffer_size=1000"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert "settotalmass" not in proc.stdout + proc.stderr

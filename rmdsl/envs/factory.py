@@ -9,6 +9,7 @@ import gymnasium as gym
 
 from rmdsl.compiler.shipped import is_task_id, resolve
 from rmdsl.compiler.task import Task
+from rmdsl.envs.mujoco_warnings import route_mujoco_warnings
 from rmdsl.envs.wrapper import RewardMachineEnv
 from rmdsl.errors import RmdslError
 
@@ -22,6 +23,7 @@ def make_base_env(
     if target.startswith("rmdsl/"):
         import rmdsl.envs.registration  # noqa: F401 - registers the base ids
     check_env_kwargs(target, kwargs)
+    route_mujoco_warnings()
     try:
         return gym.make(target, max_episode_steps=max_episode_steps, **kwargs)
     except RmdslError:

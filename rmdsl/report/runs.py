@@ -30,7 +30,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.runs.config import make_config
 from rmdsl.runs.names import run_method_label, task_label
-from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation
+from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, check_log, last_evaluation
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 
@@ -184,7 +184,7 @@ def read_episodes(run: RunDir) -> Episodes:
             (naming the file and line).
     """
     path = run.path / EPISODES
-    if not path.is_file():
+    if not check_log(path):  # a log that is not a regular file is an error, never silently empty
         return Episodes.empty()
     try:
         rows = run.read_rows(EPISODES)

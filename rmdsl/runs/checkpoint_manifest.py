@@ -55,6 +55,8 @@ def _digest(path: Path, sync: bool = False) -> tuple[int, str]:
     """Size and SHA-256 of a file; with ``sync`` also flushes it to disk."""
     h = hashlib.sha256()
     size = 0
+    if not stat.S_ISREG(path.stat().st_mode):  # a link to /dev/zero would be hashed without end
+        raise OSError(f"{path} is not a regular file")
     with path.open("rb") as f:
         while chunk := f.read(_CHUNK):
             h.update(chunk)

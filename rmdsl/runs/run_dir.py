@@ -41,6 +41,7 @@ import platform
 import re
 import secrets
 import shutil
+import stat
 import sys
 import tempfile
 from importlib import metadata
@@ -50,7 +51,7 @@ from typing import Any
 import yaml
 
 from rmdsl.errors import RmdslError
-from rmdsl.fileio import write_text_atomic
+from rmdsl.fileio import read_text_file, write_text_atomic
 from rmdsl.runs import bounded_yaml, checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 
@@ -71,6 +72,38 @@ _CHECKPOINT_NAME = re.compile(r"step-(\d+)")
 #: Values of columns added after a log was started, for its older rows (rows
 #: written before ``interrupted`` existed were all finished episodes).
 COLUMN_DEFAULTS = {"interrupted": "0"}
+#: The most bytes of a run's small files read (config.yaml, task.rm, state.json, LATEST).
+MAX_SMALL_FILE = 4 << 20
+
+
+def read_small(path: Path, kind: str) -> str:
+    """A run's small text file, read only if it is a regular file and at most :data:`MAX_SMALL_FILE` bytes.
+
+    A run directory's files may be damaged or replaced by anything (a link to
+    ``/dev/zero`` or ``/dev/urandom``, a FIFO): those must be refused at
+    once, never read without end or waited on.
+
+    Raises:
+        RmdslError: Naming the path and what it is.
+    """
+    return read_text_file(path, MAX_SMALL_FILE, kind)
+
+
+def check_log(path: Path) -> bool:
+    """Whether a CSV log exists; refuses one that is not a regular file (it could block or never end).
+
+    Raises:
+        RmdslError: It exists and is not a regular file (naming it).
+    """
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise RmdslError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(mode):
+        raise RmdslError(f"{path} is not a regular file (a run's logs are plain CSV files); remove or replace it")
+    return True
 
 
 def package_versions() -> dict[str, str]:
@@ -142,10 +175,10 @@ class RunDir:
     def read_config(self) -> dict[str, Any]:
         """The stored configuration."""
         p = self.path / CONFIG
-        if not p.is_file():
+        if not p.exists() and not p.is_symlink():
             raise RmdslError(f"{self.path} is not a run directory (no {CONFIG})")
         try:
-            data = bounded_yaml.safe_load(p.read_text(encoding="utf-8"))
+            data = bounded_yaml.safe_load(read_small(p, "run config"))
         except (OSError, ValueError, yaml.YAMLError) as exc:  # ValueError: bad UTF-8
             raise RmdslError(f"{p}: unparseable ({exc})") from None
         if data is None:
@@ -176,7 +209,7 @@ class RunDir:
                 raise RmdslError(f"{self.path} has no {TASK} and its {CONFIG} names no task")
             return resolve_task(task)
         try:
-            text = p.read_text(encoding="utf-8")
+            text = read_small(p, "stored task file")
         except (OSError, ValueError) as exc:  # ValueError: bad UTF-8
             raise RmdslError(f"{p}: cannot read the run's task ({exc})") from None
         return parse_and_compile(text, filename=str(p))
@@ -204,9 +237,9 @@ class RunDir:
             return (p / checkpoint_manifest.MANIFEST).is_file() or (p / STATE).is_file()
 
         try:
-            name = (self.checkpoints / LATEST).read_text(encoding="utf-8").strip()
-        except (OSError, ValueError):
-            name = ""
+            name = read_small(self.checkpoints / LATEST, "checkpoint pointer").strip()
+        except (OSError, ValueError, RmdslError):
+            name = ""  # a missing or damaged pointer: the checkpoints themselves are scanned
         if _CHECKPOINT_NAME.fullmatch(name) and complete(self.checkpoints / name):
             return self.checkpoints / name
         return next((p for p in self.checkpoint_dirs() if complete(p)), None)
@@ -230,9 +263,13 @@ class RunDir:
             return CheckpointDamaged(ckpt, [(STATE, why)])
 
         try:
-            state = json.loads((ckpt / STATE).read_bytes())
+            if not (ckpt / STATE).exists():
+                raise FileNotFoundError
+            state = json.loads(read_small(ckpt / STATE, "checkpoint state"))
         except FileNotFoundError:
             raise damaged("missing") from None
+        except RmdslError as exc:  # not a regular file, too large, not UTF-8
+            raise damaged(f"unreadable ({exc})") from None
         except (OSError, ValueError) as exc:  # ValueError covers JSON and UTF-8 errors
             raise damaged(f"unparseable ({exc})") from None
         if not isinstance(state, dict):
@@ -267,9 +304,9 @@ class RunDir:
         """Makes ``LATEST`` name ``ckpt`` (resume repairs a missing, garbled or stale pointer)."""
         pointer = self.checkpoints / LATEST
         try:
-            if pointer.read_text(encoding="utf-8").strip() == ckpt.name:
+            if read_small(pointer, "checkpoint pointer").strip() == ckpt.name:
                 return
-        except (OSError, ValueError):
+        except (OSError, ValueError, RmdslError):
             pass
         write_text_atomic(pointer, ckpt.name + "\n")
 
@@ -362,9 +399,11 @@ class RunDir:
                 (the log was edited or damaged).
         """
         path = self.path / name
-        if not path.exists():
+        if not check_log(path):
             return 0
-        unfinished = not path.read_bytes().endswith(b"\n")
+        with path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            unfinished = f.tell() > 0 and (f.seek(-1, os.SEEK_END), f.read(1))[1] != b"\n"
         rows = self._read_complete(path)
         columns = {"step": max_step} if max_episode is None else {"step": max_step, "episode": max_episode}
         kept = []
@@ -385,11 +424,10 @@ class RunDir:
     @staticmethod
     def _header(path: Path) -> list[str] | None:
         """The columns of a CSV log, or ``None`` for a missing or empty one."""
-        try:
-            with path.open(newline="", encoding="utf-8", errors="replace") as f:
-                first = next(csv.reader(f), None)
-        except FileNotFoundError:
+        if not check_log(path):
             return None
+        with path.open(newline="", encoding="utf-8", errors="replace") as f:
+            first = next(csv.reader(f), None)
         return first or None
 
     @staticmethod
@@ -413,15 +451,17 @@ class RunDir:
     def read_rows(self, name: str) -> list[dict[str, str]]:
         """All rows of a CSV log."""
         path = self.path / name
-        if not path.exists():
+        if not check_log(path):
             return []
         with path.open(newline="", encoding="utf-8") as f:
             return list(csv.DictReader(f))
 
 
 def last_row(path: Path, max_bytes: int = 65_536) -> dict[str, str] | None:
-    """The newest complete row of a CSV log, reading its header and its end only."""
+    """The newest complete row of a CSV log, reading its header and its end only (``None``: none, or not a regular file)."""
     try:
+        if not stat.S_ISREG(Path(path).stat().st_mode):
+            return None
         with open(path, "rb") as f:
             header = f.readline()
             f.seek(0, os.SEEK_END)

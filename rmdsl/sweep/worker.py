@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rmdsl.errors import RmdslError, SourceError
+from rmdsl.fileio import read_bounded
 
 #: Seconds between heartbeats; ``--status`` calls a run whose heartbeat is
 #: older than :data:`HEARTBEAT_STALE` no longer running.
@@ -112,8 +113,8 @@ class Outcome:
 def stop_requested(stop_file: str | Path, session: str) -> bool:
     """Whether the sweep of ``session`` asked its runs to stop."""
     try:
-        return Path(stop_file).read_text(encoding="utf-8").strip() == session
-    except (OSError, ValueError):
+        return read_bounded(stop_file, 4096)[0].decode("utf-8").strip() == session
+    except (OSError, ValueError):  # NotRegularFileError is an OSError
         return False
 
 
@@ -124,11 +125,18 @@ def write_json(path: str | Path, data: dict) -> None:
     write_text(path, json.dumps(data, sort_keys=True) + "\n")
 
 
+#: The largest heartbeat or sweep state read (a sweep of thousands of runs writes a few hundred KiB).
+MAX_JSON_BYTES = 64 << 20
+
+
 def read_json(path: str | Path) -> dict | None:
     """A small JSON file, or ``None`` when it is missing or unreadable."""
     try:
-        data = json.loads(Path(path).read_bytes())
-    except (OSError, ValueError):
+        data, _ = read_bounded(path, MAX_JSON_BYTES)  # a heartbeat or state file linked to /dev/zero is refused
+        if len(data) > MAX_JSON_BYTES:
+            return None
+        data = json.loads(data)
+    except (OSError, ValueError):  # NotRegularFileError is an OSError
         return None
     return data if isinstance(data, dict) else None
 

@@ -477,3 +477,50 @@ def test_a_run_resumed_to_train_longer_is_reported_to_where_it_got(tmp_path):
     assert int(curve.step[-1]) == TOTAL and report.incomplete == []
     assert curve.mean[-1] == pytest.approx(np.mean([direct_value(p, TOTAL) for p in paths]), abs=1e-9)
     assert report.rows[0].final_step == TOTAL
+
+
+def test_a_big_episodes_log_is_read_in_a_few_times_its_size(tmp_path):
+    """Issue: an 8M-row episodes.csv took 21x its size; the log is now streamed into columns."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "big"
+    run.mkdir()
+    n = 400_000
+    with open(run / "episodes.csv", "w") as f:
+        f.write("step,episode,return,length,completions,terminated,interrupted,steps_per_s,visits_u0,visits_u1\n")
+        f.writelines(f"{(i + 1) * 1000},{i + 1},{i * 0.5:.3f},1000,3,0,0,55.2,500,500\n" for i in range(n))
+    size = (run / "episodes.csv").stat().st_size
+    code = (
+        "import resource, sys\n"
+        "from rmdsl.runs.run_dir import RunDir\n"
+        "from rmdsl.report.runs import read_episodes\n"
+        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        f"e = read_episodes(RunDir({str(run)!r}))\n"
+        "assert len(e.step) == %d and e.last_step == %d\n"
+        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) * 1024)\n" % (n, n * 1000)
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    grown = int(out.stdout.strip())
+    assert grown < 6 * size, f"{grown / 1e6:.0f} MB to read a {size / 1e6:.0f} MB log"
+
+
+def test_a_grid_with_too_many_points_is_refused_with_the_smallest_that_works(tmp_path, capsys):
+    from rmdsl.learners import train
+
+    cfg = make_config({
+        "task": TASK, "algo": "sac", "method": "crm", "total_steps": 300, "progress": False, "net_arch": [16, 16],
+        "learning_starts": 100, "max_episode_steps": 100, "eval_every": 0, "buffer_size": 1000,
+    })
+    train(cfg, tmp_path / "runs" / "r")
+    from rmdsl.report import curves
+
+    old = curves.MAX_GRID_POINTS
+    curves.MAX_GRID_POINTS = 100
+    try:
+        code = main(["report", str(tmp_path / "runs"), "-o", str(tmp_path / "rep"), "--grid", "1"])
+    finally:
+        curves.MAX_GRID_POINTS = old
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--grid 1 gives 300 points" in err and "at most 100: use --grid 3 or more" in err

@@ -46,6 +46,8 @@ __all__ = [
     "write_curves_csv",
 ]
 
+#: The most points of a task's step grid (the default grid has at most 300).
+MAX_GRID_POINTS = 10_000
 CURVE_COLUMNS = ("task", "method", "step", "seeds", "mean_return", "min_return", "max_return")
 DEFAULT_WINDOW = 100
 #: The reference grid: 10k steps up to 3M, 300 points; a default grid has at most this many.
@@ -182,7 +184,13 @@ def group_curves(runs: Iterable[Run], grid_step: int | None = None, window: int 
     for task in sorted(by_task):
         methods = by_task[task]
         longest = max(r.total_steps for group in methods.values() for r in group)
-        grid = step_grid(longest, grid_step or default_grid_step(longest))
+        step = grid_step or default_grid_step(longest)
+        if longest // step > MAX_GRID_POINTS:
+            # 3M grid points for --grid 1 on a 3M-step run: a 143 MB figure, and --stat iqm out of memory.
+            smallest = -(-longest // MAX_GRID_POINTS)
+            raise RmdslError(f"--grid {grid_step} gives {longest // step:,} points for {task} ({longest:,} steps); "
+                             f"at most {MAX_GRID_POINTS:,}: use --grid {smallest} or more")
+        grid = step_grid(longest, step)
         if not len(grid):
             raise RmdslError(f"--grid {grid_step} leaves no grid point for {task}: its runs are configured for {longest:,} steps")
         out[task] = {}

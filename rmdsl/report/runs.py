@@ -187,43 +187,93 @@ def read_episodes(run: RunDir) -> Episodes:
     if not check_log(path):  # a log that is not a regular file is an error, never silently empty
         return Episodes.empty()
     try:
-        rows = run.read_rows(EPISODES)
-        appending = path.stat().st_size > 0 and not _ends_with_newline(path)
+        return _parse_episodes(path)
     except (OSError, ValueError, csv.Error) as exc:  # ValueError: not UTF-8
         raise RmdslError(f"{path}: unreadable ({exc})") from None
-    if appending and rows:
-        rows = rows[:-1]  # the writer is (or died) in the middle of this row
-    if not rows:
+
+
+class _Column:
+    """A growing float64 column filled in blocks: a log of millions of rows costs 8 bytes a value, not a dict a row."""
+
+    BLOCK = 1 << 16
+
+    def __init__(self, dtype=np.float64) -> None:
+        self.blocks: list[np.ndarray] = []
+        self.current = np.empty(self.BLOCK, dtype=dtype)
+        self.n = 0
+        self.dtype = dtype
+
+    def append(self, value) -> None:
+        if self.n == self.BLOCK:
+            self.blocks.append(self.current)
+            self.current = np.empty(self.BLOCK, dtype=self.dtype)
+            self.n = 0
+        self.current[self.n] = value
+        self.n += 1
+
+    def array(self) -> np.ndarray:
+        return np.concatenate([*self.blocks, self.current[: self.n]])
+
+
+def _parse_episodes(path: Path) -> Episodes:
+    """:func:`read_episodes`' reading, streamed row by row (see :class:`_Column`)."""
+    appending = path.stat().st_size > 0 and not _ends_with_newline(path)
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if not header:
+            return Episodes.empty()
+        at = {name: i for i, name in enumerate(header)}
+        for column in ("step", "return"):
+            if column not in at:
+                raise RmdslError(f"{path}:1: no {column!r} column (is this an episodes.csv written by rmc train?)")
+        has_completions = "completions" in at
+        has_speed = "steps_per_s" in at
+        steps, rets, comps, speeds = _Column(np.int64), _Column(), _Column(), _Column()
+        interrupted = _Column(bool)
+        previous = 0
+        pending: list[str] | None = None
+        line = 1
+        for cells in reader:
+            if pending is not None:
+                previous = _parse_row(pending, at, path, line, previous, has_completions, has_speed,
+                                      steps, rets, comps, interrupted, speeds)
+            line += 1  # the header is line 1; cells of numbers hold no newlines
+            pending = cells
+        if pending is not None and not appending:  # a last line without its newline is being written: left out
+            _parse_row(pending, at, path, line, previous, has_completions, has_speed, steps, rets, comps, interrupted, speeds)
+    if steps.n == 0 and not steps.blocks:
         return Episodes.empty()
-    for column in ("step", "return"):
-        if column not in rows[0]:
-            raise RmdslError(f"{path}:1: no {column!r} column (is this an episodes.csv written by rmc train?)")
-    has_completions = "completions" in rows[0]
-    has_speed = "steps_per_s" in rows[0]
-    steps, rets, comps, interrupted, speeds = [], [], [], [], []
-    previous = 0
-    for k, r in enumerate(rows):
-        line = k + 2  # the header is line 1; cells of numbers hold no newlines
-        step = _number(r.get("step"), path, line, "step")
-        if step != int(step) or step < 0:
-            raise RmdslError(f"{path}:{line}: step {r.get('step')!r} is not a step count")
-        if step < previous:
-            raise RmdslError(f"{path}:{line}: step {int(step)} comes after step {previous} (the log is out of order)")
-        previous = int(step)
-        steps.append(previous)
-        rets.append(_number(r.get("return"), path, line, "return"))
-        comps.append(_number(r.get("completions"), path, line, "completions") if has_completions else math.nan)
-        interrupted.append(r.get("interrupted") == "1")
-        speeds.append(_number(r.get("steps_per_s"), path, line, "steps_per_s") if has_speed else math.nan)
-    finished = ~np.array(interrupted, dtype=bool)
-    step_arr = np.array(steps, dtype=np.int64)
+    step_arr = steps.array()
+    cut = interrupted.array()
+    finished = ~cut
+    speed_arr = speeds.array()
     return Episodes(
         step=step_arr[finished],
-        ret=np.array(rets)[finished],
-        completions=np.array(comps)[finished],
+        ret=rets.array()[finished],
+        completions=comps.array()[finished],
         last_step=int(step_arr[-1]),
-        hours=wall_clock_hours(step_arr, np.array(speeds), np.array(interrupted, dtype=bool)) if has_speed else math.nan,
+        hours=wall_clock_hours(step_arr, speed_arr, cut) if has_speed else math.nan,
     )
+
+
+def _parse_row(cells, at, path, line, previous, has_completions, has_speed, steps, rets, comps, interrupted, speeds) -> int:
+    """Appends one row's values to the columns; returns its step."""
+    def cell(name: str) -> str | None:
+        i = at.get(name)
+        return cells[i] if i is not None and i < len(cells) else None
+
+    step = _number(cell("step"), path, line, "step")
+    if step != int(step) or step < 0:
+        raise RmdslError(f"{path}:{line}: step {cell('step')!r} is not a step count")
+    if step < previous:
+        raise RmdslError(f"{path}:{line}: step {int(step)} comes after step {previous} (the log is out of order)")
+    steps.append(int(step))
+    rets.append(_number(cell("return"), path, line, "return"))
+    comps.append(_number(cell("completions"), path, line, "completions") if has_completions else math.nan)
+    interrupted.append(cell("interrupted") == "1")
+    speeds.append(_number(cell("steps_per_s"), path, line, "steps_per_s") if has_speed else math.nan)
+    return int(step)
 
 
 def wall_clock_hours(step: np.ndarray, steps_per_s: np.ndarray, interrupted: np.ndarray) -> float:

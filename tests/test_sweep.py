@@ -271,3 +271,18 @@ def test_a_finished_run_whose_checkpoints_were_deleted_is_finished(tmp_path, cap
     assert "Point1D-Task1-v0/sac-crm/seed0" in status and "done" in status.split("Point1D-Task1-v0/sac-crm/seed0")[1].split("\n")[0]
     assert main(["sweep", str(path), "--only", "*/sac-crm/seed0", "--no-progress"]) == 0
     assert "all 1 runs" in capsys.readouterr().err
+
+
+def test_a_full_disk_fails_the_run_at_once_without_a_traceback(tmp_path, capsys):
+    import errno
+
+    (tmp_path / "tasks").mkdir()
+    (tmp_path / "tasks" / "full.rm").write_text(task_text(150, errno.ENOSPC))
+    path = write_study(tmp_path, tasks=["tasks/full.rm"], methods=["sac-crm"], seeds=1, steps=300,
+                       set=dict(FAST, checkpoint_every=100), retries=2)
+    assert main(["sweep", str(path), "--workers", "1", "--no-progress"]) == 1
+    out = tmp_path / "runs"
+    state = json.loads((out / ".sweep/state.json").read_text())["runs"]["tasks_full/sac-crm/seed0"]
+    assert state["state"] == "failed" and state["attempts"] == 1  # a retry cannot free the disk
+    assert "No space left on device (/planted/replay_buffer.pkl)" in state["error"]
+    assert "Traceback" not in SweepLayout(out).log("tasks_full/sac-crm/seed0").read_text()

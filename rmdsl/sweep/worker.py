@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import _thread
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -44,6 +45,9 @@ from pathlib import Path
 
 from rmdsl.errors import RmdslError, SourceError
 from rmdsl.fileio import read_bounded
+
+#: File-system errors a retry cannot fix: the run fails at once with a message (no traceback, no retry).
+UNFIXABLE_BY_RETRY = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM})
 
 #: Seconds between heartbeats; ``--status`` calls a run whose heartbeat is
 #: older than :data:`HEARTBEAT_STALE` no longer running.
@@ -277,6 +281,15 @@ def execute(job: Job) -> Outcome:
             status = ERROR
             message = exc.render() if isinstance(exc, SourceError) else str(exc)
             print(f"rmc sweep: error: {message}", file=sys.stderr)
+        except OSError as exc:
+            if exc.errno not in UNFIXABLE_BY_RETRY:
+                traceback.print_exc()
+                status, message = CRASH, f"{type(exc).__name__}: {exc}"
+            else:  # a full disk, a read-only file system, no permission: the user must act; a retry only repeats it
+                status = ERROR
+                where = f" ({exc.filename})" if exc.filename else ""
+                message = f"{exc.strerror or exc}{where}: free space or fix the folder's permissions, then run the sweep again"
+                print(f"rmc sweep: error: {message}", file=sys.stderr)
         except Exception as exc:  # noqa: BLE001 - any failure of a run is reported, the sweep goes on
             traceback.print_exc()
             status, message = CRASH, f"{type(exc).__name__}: {exc}"

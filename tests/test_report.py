@@ -435,6 +435,7 @@ def test_a_damaged_config_names_the_file(tmp_path, capsys):
         ("task,method,step,seeds,mean_return,min_return,max_return\nt,ddpg-crm,10,20,1,0,2\nt,ddpg-crm,20,20,oops,0,2\n",
          ":3: mean_return 'oops' is not a number"),
         ("task,method,step,seeds,mean_return,min_return,max_return\nt,ddpg-quux,10,20,1,0,2\n", ":2: unknown method 'ddpg-quux'"),
+        ("task,method,step,seeds,mean_return,min_return,max_return\nt,ddpg-crm,10,20,1,2,0\n", ":2: min_return 2, mean_return 1 and max_return 0 are not in order"),
         ("", ":1: empty"),
     ],
 )

@@ -286,3 +286,12 @@ def test_a_full_disk_fails_the_run_at_once_without_a_traceback(tmp_path, capsys)
     assert state["state"] == "failed" and state["attempts"] == 1  # a retry cannot free the disk
     assert "No space left on device (/planted/replay_buffer.pkl)" in state["error"]
     assert "Traceback" not in SweepLayout(out).log("tasks_full/sac-crm/seed0").read_text()
+
+
+def test_a_sweep_refuses_a_folder_with_other_files(tmp_path, capsys):
+    path = write_study(tmp_path)
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "thesis.tex").write_text("mine")
+    assert main(["sweep", str(path), "--no-progress"]) == 2
+    assert "holds other files (thesis.tex) and no sweep" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["thesis.tex"]

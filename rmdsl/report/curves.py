@@ -267,6 +267,9 @@ def read_reference(path: str | Path) -> dict[str, dict[str, Curve]]:
             step = _count(cells[at["step"]], path, line, "step")
             seeds = _count(cells[at["seeds"]], path, line, "seeds")
             mean, low, high = (_finite(cells[at[c]], path, line, c) for c in ("mean_return", "min_return", "max_return"))
+            if not low <= mean <= high:
+                raise RmdslError(f"{path}:{line}: min_return {low:g}, mean_return {mean:g} and max_return {high:g} "
+                                 "are not in order (min <= mean <= max)")
             points.setdefault((task, method), []).append((step, seeds, mean, low, high))
     except csv.Error as exc:
         raise RmdslError(f"{path}:{reader.line_num}: not CSV ({exc})") from None

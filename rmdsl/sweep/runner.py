@@ -77,6 +77,28 @@ class SweepResult:
     jobs: int = 0
 
 
+def _check_out(study) -> None:
+    """Refuses a sweep directory that holds someone else's files (``rmc train --out`` refuses them too).
+
+    A folder is the sweep's when it is missing or empty, holds ``.sweep/``
+    (a sweep used it), or holds only this study's task folders.
+
+    Raises:
+        RmdslError: Naming the folder and a few of its files.
+    """
+    out = study.out
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise RmdslError(f"the sweep directory {out} is a file; give another out (or --out)")
+    entries = sorted(p.name for p in out.iterdir())
+    labels = {r.task_label for r in study.runs}
+    if not entries or ".sweep" in entries or set(entries) <= labels:
+        return
+    shown = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
+    raise RmdslError(f"{out} holds other files ({shown}) and no sweep: pick an empty or new folder for out (or --out)")
+
+
 def _locked(layout: SweepLayout):
     """Holds ``OUT/.sweep/lock`` (see :mod:`rmdsl.locks`): one sweep per directory."""
     layout.meta.mkdir(parents=True, exist_ok=True)
@@ -153,6 +175,7 @@ def run_sweep(
             sweep running in the same directory, a bad backend setting.
     """
     t0 = time.perf_counter()
+    _check_out(study)
     retries = study.retries if retries is None else retries
     workers = workers or os.cpu_count() or 1
     plan = plan_study(study)

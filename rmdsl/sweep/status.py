@@ -19,6 +19,7 @@ Steps, last return and steps/s come from the newest row of the run's
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,10 +47,12 @@ class RunFacts:
 
 
 def _float(text: str | None) -> float | None:
+    """A log cell as a finite number, or ``None`` (empty, garbage, NaN or infinite: shown as ``-``)."""
     try:
-        return float(text) if text not in (None, "") else None
+        value = float(text) if text not in (None, "") else None
     except ValueError:
         return None
+    return value if value is not None and math.isfinite(value) else None
 
 
 def run_facts(run_dir: Path) -> RunFacts:
@@ -70,7 +73,7 @@ def run_facts(run_dir: Path) -> RunFacts:
     last_step = last_evaluation(run_dir)[0] if exists else 0  # a run kept without its checkpoints ends at its last evaluation
     if row is not None:
         s = _float(row.get("step"))
-        last_step = max(last_step, int(s) if s is not None and s == s and abs(s) < 1e18 else 0)
+        last_step = max(last_step, int(s) if s is not None and s >= 0 and s == int(s) and s < 1e18 else 0)
     return RunFacts(
         exists,
         step,

@@ -85,3 +85,20 @@ def test_ray_backend_survives_a_killed_worker_and_stops_on_ctrl_c(tmp_path):
     for s in (0, 1):
         assert_no_gap_or_repeat(out / f"Point1D-Task1-v0/sac-crm/seed{s}", total)
     assert f"resuming from checkpoint step-{stopped:09d}" in layout.log(victim).read_text()
+
+
+def test_an_address_nobody_answers_is_refused_fast_naming_it(tmp_path, capsys):
+    import time as _time
+
+    from rmdsl.cli import main
+
+    study = tmp_path / "s.yaml"
+    study.write_text("tasks: [rmdsl/Point1D-Task1-v0]\nmethods: [sac-crm]\nseeds: 1\nsteps: 100\nout: o\n")
+    t0 = _time.perf_counter()
+    assert main(["sweep", str(study), "--backend", "ray", "--address", "127.0.0.1:1", "--no-progress"]) == 2
+    assert _time.perf_counter() - t0 < 30
+    err = capsys.readouterr().err
+    assert "--address 127.0.0.1:1: nothing answers there" in err
+    assert not (tmp_path / "o").exists()
+    assert main(["sweep", str(study), "--backend", "ray", "--address", "nonsense", "--no-progress"]) == 2
+    assert "give host:port" in capsys.readouterr().err

@@ -101,9 +101,11 @@ def run(args: argparse.Namespace) -> int:
     if any(r.config.backend == "sbx" for r in study.runs):
         import rmdsl.learners.sbx_backend  # noqa: F401 - imports SBX and JAX (the jax extra)
     if args.backend == "ray":
-        from rmdsl.sweep.ray_backend import require_ray
+        from rmdsl.sweep.ray_backend import check_reachable, require_ray
 
         require_ray()
+        if args.address is not None:
+            check_reachable(args.address)  # before anything is written: a dead address is a usage mistake
     if args.only:
         study = _selected(study, args.only)
     from rmdsl.sweep.runner import run_sweep

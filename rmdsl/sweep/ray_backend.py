@@ -59,6 +59,38 @@ def require_ray() -> None:
     import ray  # noqa: F401
 
 
+#: Seconds to wait for a cluster's address to answer before giving up.
+CONNECT_TIMEOUT_S = 10.0
+
+
+def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Fails fast when nothing answers at a ``host:port`` (or ``ray://host:port``) cluster address.
+
+    Ray retries a dead address without end (590 s and counting for
+    ``127.0.0.1:1``) and its message points at ``RAY_ADDRESS``; a TCP
+    connection with a bounded timeout settles it first. ``auto`` is left to
+    Ray, which looks for a cluster on this node and says when there is none.
+
+    Raises:
+        RmdslError: Naming ``--address`` and why nothing answered.
+    """
+    import socket
+
+    if address == "auto":
+        return
+    target = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port_text = target.rpartition(":")
+    if not sep or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise RmdslError(f"--address {address!r}: give host:port (the head's GCS address, e.g. 127.0.0.1:6379) or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port_text)), timeout=timeout):
+            pass
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise RmdslError(f"--address {address}: nothing answers there ({why}, waited up to {timeout:g} s); "
+                         "start the cluster with ray start --head, or give the head's address") from None
+
+
 class RayPool:
     """Runs jobs as Ray tasks.
 
@@ -83,6 +115,7 @@ class RayPool:
                 ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
                          _node_ip_address="127.0.0.1", log_to_driver=False)
             else:
+                check_reachable(address)
                 try:
                     ray.init(address=address, log_to_driver=False)
                 except (ConnectionError, ValueError, RuntimeError) as exc:  # what Ray raises for a bad or dead address

@@ -67,3 +67,9 @@ def test_a_stored_config_with_a_bomb_is_a_clean_error(tmp_path, capsys):
     (run / "task.rm").write_text("")
     assert main(["train", "--resume", str(run)]) == 2
     assert "alias bomb" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text", ["&a [*a]", "a: &a {b: *a}", "&a [1, [2, *a]]"])
+def test_a_document_that_contains_itself_is_refused(text):
+    with pytest.raises(TooLarge):
+        safe_load(text)

@@ -321,3 +321,13 @@ def test_resuming_with_fewer_steps_says_what_to_do(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "it trains to 300 steps, and resuming may only train longer (asked for 200)" in err
     assert "ResolvedRun" not in err
+
+
+@pytest.mark.parametrize("method, key", [("hrm", "crm_prune=true"), ("crm", "hrm_r_max=10"), ("cross", "crm_max_counterfactuals=3")])
+def test_settings_of_another_method_are_refused(tmp_path, capsys, method, key):
+    """Issue: rmc train accepted crm_prune with HRM (ignoring it) where the sweep refused it."""
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--method", method, "--set", key, "--steps", "10",
+                 "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert f"{key.split('=')[0]} applies to --method" in err and f"not {method}" in err
+    assert not (tmp_path / "r").exists()

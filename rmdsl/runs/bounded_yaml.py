@@ -33,9 +33,11 @@ def expanded_size(node: yaml.Node, limit: int = MAX_EXPANDED) -> int:
     """The size of a composed document with every alias expanded (values plus scalar characters), capped past ``limit``.
 
     Each node's size is computed once (aliases share nodes), children before
-    parents, iteratively (a deep document must not exhaust the stack).
+    parents, iteratively (a deep document must not exhaust the stack). A
+    document that contains itself (``&a [*a]``) has no finite size.
     """
     size: dict[int, int] = {}
+    open_: set[int] = set()  # nodes whose children are being sized: meeting one again is a cycle
     todo: list[tuple[yaml.Node, bool]] = [(node, False)]
     while todo:
         n, children_done = todo.pop()
@@ -44,9 +46,13 @@ def expanded_size(node: yaml.Node, limit: int = MAX_EXPANDED) -> int:
         kids = ([x for pair in n.value for x in pair] if isinstance(n, yaml.MappingNode)
                 else list(n.value) if isinstance(n, yaml.SequenceNode) else [])
         if not children_done:
+            if id(n) in open_ or any(id(k) in open_ for k in kids):
+                return limit + 1  # an alias inside its own anchor (&a [*a]) expands without end
+            open_.add(id(n))
             todo.append((n, True))
             todo.extend((k, False) for k in kids if id(k) not in size)
             continue
+        open_.discard(id(n))
         own = 1 + (len(n.value) if isinstance(n, yaml.ScalarNode) else 0)
         size[id(n)] = min(limit + 1, own + sum(size.get(id(k), 0) for k in kids))
     return size[id(node)]

@@ -200,6 +200,15 @@ class TrainConfig:
         if baselines and self.algo != "ddpg":
             verb = "applies" if len(baselines) == 1 else "apply"
             raise RmdslError(f"{', '.join(baselines)} {verb} only to --algo ddpg (DDPG as baselines ran it), not {self.algo}")
+        # Settings of another method than the run's are never silently ignored (the sweep refused them, rmc train did not).
+        for prefix, methods in (("crm_", ("crm",)), ("hrm_", ("hrm",))):
+            if self.method in methods:
+                continue
+            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != getattr(TrainConfig, k)]
+            if stray:
+                verb = "applies" if len(stray) == 1 else "apply"
+                raise RmdslError(f"{', '.join(stray)} {verb} to --method {methods[0]}, not {self.method}; remove "
+                                 f"{'it' if len(stray) == 1 else 'them'} (a preset of the other method?)")
         if self.shaping_potential == "geometry":
             if not self.shaping:
                 raise RmdslError("shaping_potential geometry needs shaping on (--shaping geometry)")
@@ -388,6 +397,12 @@ RULES: dict[str, Rule] = {
 }
 
 KEYS = tuple(f.name for f in fields(TrainConfig))
+
+#: Settings that only one method reads, by prefix (crm_batch is CRM's and the baseline's batch policy alike).
+METHOD_KEYS = {
+    "crm_": ("crm_prune", "crm_max_counterfactuals"),
+    "hrm_": tuple(k for k in RULES if k.startswith("hrm_")),
+}
 
 #: Settings that select DDPG as OpenAI baselines ran it (:mod:`rmdsl.learners.baselines_ddpg`)
 #: when any is set to something other than null or 0.

@@ -229,7 +229,8 @@ def test_every_numeric_key_refuses_values_outside_its_range(key):
 
 @pytest.mark.parametrize("key", [k for k in KEYS if RULES[k].kind == "bool"])
 def test_boolean_keys_take_only_booleans(key):
-    assert getattr(make_config({"task": "t.rm", key: True}), key) is True
+    method = {"method": "hrm"} if key.startswith("hrm_") else {}  # HRM's keys belong to HRM runs
+    assert getattr(make_config({"task": "t.rm", key: True, **method}), key) is True
     for value in (1, 0, "yes", "true", None):
         with pytest.raises(RmdslError):
             make_config({"task": "t.rm", key: value})
@@ -325,12 +326,12 @@ def test_division_follows_ieee_on_scalar_and_batched_paths(tmp_path):
 def test_constant_division_by_zero_names_the_proposition(tmp_path, capsys):
     from rmdsl.envs import make_env
 
+    # A compile error at the constant now (it used to compile and fail only at reset, without a location).
     path = _task(tmp_path, "prop p = x > 1 / 0\nspec F p")
-    env = make_env(path)
-    with pytest.raises(RmdslError, match="proposition 'p' of task 't' divides a constant by zero"):
-        env.reset(seed=0)
+    with pytest.raises(RmdslError, match="this constant divides by zero"):
+        make_env(path)
     assert main(["env", str(path), "--steps", "3"]) == 2
-    assert "divides a constant by zero" in capsys.readouterr().err
+    assert f"{path}:3:14: error: this constant divides by zero" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("env_id", ["rmdsl/Point1D-Task1-v0", "rmdsl/HalfCheetah-Task1-v0"])

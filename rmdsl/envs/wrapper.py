@@ -91,6 +91,8 @@ def clip_action(action: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None
         return action
     low, high = bounds
     a = np.asarray(action)
+    if a.shape[-low.ndim:] != low.shape:
+        return action  # the env says what is wrong with its shape
     if (a >= low).all() and (a <= high).all():
         return action
     return np.clip(a, low, high).astype(a.dtype if a.dtype.kind == "f" else np.float32)

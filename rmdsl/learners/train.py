@@ -31,7 +31,7 @@ from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.runs.run_dir import EPISODES, EVAL, TASK, WRITER_LOCK, RunDir
+from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, WRITER_LOCK, RunDir
 
 
 @dataclass
@@ -157,10 +157,11 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
         with rundir.writer_lock():
             return _train(run, rundir, resume)
     except BaseException:
-        if made and [p.name for p in rundir.path.iterdir()] == [WRITER_LOCK]:
-            # A run that failed before its first file leaves no folder behind.
+        if not (rundir.path / CONFIG).exists():
+            # No run was made: leave the folder as it was (no lock file in it, and no folder if we made it).
             (rundir.path / WRITER_LOCK).unlink(missing_ok=True)
-            rundir.path.rmdir()
+            if made and not any(rundir.path.iterdir()):
+                rundir.path.rmdir()
         raise
 
 

@@ -181,3 +181,13 @@ def test_stdout_on_full_device_exits_nonzero_with_message(tmp_path):
     assert proc.returncode == 2
     assert "No space left on device" in proc.stderr
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
+
+
+def test_a_hard_linked_target_gets_a_file_of_its_own_as_readme_says(tmp_path):
+    from rmdsl.fileio import write_text
+
+    target, other = tmp_path / "out.json", tmp_path / "other-name.json"
+    target.write_text("old")
+    other.hardlink_to(target)
+    write_text(target, "new")
+    assert target.read_text() == "new" and other.read_text() == "old"  # atomic replace: the link is broken, as documented

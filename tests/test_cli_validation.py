@@ -27,7 +27,7 @@ TASK = str(TASKS / "ant" / "task3.rm")
 
 # config file -> fragment of the message (every file must exit 2 through `rmc train --config`)
 CONFIG_CASES = {
-    "bad_device.yaml": "device must be cpu, cuda, cuda:N, mps or auto, got 'gpu9'",
+    "bad_device.yaml": "device must be cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx), got 'gpu9'",
     "binary.yaml": "not a UTF-8 text file",
     "deep_nesting.yaml": "nested too deeply",
     "env_id_number.yaml": "bad value for env_id: 5",
@@ -68,7 +68,7 @@ CLI_CASES = [
     (["train", POINT, "--set", "learning_rate=nan"], "learning_rate must be a finite number in (0, 1]"),
     (["train", POINT, "--set", "learning_rate=.inf"], "learning_rate must be a finite number in (0, 1]"),
     (["train", POINT, "--set", "learning_rate=1e300"], "learning_rate must be a finite number in (0, 1]"),
-    (["train", POINT, "--set", "device=gpu9"], "device must be cpu, cuda, cuda:N, mps or auto"),
+    (["train", POINT, "--set", "device=gpu9"], "device must be cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx)"),
     (["train", POINT, "--set", "seed=-1"], "seed must be an integer in [0, 2147483647]"),
     (["train", POINT, "--set", "max_episode_steps=0"], "max_episode_steps must be an integer in [1, 1e9] or null"),
     (["train", POINT, "--set", f"max_episode_steps={_400_DIGITS}"], "(401 characters)"),

@@ -294,3 +294,11 @@ def _final_eval(tmp_path, seed: int, **overrides) -> dict:
 def test_sbx_sac_crm_makes_five_round_trips_within_the_torch_budget(tmp_path, seed):
     result = _final_eval(tmp_path, seed, backend="sbx")
     assert result["mean_completions"] >= 5, result  # per 1000-step episode
+
+
+def test_an_unknown_device_lists_the_jax_devices_too(capsys):
+    from rmdsl.cli import main
+
+    assert main(["train", "rmdsl/Point1D-Task1-v0", "--backend", "sbx", "--set", "device=tpu", "--steps", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "gpu or gpu:N (JAX, backend sbx)" in err and "got 'tpu'" in err

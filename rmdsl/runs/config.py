@@ -386,7 +386,7 @@ RULES: dict[str, Rule] = {
     "exploration_fraction": Rule("float", low=0.0, high=1.0, low_open=True, why="SB3 divides by it"),
     "target_update_interval": _count(),
     # gpu and gpu:N (JAX's names) are valid for backend sbx only; validate() says so.
-    "device": Rule("str", pattern=_DEVICE, shown="cpu, cuda, cuda:N, mps or auto"),
+    "device": Rule("str", pattern=_DEVICE, shown="cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx)"),
     "torch_threads": _count(0, 1024, why="0 keeps torch's own choice"),
     "checkpoint_every": _count(0, why="0 never checkpoints before the end"),
     "eval_every": _count(0, why="0 never evaluates"),

@@ -98,6 +98,27 @@ def clip_action(action: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None
     return np.clip(a, low, high).astype(a.dtype if a.dtype.kind == "f" else np.float32)
 
 
+def _checked_action(action: Any, low: list[float] | None, high: list[float] | None) -> Any:
+    """The scalar env's hot path: :func:`check_finite_action` and :func:`clip_action` in one pass over the values.
+
+    For the few values of one action, Python comparisons over a list cost a
+    fraction of numpy's array comparisons (this runs once per env step).
+    """
+    a = action if type(action) is np.ndarray else np.asarray(action)
+    if a.dtype.kind != "f":
+        check_finite_action(a)  # complex refused, integers pass
+        return action
+    values = a.tolist() if a.ndim == 1 else a.ravel().tolist()
+    if not all(map(_isfinite, values)):
+        check_finite_action(a)  # raises, naming the action
+    if low is None or len(values) != len(low):
+        return action  # not a float Box, or the env says what is wrong with the shape
+    for v, lo, hi in zip(values, low, high):
+        if v < lo or v > hi:
+            return np.clip(a, low, high).astype(a.dtype)
+    return action
+
+
 class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Wraps an environment with a task's reward machine.
 
@@ -190,7 +211,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._steps: dict[int, tuple] = {}
         self._terminal = frozenset(self.machine.terminal)
         self._env_end = float(task.env_end)
-        self._bounds = action_bounds(env.action_space)
+        bounds = action_bounds(env.action_space)
+        self._low, self._high = (None, None) if bounds is None else (bounds[0].ravel().tolist(), bounds[1].ravel().tolist())
         self._compares = self.labeller.thresholds
         self._more_labels = not self.labeller.thresholds_only
         self._one_term = len(self._terms) == 1
@@ -257,8 +279,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action):
         if self._env_obs is None:
             raise RmdslError("call reset() before step()")
-        check_finite_action(action)
-        action = clip_action(action, self._bounds)
+        action = _checked_action(action, self._low, self._high)
         obs, env_reward, env_terminated, truncated, info = self.env.step(action)
         u = self.state
         vid = 0

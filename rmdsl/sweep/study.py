@@ -296,6 +296,26 @@ def _settings(node: Node) -> dict[str, Any]:
     return out
 
 
+def _entry_fields(entry: Node, what: str, keys: tuple[str, ...], required: str, hint: str) -> dict[str, Node]:
+    """The fields of a task or method entry written as a mapping: known keys only, the first key required.
+
+    Args:
+        entry: The mapping.
+        what: ``task`` or ``method``, for messages.
+        keys: The keys it may have; ``keys[0]`` is required.
+        required: How to write the required key, for the message.
+        hint: What such an entry looks like.
+    """
+    fields: dict[str, Node] = {}
+    for key, key_node, value in entry.items():
+        if key not in keys:
+            raise key_node.error(f"unknown {what} key {key!r}{_suggest(key, keys)}", hint=hint)
+        fields[key] = value
+    if keys[0] not in fields:
+        raise entry.error(f"a {what} given as a mapping needs a {required}")
+    return fields
+
+
 def _seeds(node: Node) -> list[int]:
     if node.kind == "scalar":
         n = _count(node, "seeds", 1, MAX_SEEDS)
@@ -327,14 +347,8 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
     for entry in items:
         item, budget = entry, None
         if entry.kind == "mapping":
-            fields: dict[str, Node] = {}
-            for key, key_node, value in entry.items():
-                if key not in TASK_KEYS:
-                    raise key_node.error(f"unknown task key {key!r}{_suggest(key, TASK_KEYS)}",
-                                         hint="a task is a task file or id, or a mapping with task: and optionally steps:")
-                fields[key] = value
-            if "task" not in fields:
-                raise entry.error("a task given as a mapping needs a task: (a task file or registered id)")
+            fields = _entry_fields(entry, "task", TASK_KEYS, "task: (a task file or registered id)",
+                                   "a task is a task file or id, or a mapping with task: and optionally steps:")
             item = fields["task"]
             if "steps" in fields:
                 budget = _setting(fields["steps"], "total_steps", "steps")
@@ -378,14 +392,8 @@ def _methods(node: Node) -> list[_Method]:
     for item in items:
         settings: dict[str, dict[str, Any]] = {}
         if item.kind == "mapping":
-            fields: dict[str, Node] = {}
-            for key, key_node, value in item.items():
-                if key not in METHOD_KEYS:
-                    raise key_node.error(f"unknown method key {key!r}{_suggest(key, METHOD_KEYS)}",
-                                         hint="a method is a label, or a mapping with name, and optionally set and preset")
-                fields[key] = value
-            if "name" not in fields:
-                raise item.error("a method given as a mapping needs a name: (its label, e.g. name: ddpg-hrm)")
+            fields = _entry_fields(item, "method", METHOD_KEYS, "name: (its label, e.g. name: ddpg-hrm)",
+                                   "a method is a label, or a mapping with name, and optionally set and preset")
             name_node = fields["name"]
         else:
             fields, name_node = {}, item

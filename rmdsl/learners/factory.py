@@ -63,7 +63,7 @@ class Setup:
 
     task: Task
     env: gym.Env
-    model: object
+    model: object | None  # None when built with ``with_model=False`` (a resume loads its own)
     batch_size: int
 
 
@@ -334,8 +334,16 @@ def default_batch_size(config: TrainConfig, task: Task) -> int:
     return 64 if config.algo == "ppo" else 100
 
 
-def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None) -> Setup:
-    """Creates the training environment and the model of a run (a configuration is resolved first)."""
+def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None, with_model: bool = True) -> Setup:
+    """Creates the training environment and the model of a run (a configuration is resolved first).
+
+    Args:
+        run: The resolved run, or a configuration to resolve.
+        tensorboard_log: The model's TensorBoard folder.
+        with_model: ``False`` runs every check and makes the environment but
+            no model (``Setup.model`` is ``None``): a resume loads its model
+            from a checkpoint instead of building one to throw away.
+    """
     if isinstance(run, TrainConfig):
         run = ResolvedRun.resolve(run)
     config, task = run.config, run.task
@@ -350,6 +358,8 @@ def build(run: ResolvedRun | TrainConfig, *, tensorboard_log: str | None = None)
     except RmdslError:
         env.close()
         raise
+    if not with_model:
+        return Setup(task, env, None, batch)
     policy_kwargs = {"net_arch": list(config.net_arch), "activation_fn": parts.activations[config.activation]}
     if config.normalize_obs and config.method != "hrm":  # HRM builds its option model's own
         env_dim = env.observation_space.shape[0] - task.machine.num_states

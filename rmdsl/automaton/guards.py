@@ -10,6 +10,9 @@ so nothing shown to a user may depend on its order: printed formulas
 (:meth:`Guard.witness`) are computed in a private manager whose order is the
 caller's (a machine's propositions), then the names sorted. The same guard
 thus prints the same way whatever else the process compiled before.
+
+A guard is evaluated on a *valuation*, the set of true propositions;
+:func:`label_set` checks that a value given as one is a set of names.
 """
 
 from __future__ import annotations
@@ -211,6 +214,37 @@ class Guard:
 
     def __repr__(self) -> str:
         return f"Guard({self.to_formula()!r})"
+
+
+def label_set(labels: Iterable[str]) -> frozenset[str]:
+    """One valuation: the set of true proposition names.
+
+    A string is refused rather than read as a set of letters: ``"ab"`` would
+    otherwise silently mean ``{"a", "b"}``, and a proposition ``"ab"`` false.
+
+    Raises:
+        TypeError: ``labels`` is a string, bytes or a mapping, not iterable, or holds
+            something other than strings.
+    """
+    if isinstance(labels, (str, bytes)):
+        raise TypeError(
+            f"labels must be a set of proposition names, not the string {labels!r}: "
+            f"pass {{{labels!r}}} for the one proposition, or a set of names"
+        )
+    if isinstance(labels, Mapping):
+        # A dict would be read as its keys, silently ignoring {"b": False}'s value.
+        raise TypeError(
+            f"labels must be a set of proposition names, not a {type(labels).__name__} {labels!r}: "
+            "pass the set of the true propositions, e.g. {'a'}"
+        )
+    try:
+        out = frozenset(labels)
+    except TypeError:
+        raise TypeError(f"labels must be a set of proposition names, not {type(labels).__name__} {labels!r}") from None
+    for name in out:
+        if not isinstance(name, str):
+            raise TypeError(f"labels must be proposition names (strings), got {type(name).__name__} {name!r}")
+    return out
 
 
 def _guard_from_cover(cubes: list[dict[str, bool]]) -> Guard:

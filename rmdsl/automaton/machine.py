@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from rmdsl.automaton.guards import Guard
+from rmdsl.automaton.guards import Guard, label_set
 from rmdsl.errors import MachineError
 
 
@@ -239,7 +239,7 @@ class RewardMachine:
         Raises:
             ValueError: ``u`` is not a state, or ``labels`` is outside the domain.
             TypeError: ``labels`` is a string or holds something other than
-                proposition names (see :func:`label_set`).
+                proposition names (see :func:`~rmdsl.automaton.guards.label_set`).
         """
         if not 0 <= u < self.num_states:
             raise ValueError(f"{u!r} is not a state of this machine (0..{self.num_states - 1})")
@@ -389,37 +389,6 @@ def set_display_renderer(
     global _display_renderer
     previous, _display_renderer = _display_renderer, renderer
     return previous
-
-
-def label_set(labels: Iterable[str]) -> frozenset[str]:
-    """One valuation: the set of true proposition names.
-
-    A string is refused rather than read as a set of letters: ``"ab"`` would
-    otherwise silently mean ``{"a", "b"}``, and a proposition ``"ab"`` false.
-
-    Raises:
-        TypeError: ``labels`` is a string, bytes or a mapping, not iterable, or holds
-            something other than strings.
-    """
-    if isinstance(labels, (str, bytes)):
-        raise TypeError(
-            f"labels must be a set of proposition names, not the string {labels!r}: "
-            f"pass {{{labels!r}}} for the one proposition, or a set of names"
-        )
-    if isinstance(labels, Mapping):
-        # A dict would be read as its keys, silently ignoring {"b": False}'s value.
-        raise TypeError(
-            f"labels must be a set of proposition names, not a {type(labels).__name__} {labels!r}: "
-            "pass the set of the true propositions, e.g. {'a'}"
-        )
-    try:
-        out = frozenset(labels)
-    except TypeError:
-        raise TypeError(f"labels must be a set of proposition names, not {type(labels).__name__} {labels!r}") from None
-    for name in out:
-        if not isinstance(name, str):
-            raise TypeError(f"labels must be proposition names (strings), got {type(name).__name__} {name!r}")
-    return out
 
 
 def _show(labels: Iterable[str] | None) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rmdsl.automaton.bdd import FALSE, TRUE
-from rmdsl.automaton.guards import Guard, manager
+from rmdsl.automaton.guards import Guard, label_set, manager
 from rmdsl.errors import MachineError
 
 #: Tables have 2**k columns; beyond this many propositions they get too big.
@@ -94,8 +94,6 @@ class MachineTables:
 
     def valuation_id(self, labels: Iterable[str]) -> int:
         """The id of one label set (propositions not in the machine are ignored)."""
-        from rmdsl.automaton.machine import label_set
-
         true = label_set(labels)
         return sum(1 << i for i, p in enumerate(self.propositions) if p in true)
 

@@ -13,7 +13,7 @@ a hang:
 * number literals must be finite doubles (``1e309`` is an error at the
   literal), integer env arguments must fit in 64 bits.
 
-Size: about 520 lines, one module on purpose: the grammar's three entry
+Size: about 530 lines, one module on purpose: the grammar's three entry
 points (task files, formulas, guards) share the tree-to-AST transformer and
 the hints of their error messages.
 """
@@ -26,7 +26,7 @@ import math
 from pathlib import Path
 
 from lark import Lark, Token, Tree, UnexpectedInput
-from lark.visitors import Transformer_NonRecursive
+from lark.visitors import Transformer_NonRecursive, VisitError, v_args
 
 from rmdsl.errors import InputLimitError, SourceError, Span
 from rmdsl.fileio import NotRegularFileError, read_bounded
@@ -113,110 +113,106 @@ def _string_literal(token: Token) -> str:
     return "".join(out)
 
 
+@v_args(meta=True)
 class _ToAst(Transformer_NonRecursive):
-    """Turns the lark parse tree into :mod:`rmdsl.syntax.ast` nodes."""
+    """Turns the lark parse tree into :mod:`rmdsl.syntax.ast` nodes.
 
-    # The base class calls rule methods with the children; positions come from
-    # the tree's meta, which __default__-style hooks cannot see, so each rule
-    # goes through _call_userfunc below.
-    def _call_userfunc(self, tree: Tree, new_children: list | None = None):  # type: ignore[override]
-        children = new_children if new_children is not None else tree.children
-        method = getattr(self, tree.data, None)
-        if method is None:
-            return Tree(tree.data, children, tree.meta)
-        return method(_span_of(tree.meta) if not tree.meta.empty else None, children)
+    Each rule method receives the tree's ``meta`` (its position, empty for a
+    rule that matched no text) and its transformed children; rules without a
+    method stay lark trees.
+    """
 
     # ---- formulas
-    def formula(self, span, c):
+    def formula(self, meta, c):
         return c[0]
 
     guard_only = formula
 
-    def f_true(self, span, c):
-        return ast.Const(True, span=span)
+    def f_true(self, meta, c):
+        return ast.Const(True, span=_span_of(meta))
 
-    def f_false(self, span, c):
-        return ast.Const(False, span=span)
+    def f_false(self, meta, c):
+        return ast.Const(False, span=_span_of(meta))
 
-    def f_prop(self, span, c):
+    def f_prop(self, meta, c):
         return ast.Prop(str(c[0]), span=_span_of(c[0]))
 
-    def f_not(self, span, c):
-        return ast.Not(c[0], span=span)
+    def f_not(self, meta, c):
+        return ast.Not(c[0], span=_span_of(meta))
 
-    def f_next(self, span, c):
-        return ast.Next(c[0], span=span)
+    def f_next(self, meta, c):
+        return ast.Next(c[0], span=_span_of(meta))
 
-    def f_weak_next(self, span, c):
-        return ast.WeakNext(c[0], span=span)
+    def f_weak_next(self, meta, c):
+        return ast.WeakNext(c[0], span=_span_of(meta))
 
-    def f_eventually(self, span, c):
-        return ast.Eventually(c[0], span=span)
+    def f_eventually(self, meta, c):
+        return ast.Eventually(c[0], span=_span_of(meta))
 
-    def f_always(self, span, c):
-        return ast.Always(c[0], span=span)
+    def f_always(self, meta, c):
+        return ast.Always(c[0], span=_span_of(meta))
 
-    def f_and(self, span, c):
-        return ast.And(c[0], c[1], span=span)
+    def f_and(self, meta, c):
+        return ast.And(c[0], c[1], span=_span_of(meta))
 
-    def f_or(self, span, c):
-        return ast.Or(c[0], c[1], span=span)
+    def f_or(self, meta, c):
+        return ast.Or(c[0], c[1], span=_span_of(meta))
 
-    def f_implies(self, span, c):
-        return ast.Implies(c[0], c[1], span=span)
+    def f_implies(self, meta, c):
+        return ast.Implies(c[0], c[1], span=_span_of(meta))
 
-    def f_iff(self, span, c):
-        return ast.Iff(c[0], c[1], span=span)
+    def f_iff(self, meta, c):
+        return ast.Iff(c[0], c[1], span=_span_of(meta))
 
-    def f_until(self, span, c):
-        return ast.Until(c[0], c[1], span=span)
+    def f_until(self, meta, c):
+        return ast.Until(c[0], c[1], span=_span_of(meta))
 
-    def f_release(self, span, c):
-        return ast.Release(c[0], c[1], span=span)
+    def f_release(self, meta, c):
+        return ast.Release(c[0], c[1], span=_span_of(meta))
 
-    def f_seq(self, span, c):
+    def f_seq(self, meta, c):
         # Sequencing is associative, so nested chains flatten into one node
         # (this also makes print -> parse an exact round trip).
         steps: tuple[ast.Formula, ...] = ()
         for part in c:
             steps += part.steps if isinstance(part, ast.Then) else (part,)
-        return ast.Then(steps, span=span)
+        return ast.Then(steps, span=_span_of(meta))
 
-    def f_either(self, span, c):
-        return ast.Either(tuple(c), span=span)
+    def f_either(self, meta, c):
+        return ast.Either(tuple(c), span=_span_of(meta))
 
-    def f_forever(self, span, c):
-        return ast.Forever(c[0], span=span)
+    def f_forever(self, meta, c):
+        return ast.Forever(c[0], span=_span_of(meta))
 
     # ---- expressions
-    def e_number(self, span, c):
+    def e_number(self, meta, c):
         return ast.Number(_float(c[0]), span=_span_of(c[0]))
 
-    def e_true(self, span, c):
-        return ast.BoolLit(True, span=span)
+    def e_true(self, meta, c):
+        return ast.BoolLit(True, span=_span_of(meta))
 
-    def e_false(self, span, c):
-        return ast.BoolLit(False, span=span)
+    def e_false(self, meta, c):
+        return ast.BoolLit(False, span=_span_of(meta))
 
-    def e_name(self, span, c):
+    def e_name(self, meta, c):
         return ast.Name(str(c[0]), span=_span_of(c[0]))
 
-    def e_call(self, span, c):
+    def e_call(self, meta, c):
         args = tuple(a for a in c[1:] if a is not None)
-        return ast.Call(str(c[0]), args, span=span)
+        return ast.Call(str(c[0]), args, span=_span_of(meta))
 
-    def e_tuple(self, span, c):
-        return ast.TupleExpr(tuple(c), span=span)
+    def e_tuple(self, meta, c):
+        return ast.TupleExpr(tuple(c), span=_span_of(meta))
 
-    def e_minus(self, span, c):
-        return ast.Unary("-", c[0], span=span)
+    def e_minus(self, meta, c):
+        return ast.Unary("-", c[0], span=_span_of(meta))
 
-    def e_neg(self, span, c):
-        return ast.Unary("!", c[0], span=span)
+    def e_neg(self, meta, c):
+        return ast.Unary("!", c[0], span=_span_of(meta))
 
     def _binary(op):  # noqa: N805 - a small factory used in the class body
-        def rule(self, span, c):
-            return ast.Binary(op, c[0], c[1], span=span)
+        def rule(self, meta, c):
+            return ast.Binary(op, c[0], c[1], span=_span_of(meta))
 
         return rule
 
@@ -227,56 +223,56 @@ class _ToAst(Transformer_NonRecursive):
     e_and = _binary("&")
     e_or = _binary("|")
 
-    def e_compare(self, span, c):
+    def e_compare(self, meta, c):
         operands = tuple(c[0::2])
         ops = tuple(str(t) for t in c[1::2])
-        return ast.Compare(operands, ops, span=span)
+        return ast.Compare(operands, ops, span=_span_of(meta))
 
     # ---- rewards
-    def reward_constant(self, span, c):
+    def reward_constant(self, meta, c):
         return (_float(c[0]), ())
 
-    def reward_named(self, span, c):
+    def reward_named(self, meta, c):
         return (0.0, ((str(c[0]), 1.0, _span_of(c[0])),))
 
-    def reward_scaled(self, span, c):
+    def reward_scaled(self, meta, c):
         return (0.0, ((str(c[1]), _float(c[0]), _span_of(c[1])),))
 
-    def reward_negated(self, span, c):
+    def reward_negated(self, meta, c):
         const, terms = c[0]
         return (-const, tuple((n, -k, s) for n, k, s in terms))
 
-    def reward_plus(self, span, c):
+    def reward_plus(self, meta, c):
         return c[0]
 
     reward_minus = reward_negated
 
-    def reward_expr(self, span, c):
+    def reward_expr(self, meta, c):
         const = 0.0
         terms: list[tuple[str, float, Span | None]] = []
         for k, ts in c:
             const += k
             terms.extend(ts)
-        return ast.RewardExpr(const, tuple(terms), span=span)
+        return ast.RewardExpr(const, tuple(terms), span=_span_of(meta))
 
     # ---- statements
-    def task_file(self, span, c):
+    def task_file(self, meta, c):
         return tuple(c)
 
-    def task_stmt(self, span, c):
-        return ast.TaskStmt(str(c[0]), _string_literal(c[1]) if c[1] is not None else None, span=span)
+    def task_stmt(self, meta, c):
+        return ast.TaskStmt(str(c[0]), _string_literal(c[1]) if c[1] is not None else None, span=_span_of(meta))
 
-    def description_stmt(self, span, c):
-        return ast.DescriptionStmt(_string_literal(c[0]), span=span)
+    def description_stmt(self, meta, c):
+        return ast.DescriptionStmt(_string_literal(c[0]), span=_span_of(meta))
 
-    def env_stmt(self, span, c):
+    def env_stmt(self, meta, c):
         args = tuple(a for a in c[1:] if a is not None)
-        return ast.EnvStmt(_string_literal(c[0]), args, span=span)
+        return ast.EnvStmt(_string_literal(c[0]), args, span=_span_of(meta))
 
-    def env_arg(self, span, c):
-        return ast.EnvArg(str(c[0]), c[1], span=span)
+    def env_arg(self, meta, c):
+        return ast.EnvArg(str(c[0]), c[1], span=_span_of(meta))
 
-    def number_value(self, span, c):
+    def number_value(self, meta, c):
         text = str(c[0])
         if not text.isdigit():
             return _float(c[0])
@@ -289,65 +285,65 @@ class _ToAst(Transformer_NonRecursive):
             )
         return value
 
-    def negative_number_value(self, span, c):
-        return -self.number_value(span, c)
+    def negative_number_value(self, meta, c):
+        return -self.number_value(meta, c)
 
-    def string_value(self, span, c):
+    def string_value(self, meta, c):
         return _string_literal(c[0])
 
-    def true_value(self, span, c):
+    def true_value(self, meta, c):
         return True
 
-    def false_value(self, span, c):
+    def false_value(self, meta, c):
         return False
 
-    def none_value(self, span, c):
+    def none_value(self, meta, c):
         return None
 
-    def list_value(self, span, c):
+    def list_value(self, meta, c):
         return [v for v in c if v is not None] if c != [None] else []
 
-    def max_steps_stmt(self, span, c):
-        return ast.MaxStepsStmt(float(c[0]), span=span)  # the compiler checks the range
+    def max_steps_stmt(self, meta, c):
+        return ast.MaxStepsStmt(float(c[0]), span=_span_of(meta))  # the compiler checks the range
 
-    def start_dist(self, span, c):
+    def start_dist(self, meta, c):
         args = tuple(a for a in c[2:] if a is not None)
-        return ast.StartStmt(str(c[0]), str(c[1]), args, span=span)
+        return ast.StartStmt(str(c[0]), str(c[1]), args, span=_span_of(meta))
 
-    def start_fixed(self, span, c):
-        return ast.StartStmt(str(c[0]), "fixed", (c[1],), span=span)
+    def start_fixed(self, meta, c):
+        return ast.StartStmt(str(c[0]), "fixed", (c[1],), span=_span_of(meta))
 
-    def point_stmt(self, span, c):
+    def point_stmt(self, meta, c):
         return ast.PointStmt(str(c[0]), c[1], span=_span_of(c[0]))
 
-    def prop_stmt(self, span, c):
+    def prop_stmt(self, meta, c):
         return ast.PropStmt(str(c[0]), c[1], span=_span_of(c[0]))
 
-    def exclusive_stmt(self, span, c):
-        return ast.ExclusiveStmt(tuple((str(t), _span_of(t)) for t in c), span=span)
+    def exclusive_stmt(self, meta, c):
+        return ast.ExclusiveStmt(tuple((str(t), _span_of(t)) for t in c), span=_span_of(meta))
 
-    def assume_stmt(self, span, c):
-        return ast.AssumeStmt(c[0], span=span)
+    def assume_stmt(self, meta, c):
+        return ast.AssumeStmt(c[0], span=_span_of(meta))
 
-    def spec_stmt(self, span, c):
-        return ast.SpecStmt(c[0], span=span)
+    def spec_stmt(self, meta, c):
+        return ast.SpecStmt(c[0], span=_span_of(meta))
 
-    def reward_stmt(self, span, c):
-        return ast.RewardStmt(str(c[0]), c[1], span=span)
+    def reward_stmt(self, meta, c):
+        return ast.RewardStmt(str(c[0]), c[1], span=_span_of(meta))
 
-    def machine_stmt(self, span, c):
-        return ast.MachineStmt(tuple(c), span=span)
+    def machine_stmt(self, meta, c):
+        return ast.MachineStmt(tuple(c), span=_span_of(meta))
 
-    def machine_initial(self, span, c):
-        return ast.MachineInitial(str(c[0]), span=span)
+    def machine_initial(self, meta, c):
+        return ast.MachineInitial(str(c[0]), span=_span_of(meta))
 
-    def machine_terminal(self, span, c):
-        return ast.MachineTerminal(tuple(str(t) for t in c), span=span)
+    def machine_terminal(self, meta, c):
+        return ast.MachineTerminal(tuple(str(t) for t in c), span=_span_of(meta))
 
-    def machine_edge(self, span, c):
-        return ast.MachineEdge(str(c[0]), str(c[1]), c[2], c[3], span=span)
+    def machine_edge(self, meta, c):
+        return ast.MachineEdge(str(c[0]), str(c[1]), c[2], c[3], span=_span_of(meta))
 
-    def else_guard(self, span, c):
+    def else_guard(self, meta, c):
         return None
 
 
@@ -453,8 +449,13 @@ def _parse(text: str, start: str, filename: str | None):
     _check_depth(tree, text, filename)
     try:
         return _ToAst().transform(tree)
-    except _LiteralError as exc:
-        raise SourceError(exc.message, text=text, filename=filename, span=exc.span, hint=exc.hint) from None
+    except VisitError as exc:
+        # lark wraps whatever a rule method raises; only a bad literal is the
+        # user's mistake, anything else is a bug and surfaces as itself.
+        error = exc.orig_exc
+        if isinstance(error, _LiteralError):
+            raise SourceError(error.message, text=text, filename=filename, span=error.span, hint=error.hint) from None
+        raise error from None
 
 
 def decode_source(data: bytes, filename: str | None = None) -> str:

@@ -54,10 +54,15 @@ Differences from the original code (deliberate)
     * An option also ends when the episode ends: the original kept the
       running option (and its start state) across a time-limit reset. A
       truncated option's SMDP transition bootstraps (``done = False``).
-    * Option policies use Gaussian action noise (``config.action_noise``)
-      rather than the original DDPG's adaptive parameter noise, and train
-      every ``train_freq`` steps with ``gradient_steps`` updates (SB3's
-      scheme) instead of 50 updates every 100 steps.
+    * Option policies explore as their learner does, where the original
+      always used DDPG with adaptive parameter noise: SAC and TQC sample
+      their own stochastic policies; DDPG and TD3 add Gaussian action noise
+      (``config.action_noise``) to the greedy action, and act greedily when
+      it is 0; only DDPG as baselines ran it with ``param_noise`` > 0 keeps
+      the original's scheme (a perturbed copy of the actor, redrawn every
+      episode), without action noise on top. Options train every
+      ``train_freq`` steps with ``gradient_steps`` updates (SB3's scheme)
+      instead of 50 updates every 100 steps.
     * The controller's Q-target is the plain (not double) DQN target with a
       hard target-network copy; its TD loss is the Huber loss with gradient
       norm clipping at 10, as in the original.

@@ -519,10 +519,6 @@ def _clearly_less(a: float, b: float) -> bool:
     return a < b - MARGIN * max(1.0, abs(a), abs(b))
 
 
-def _disc_box(d: _Disc, axis: int, q: str) -> _Interval:
-    return _Interval(q, d.center[axis] - d.radius, d.center[axis] + d.radius)
-
-
 def _disjoint(r1: _Region, r2: _Region, position: tuple[str, ...]) -> bool:
     """Whether no point lies in both (sound, not complete)."""
     both = _conjoin(r1, r2)

@@ -20,8 +20,6 @@ def make_base_env(
     kwargs: dict,
 ) -> gym.Env:
     """``gymnasium.make(target)`` with a time limit, its errors as :class:`RmdslError`."""
-    if target.startswith("rmdsl/"):
-        import rmdsl.envs.registration  # noqa: F401 - registers the base ids
     check_env_kwargs(target, kwargs)
     route_mujoco_warnings()
     try:

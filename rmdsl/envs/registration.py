@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped, shipped_task
+from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped
 from rmdsl.compiler.task_data import Task
 from rmdsl.errors import RmdslError
 
@@ -41,11 +41,6 @@ def task_for_id(env_id: str) -> Task:
         return load_shipped(env_id)
     except RmdslError as exc:
         raise KeyError(str(exc)) from None
-
-
-def env_override_for_id(env_id: str) -> str | None:
-    """The environment a registered task id runs on, when it overrides the task file's."""
-    return shipped_task(env_id).env_id
 
 
 def make_registered(task_id: str, obs_mode: str = "flat", **kwargs):

@@ -1,0 +1,47 @@
+versions:
+  python: 3.11.7
+  rmdsl: 0.1.0
+  numpy: 2.4.6
+  torch: 2.13.0+cpu
+  stable_baselines3: 2.9.2
+  gymnasium: 1.4.0
+  mujoco: 4.1.0
+  lark: 1.3.1
+  sb3_contrib: 2.9.2
+  sbx_rl: 0.28.0
+  jax: 0.10.2
+  jaxlib: 0.10.2
+  flax: 0.12.8
+  optax: 0.2.9
+seed: 0
+command:
+- /tmp/rm_head/rmdsl/__main__.py
+- train
+- rmdsl/Point1D-Task1-v0
+- --algo
+- sac
+- --method
+- crm
+- --steps
+- '600'
+- --seed
+- '0'
+- --out
+- /tmp/old_run/run
+- --no-progress
+- --set
+- net_arch=[16,16]
+- --set
+- buffer_size=2000
+- --set
+- learning_starts=100
+- --set
+- max_episode_steps=100
+- --set
+- checkpoint_every=300
+- --set
+- eval_every=300
+- --set
+- eval_episodes=1
+- --set
+- torch_threads=1

@@ -1,12 +1,15 @@
-"""Error types shared by every layer of rmdsl.
+"""Error types shared by every layer of rmdsl, and the hint of a misspelt name.
 
 Errors about user input carry enough context to point at the culprit: a
 :class:`SourceError` knows the file, line and column and renders the offending
-line with a caret, so the CLI can print it instead of a traceback.
+line with a caret, so the CLI can print it instead of a traceback; an unknown
+name is answered with the closest known one (:func:`did_you_mean`).
 """
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 
@@ -111,3 +114,19 @@ class OutputError(RmdslError):
     and for failed writes (a full disk, a FIFO nobody reads, a missing
     permission), so a command never reports success having written nothing.
     """
+
+
+def did_you_mean(name: str, candidates: Iterable[str], lead: str = "") -> str:
+    """The hint ``"did you mean 'x'?"`` naming the candidate closest to ``name``, or ``""``.
+
+    Closeness is :func:`difflib.get_close_matches`' (ratio at least 0.6), so a
+    name like none of the candidates gets no hint rather than a wild guess.
+
+    Args:
+        name: The unknown name the user wrote.
+        candidates: The known names.
+        lead: Put before a non-empty hint (e.g. ``"; "`` to append it to a
+            message), so a message without a hint keeps no stray separator.
+    """
+    close = difflib.get_close_matches(name, list(candidates), n=1)
+    return f"{lead}did you mean {close[0]!r}?" if close else ""

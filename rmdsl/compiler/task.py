@@ -43,7 +43,6 @@ error (exit 2), never a hang, a ``RecursionError`` or an internal error:
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -59,7 +58,7 @@ from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.compiler.task_data import Constraint, StartSpec, Task
-from rmdsl.errors import InputLimitError, MachineError, SourceError, Span
+from rmdsl.errors import InputLimitError, MachineError, SourceError, Span, did_you_mean
 from rmdsl.syntax import ast, parse_task_file, read_source
 from rmdsl.syntax.parser import RESERVED_NAMES, reserved_name_error
 
@@ -302,8 +301,7 @@ class _Compiler:
     def check_prop_ref(self, names: Iterable[str], span_of, predicates) -> None:
         for name in names:
             if name not in predicates:
-                close = difflib.get_close_matches(name, list(predicates), n=1)
-                hint = f"did you mean {close[0]!r}?" if close else f"defined propositions: {', '.join(predicates)}"
+                hint = did_you_mean(name, predicates) or f"defined propositions: {', '.join(predicates)}"
                 raise self.error(span_of(name), f"undefined proposition {name!r}", hint)
 
     def guard_checker(self, predicates):
@@ -384,11 +382,11 @@ class _Compiler:
                 raise self.error(span, f"the coefficient of {name!r} is not a finite number")
         for name, _, span in r.terms:
             if env_info is not None and name not in env_info.reward_terms:
-                close = difflib.get_close_matches(name, list(env_info.reward_terms), n=1)
                 raise self.error(
                     span,
                     f"unknown reward term {name!r} for this environment",
-                    f"did you mean {close[0]!r}?" if close else f"available: {', '.join(sorted(env_info.reward_terms))}",
+                    did_you_mean(name, env_info.reward_terms)
+                    or f"available: {', '.join(sorted(env_info.reward_terms))}",
                 )
         return Reward.of(r.constant, [(n, k) for n, k, _ in r.terms])
 

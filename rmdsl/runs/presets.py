@@ -16,13 +16,12 @@ was read in the source to settle each setting.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 
-from rmdsl.errors import RmdslError
+from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.resources import data_path
 from rmdsl.runs import bounded_yaml
 
@@ -73,8 +72,7 @@ def load_preset(name: str) -> Preset:
     """
     names = preset_names()
     if name not in names:
-        close = difflib.get_close_matches(name, names, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(name, names, "; ")
         raise RmdslError(f"unknown preset {name!r}{hint} (presets: {', '.join(names) or 'none'})")
     return _parse(_folder() / f"{name}.yaml")
 

@@ -46,13 +46,12 @@ Each run is named ``<task>/<method>/seed<k>`` with the labels of
 
 from __future__ import annotations
 
-import difflib
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rmdsl.errors import RmdslError, SourceError
+from rmdsl.errors import RmdslError, SourceError, did_you_mean
 from rmdsl.runs.config import shown
 from rmdsl.sweep.marked_yaml import Node, compose
 
@@ -95,7 +94,8 @@ class RunSpec:
         method_label: The method's label.
         seed: The run's seed.
         config: The resolved, validated configuration (``rmdsl.runs.config.TrainConfig``).
-        task_source: The task file's text (a rerun compares it with the run's ``task.rm``).
+        task_source: The task file's text when the study was read: what a new run trains (its job
+            carries it), and what a rerun compares with the run's ``task.rm``.
         line: The line of the method's entry in the study file.
     """
 
@@ -197,7 +197,9 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
     top: dict[str, Node] = {}
     for key, key_node, value in root.items():
         if key not in TOP_KEYS:
-            raise key_node.error(f"unknown study key {key!r}{_suggest(key, TOP_KEYS)}", hint=f"study keys: {', '.join(TOP_KEYS)}")
+            raise key_node.error(
+                f"unknown study key {key!r}{did_you_mean(key, TOP_KEYS, '; ')}", hint=f"study keys: {', '.join(TOP_KEYS)}"
+            )
         top[key] = value
     missing = [k for k in REQUIRED if k not in top and not (k == "out" and out is not None)]
     if missing:
@@ -241,11 +243,6 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
 
 
 # -- pieces ----------------------------------------------------------------------------
-def _suggest(word: str, choices) -> str:
-    close = difflib.get_close_matches(word, list(choices), n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
 def _text(node: Node, what: str) -> str:
     value = node.value()
     if not isinstance(value, str) or not value.strip():
@@ -309,7 +306,7 @@ def _entry_fields(entry: Node, what: str, keys: tuple[str, ...], required: str, 
     fields: dict[str, Node] = {}
     for key, key_node, value in entry.items():
         if key not in keys:
-            raise key_node.error(f"unknown {what} key {key!r}{_suggest(key, keys)}", hint=hint)
+            raise key_node.error(f"unknown {what} key {key!r}{did_you_mean(key, keys, '; ')}", hint=hint)
         fields[key] = value
     if keys[0] not in fields:
         raise entry.error(f"a {what} given as a mapping needs a {required}")
@@ -335,7 +332,7 @@ def _seeds(node: Node) -> list[int]:
 
 
 def _tasks(node: Node, folder: Path) -> list[_Task]:
-    from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped
+    from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id, load_shipped
     from rmdsl.compiler.task import load_task
     from rmdsl.runs.names import task_label
 
@@ -354,10 +351,10 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
                 budget = _setting(fields["steps"], "total_steps", "steps")
         given = _text(item, "a task")
         file = folder / given
-        if given.startswith("rmdsl/") and not file.exists():
+        if is_task_id(given, base=folder):  # the study's folder is the base of its task paths
             if given not in SHIPPED_TASKS:
                 raise item.error(
-                    f"unknown task {shown(given)}{_suggest(given, SHIPPED_TASKS)}",
+                    f"unknown task {shown(given)}{did_you_mean(given, SHIPPED_TASKS, '; ')}",
                     hint="a task is a task file (relative to the study file's folder) or one of " + ", ".join(SHIPPED_TASKS),
                 )
             config_task, source = given, load_shipped(given).source

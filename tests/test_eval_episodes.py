@@ -14,7 +14,7 @@ from stable_baselines3.common.monitor import Monitor
 import rmdsl
 from rmdsl.envs.factory import make_env
 from rmdsl.runs.config import make_config
-from rmdsl.learners.hrm import HRM
+from rmdsl.learners.methods import HRM_METHOD
 from rmdsl.learners.train import evaluate
 from tests.conftest import TASKS
 
@@ -42,7 +42,7 @@ def _hrm():
     )
     task = rmdsl.load_task(TASKS / "ant/task3.rm")
     env = Monitor(make_env(TASK_ID, max_episode_steps=15))
-    return HRM(env, task, cfg, batch_size=16), env
+    return HRM_METHOD.from_config(cfg, task, env, batch_size=16), env
 
 
 def test_evaluate_marks_exactly_the_first_step_of_each_episode():

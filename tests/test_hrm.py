@@ -12,7 +12,10 @@ from stable_baselines3.common.monitor import Monitor
 import rmdsl
 from rmdsl.envs.factory import make_env
 from rmdsl.runs.config import make_config
+from rmdsl.learners.backends import backend
 from rmdsl.learners.hrm import HRM, Controller, OptionMachine, OptionReplayBuffer, hrm_options, option_edges
+from rmdsl.learners.methods import HRM_METHOD
+from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.shaping import potentials
 from tests.conftest import TASKS
 
@@ -285,7 +288,7 @@ def _hrm(steps_env=200, **overrides):
     cfg = make_config(FAST, overrides)
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
     env = Monitor(make_env(POINT5, max_episode_steps=steps_env))
-    return HRM(env, task, cfg, batch_size=cfg.batch_size, controller_learning_starts=2), env, task, cfg
+    return HRM_METHOD.from_config(cfg, task, env, batch_size=cfg.batch_size, controller_learning_starts=2), env, task, cfg
 
 
 class _Recorder(BaseCallback):
@@ -329,7 +332,7 @@ def test_learn_save_load_predict(tmp_path, algo):
 
     model.save(tmp_path / "model.zip")
     model.save_replay_buffer(tmp_path / "replay_buffer.pkl")
-    loaded = HRM.load(tmp_path / "model.zip", env=env, task=task, config=cfg)
+    loaded = HRM_METHOD.load(ResolvedRun.resolve(cfg, task=task), tmp_path / "model.zip", env, backend(cfg))
     loaded.load_replay_buffer(tmp_path / "replay_buffer.pkl")
     assert loaded.num_timesteps == 350
     assert loaded.replay_buffer.pos == 350 and loaded.controller.replay.pos == model.controller.replay.pos
@@ -398,9 +401,9 @@ def test_load_rejects_other_tasks(tmp_path):
     other = rmdsl.load_task(TASKS / "half_cheetah/task1.rm")
     env1 = Monitor(make_env("rmdsl/Point1D-Task1-v0", max_episode_steps=50))
     with pytest.raises(rmdsl.RmdslError, match="options"):
-        HRM.load(tmp_path / "m.zip", env=env1, task=other, config=make_config(FAST, {"task": "rmdsl/Point1D-Task1-v0"}))
+        HRM.load(tmp_path / "m.zip", env=env1, task=other)
     with pytest.raises(rmdsl.RmdslError, match="option policies"):
-        HRM.load(tmp_path / "m.zip", env=env, task=model.task, config=make_config(FAST, {"algo": "td3"}))
+        HRM.load(tmp_path / "m.zip", env=env, task=model.task, option_algo="td3")
 
 
 def test_train_driver_checkpoints_and_resumes(tmp_path):
@@ -448,7 +451,7 @@ def test_hrm_solves_point_task5(seed):
 
     cfg = make_config(LEARN, {"seed": seed})
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
-    model = HRM(Monitor(make_env(POINT5)), task, cfg)
+    model = HRM_METHOD.from_config(cfg, task, Monitor(make_env(POINT5)))
     model.learn(LEARN_STEPS)
     stats = evaluate(model, Monitor(make_env(POINT5)), episodes=3, seed=100 + seed)
     assert stats["mean_return"] >= 900, stats
@@ -462,7 +465,7 @@ def test_hrm_with_tqc_options_solves_point_task5(seed):
 
     cfg = make_config(LEARN, {"seed": seed, "algo": "tqc"})
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
-    model = HRM(Monitor(make_env(POINT5)), task, cfg)
+    model = HRM_METHOD.from_config(cfg, task, Monitor(make_env(POINT5)))
     model.learn(LEARN_STEPS)
     stats = evaluate(model, Monitor(make_env(POINT5)), episodes=3, seed=100 + seed)
     assert stats["mean_return"] >= 900, stats

@@ -72,10 +72,9 @@ def test_crm_uses_the_counterfactual_buffer_with_shaping():
 
 
 def test_hrm_learns_options_with_tqc_not_crossq():
-    from rmdsl.runs.config import HRM_OPTION_ALGOS
-    from rmdsl.learners.hrm import OPTION_ALGOS
+    from rmdsl.runs.algorithms import names
 
-    assert tuple(OPTION_ALGOS) == HRM_OPTION_ALGOS  # one list, two views: names in config, classes in hrm
+    assert names(hrm_option=True) == ("sac", "td3", "ddpg", "tqc")
     assert make_config({"task": TOY, "method": "hrm", "algo": "tqc"}).algo == "tqc"
     with pytest.raises(RmdslError, match="HRM's option policies are learned with ddpg, sac, td3, tqc"):
         make_config({"task": TOY, "method": "hrm", "algo": "crossq"})

@@ -75,7 +75,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 
-__all__ = ["CRMPPO", "CounterfactualRollout", "relabel"]
+__all__ = ["CRMPPO", "CounterfactualRollout", "counterfactual_copies", "relabel"]
 
 
 @dataclass
@@ -214,6 +214,11 @@ class _RecordingCallback:
         return getattr(self._inner, name)
 
 
+def counterfactual_copies(states: int, max_counterfactuals: int | None) -> int:
+    """Counterfactual copies of each rollout: one per non-terminal machine state, at most ``max_counterfactuals``."""
+    return states if max_counterfactuals is None else min(max_counterfactuals, states)
+
+
 class CRMPPO(PPO):
     """PPO trained on each rollout plus its counterfactual copies (see the module docs).
 
@@ -279,8 +284,7 @@ class CRMPPO(PPO):
     @property
     def num_copies(self) -> int:
         """Counterfactual copies per rollout (``K``)."""
-        n = len(self.machine.states)
-        return n if self.max_counterfactuals is None else min(self.max_counterfactuals, n)
+        return counterfactual_copies(len(self.machine.states), self.max_counterfactuals)
 
     @property
     def env_dim(self) -> int:

@@ -17,7 +17,8 @@ Everything that imports JAX lives here, and this module is imported only for
 ``pip install "rmdsl[jax]"``.
 
 SBX has SAC, TD3, DDPG, TQC and CrossQ (and DQN and PPO, which rmdsl does
-not route here; see :data:`rmdsl.runs.config.SBX_ALGOS`). Deliberate
+not route here; the registry, :data:`rmdsl.runs.algorithms.ALGORITHMS`, names
+SBX's class of each algorithm it offers). Deliberate
 choices, where SBX's defaults differ from SB3's:
 
 * DDPG: SBX's critic learning rate defaults to 1e-3; here both networks use
@@ -26,7 +27,8 @@ choices, where SBX's defaults differ from SB3's:
   ``auto`` (JAX's default device, a GPU where jaxlib has one) choose the
   default device of the process (:func:`select_device`). The torch side of
   SBX (the replay buffer's sample tensors) always stays on the CPU.
-* ``activation`` maps to the flax function of the same name.
+* ``activation`` maps to the flax function of the same name
+  (:data:`rmdsl.runs.algorithms.ACTIVATIONS`).
 * ``torch_threads`` still limits torch (which samples the buffer); JAX's
   CPU thread pool is XLA's own.
 
@@ -37,16 +39,9 @@ device names) are refused by :meth:`TrainConfig.validate
 
 from __future__ import annotations
 
-import flax.linen as nn
 import jax
-from sbx import DDPG, SAC, TD3, TQC, CrossQ
 
 from rmdsl.errors import RmdslError
-
-#: SBX's learner of each ``algo`` (the table :func:`rmdsl.learners.factory.algo_class` reads).
-ALGO_CLASSES = {"sac": SAC, "td3": TD3, "ddpg": DDPG, "tqc": TQC, "crossq": CrossQ}
-#: ``activation`` -> the flax function SBX's policies take as ``activation_fn``.
-ACTIVATIONS = {"relu": nn.relu, "tanh": nn.tanh}
 
 
 def jax_device(device: str) -> jax.Device | None:
@@ -84,11 +79,6 @@ def select_device(device: str) -> None:
     device; a process trains or evaluates one run, so the setting is global.
     """
     jax.config.update("jax_default_device", jax_device(device))
-
-
-def policy_kwargs(net_arch: list[int], activation: str) -> dict:
-    """SBX ``policy_kwargs``: the same hidden layers for actor and critics, the flax activation."""
-    return {"net_arch": list(net_arch), "activation_fn": ACTIVATIONS[activation]}
 
 
 #: Constructor settings that make SBX's learners match their SB3 counterparts:

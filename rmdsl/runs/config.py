@@ -46,21 +46,12 @@ from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import read_text_file
 from rmdsl.runs import bounded_yaml
+from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, names
 
-ALGOS = ("sac", "td3", "ddpg", "ppo", "dqn", "tqc", "crossq")
+#: The ``algo`` names, from the registry (:mod:`rmdsl.runs.algorithms`), which
+#: holds every other fact about them: off-policy or not, SBX or not, HRM option learner or not.
+ALGOS = tuple(ALGORITHMS)
 METHODS = ("crm", "hrm", "cross")
-OFF_POLICY = ("sac", "td3", "ddpg", "dqn", "tqc", "crossq")
-ACTIVATIONS = ("relu", "tanh")
-#: The learners of HRM's option policies (``--algo`` with ``--method hrm``).
-#: CrossQ is not one yet: it has no target networks, so it takes no ``tau``,
-#: which the option learner is built with.
-HRM_OPTION_ALGOS = ("ddpg", "sac", "td3", "tqc")
-#: Who implements the learners: stable-baselines3 (and sb3-contrib) on torch,
-#: or SBX, the JAX port of SB3 (the ``jax`` extra).
-BACKENDS = ("sb3", "sbx")
-#: The algorithms SBX provides for ``backend: sbx`` (SBX's DQN and PPO are
-#: left out: CRM uses its own PPO, and DQN's discrete tasks are cheap anyway).
-SBX_ALGOS = ("sac", "td3", "ddpg", "tqc", "crossq")
 #: How CRM's derived batch size is chosen (see ``TrainConfig.crm_batch``).
 CRM_BATCHES = ("per_state", "fixed")
 #: The batch of ``crm_batch: fixed`` (the cross-product baselines' batch).
@@ -187,13 +178,15 @@ class TrainConfig:
             setattr(self, f.name, coerce(f.name, getattr(self, f.name)))
         if self.algo is None:
             self.algo = "ddpg" if self.method == "hrm" else "sac"
-        if self.method == "hrm" and self.algo not in HRM_OPTION_ALGOS:
-            raise RmdslError(f"HRM's option policies are learned with {', '.join(HRM_OPTION_ALGOS)} (--algo), not {self.algo}")
+        algorithm = ALGORITHMS[self.algo]
+        if self.method == "hrm" and not algorithm.hrm_option:
+            raise RmdslError(f"HRM's option policies are learned with {', '.join(sorted(names(hrm_option=True)))} (--algo), "
+                             f"not {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
-        if self.normalize_obs and self.method != "hrm" and self.algo not in OFF_POLICY:
+        if self.normalize_obs and self.method != "hrm" and not algorithm.off_policy:
             raise RmdslError(f"normalize_obs applies to the off-policy learners and HRM, not {self.algo}")
-        if self.crm_batch == "fixed" and (self.method == "hrm" or self.algo not in OFF_POLICY):
+        if self.crm_batch == "fixed" and (self.method == "hrm" or not algorithm.off_policy):
             what = "HRM (its batch is 100 per option)" if self.method == "hrm" else f"{self.algo} (its minibatches divide the rollout)"
             raise RmdslError(f"crm_batch=fixed applies to the off-policy learners with crm or cross, not {what}")
         baselines = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
@@ -235,8 +228,9 @@ class TrainConfig:
         """The rules of ``backend: sbx``: what SBX implements, and the keys it cannot honour."""
         if self.method == "hrm":
             raise RmdslError("backend sbx runs crm and cross; HRM's option learners are torch-only (backend sb3)")
-        if self.algo not in SBX_ALGOS:
-            raise RmdslError(f"backend sbx runs {', '.join(SBX_ALGOS)}, not {self.algo} (use backend sb3)")
+        if not ALGORITHMS[self.algo].sbx:
+            offered = ", ".join(a.name for a in ALGORITHMS.values() if a.sbx)
+            raise RmdslError(f"backend sbx runs {offered}, not {self.algo} (use backend sb3)")
         # Never silently ignored: each of these would change what is learned.
         refused = [k for k in BASELINES_DDPG_KEYS if getattr(self, k) not in (None, 0.0)]
         if refused:
@@ -360,7 +354,7 @@ RULES: dict[str, Rule] = {
     "tau": Rule("float", low=0.0, high=1.0, low_open=True),
     "action_noise": Rule("float", low=0.0, high=None, why="the standard deviation of the exploration noise"),
     "net_arch": Rule("int_list", low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
-    "activation": Rule("str", choices=ACTIVATIONS),
+    "activation": Rule("str", choices=tuple(ACTIVATIONS)),
     "crm_prune": Rule("bool"),
     "actor_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),
     "critic_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),

@@ -75,17 +75,17 @@ Modules
 """
 
 from rmdsl.learners.hrm.controller import Controller, SMDPReplay
-from rmdsl.learners.hrm.learner import FORMAT_VERSION, HRM, OPTION_ALGOS
-from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, hrm_options, option_edges
+from rmdsl.learners.hrm.learner import FORMAT_VERSION, HRM
+from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options, option_edges
 
 __all__ = [
     "FORMAT_VERSION",
     "HRM",
-    "OPTION_ALGOS",
     "Controller",
     "OptionMachine",
     "OptionReplayBuffer",
     "SMDPReplay",
+    "default_option_batch",
     "hrm_options",
     "option_edges",
 ]

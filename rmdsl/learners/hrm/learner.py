@@ -23,26 +23,20 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from sb3_contrib import TQC
-from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import configure_logger, get_device, set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners.baselines_ddpg import BaselinesDDPG, baselines_ddpg_kwargs, uses_baselines_ddpg
 from rmdsl.learners.hrm.controller import Controller
-from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, hrm_options
-from rmdsl.learners.obs_normalization import normalizing_policy_kwargs
+from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options
+from rmdsl.runs.algorithms import ALGORITHMS, names
 
-__all__ = ["FORMAT_VERSION", "HRM", "OPTION_ALGOS"]
+__all__ = ["FORMAT_VERSION", "HRM"]
 
-#: The option learners by name; the names are ``config.HRM_OPTION_ALGOS``'s (a test keeps them equal).
-OPTION_ALGOS = {"ddpg": DDPG, "sac": SAC, "td3": TD3, "tqc": TQC}
-_ACTIVATIONS = {"relu": th.nn.ReLU, "tanh": th.nn.Tanh}
 FORMAT_VERSION = 1
 
 
@@ -71,36 +65,53 @@ class _OptionSpaceEnv(gym.Env):
 class HRM:
     """HRM with SB3 option policies and a torch DQN controller, with an SB3-like API.
 
+    Like SB3's algorithms it takes its hyperparameters as arguments;
+    :func:`rmdsl.learners.methods.hrm_arguments` derives them from a
+    training configuration.
+
     Args:
         env: The training env: a flat-observation :class:`RewardMachineEnv`,
             possibly wrapped (``Monitor``, ``ShapedRewardEnv``); single, not
             vectorised.
         task: The compiled task (its machine defines the options).
-        config: The training configuration. Used: ``algo`` (the option
-            algorithm: ddpg, sac, td3 or tqc), ``hrm_self_loops``, ``hrm_r_min``,
-            ``hrm_r_max``, ``hrm_controller_lr``,
-            ``hrm_controller_batch_size``, ``hrm_controller_exploration``,
-            ``gamma``, ``learning_rate``, ``buffer_size``,
-            ``learning_starts``, ``tau``, ``net_arch``, ``activation``,
-            ``action_noise``, ``train_freq``, ``gradient_steps``, ``shaping``,
-            ``seed`` and ``device``.
-        batch_size: Batch size of the option updates (default 100·options;
-            :func:`rmdsl.learners.factory.default_batch_size` passes the
-            study's 100·``len(option_edges(...))``).
-        tensorboard_log: TensorBoard folder when no logger is set.
-        controller_buffer_size: SMDP transitions kept (default:
-            ``config.hrm_controller_buffer_size``; original: 50 000).
+        option_algo: The option learner's name in the registry
+            (:data:`rmdsl.runs.algorithms.ALGORITHMS`; one with
+            ``hrm_option``: ddpg, sac, td3 or tqc), recorded in saves.
+        option_class: The class that learns the options (default: the
+            registry's SB3 class of ``option_algo``; e.g.
+            :class:`~rmdsl.learners.baselines_ddpg.BaselinesDDPG`).
+        option_kwargs: Further constructor settings of the option learner
+            (learning rate, buffer size, ``tau``, ``learning_starts``,
+            ``policy_kwargs``, ...); HRM sets its replay buffer, batch size,
+            gamma, seed, device, ``train_freq`` and ``gradient_steps``.
+        batch_size: Batch size of the option updates (default: the study's
+            100 per option, :func:`~rmdsl.learners.hrm.options.default_option_batch`).
+        gamma: The discount of options and controller.
+        seed: The seed of both learners.
+        device: The torch device.
+        train_freq: Steps between option updates.
+        gradient_steps: Option updates each ``train_freq`` steps (< 0: as many as ``train_freq``).
+        action_noise: The option policies' exploration noise (DDPG, TD3), or
+            ``None`` (SAC and TQC explore with their stochastic policies).
+        self_loops: Also make options of self-loops.
+        r_min: The option reward of a step that leaves the option's edge.
+        r_max: The option reward of a step that takes it.
+        controller_lr: The controller's learning rate.
+        controller_batch_size: SMDP transitions per controller update.
+        controller_exploration: The controller's ε.
+        controller_net_arch: The controller's hidden layers.
+        controller_buffer_size: SMDP transitions kept (original: 50 000).
         controller_learning_starts: SMDP transitions before the controller's
-            first update (default: ``config.hrm_controller_learning_starts``;
-            the original's default 1000, its Half-Cheetah setting 100).
+            first update (the original's default 1000, its Half-Cheetah setting 100).
         controller_target_update_interval: SMDP transitions between target
-            copies (default: ``config.hrm_controller_target_update_interval``;
-            the original's default 500, its Half-Cheetah setting 100).
+            copies (the original's default 500, its Half-Cheetah setting 100).
+        activation_fn: The controller's activation (a torch module class).
+        tensorboard_log: TensorBoard folder when no logger is set.
         prune: Skip options whose source is unreachable given the previous
             step (original: always on).
         verbose: SB3 verbosity of the default logger.
-        potentials: The shaping potentials (required when ``config.shaping``;
-            :attr:`~rmdsl.learners.resolved_run.ResolvedRun.potentials`).
+        potentials: The shaping potentials, or ``None`` for none
+            (:attr:`~rmdsl.learners.resolved_run.ResolvedRun.potentials`).
 
     Raises:
         RmdslError: Unsupported observation space or option algorithm.
@@ -110,46 +121,62 @@ class HRM:
         self,
         env: gym.Env,
         task,
-        config,
-        batch_size: int | None = None,
-        tensorboard_log: str | None = None,
+        option_algo: str = "ddpg",
+        option_class: type | None = None,
+        option_kwargs: dict[str, Any] | None = None,
         *,
-        controller_buffer_size: int | None = None,
-        controller_learning_starts: int | None = None,
-        controller_target_update_interval: int | None = None,
+        batch_size: int | None = None,
+        gamma: float = 0.99,
+        seed: int | None = None,
+        device: str = "auto",
+        train_freq: int = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        self_loops: bool = False,
+        r_min: float = 0.0,
+        r_max: float = 1000.0,
+        controller_lr: float = 1e-4,
+        controller_batch_size: int = 32,
+        controller_exploration: float = 0.1,
+        controller_net_arch: list[int] | None = None,
+        controller_buffer_size: int = 50_000,
+        controller_learning_starts: int = 1000,
+        controller_target_update_interval: int = 500,
+        activation_fn: type[th.nn.Module] = th.nn.ReLU,
+        tensorboard_log: str | None = None,
         prune: bool = True,
         verbose: int = 0,
         potentials: np.ndarray | None = None,
     ) -> None:
-        if config.algo not in OPTION_ALGOS:
-            raise RmdslError(f"HRM's option policies are learned with {', '.join(OPTION_ALGOS)}, not {config.algo!r}")
+        algorithm = ALGORITHMS.get(option_algo)
+        if algorithm is None or not algorithm.hrm_option:
+            raise RmdslError(f"HRM's option policies are learned with {', '.join(sorted(names(hrm_option=True)))}, not {option_algo!r}")
         space = env.observation_space
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise RmdslError("HRM needs flat Box observations (obs_mode='flat')")
         self.env_raw = env
         self.task = task
-        self.config = config
+        self.option_algo = option_algo
         self.machine = task.machine
         self.num_states = self.machine.num_states
         self.env_dim = space.shape[0] - self.num_states
         if self.env_dim <= 0:
             raise RmdslError("observation has no room for the one-hot machine state")
-        self.options = hrm_options(self.machine, config.hrm_self_loops)
+        self.options = hrm_options(self.machine, self_loops)
         self.num_options = len(self.options)
-        self.batch_size = int(batch_size) if batch_size is not None else 100 * self.num_options
+        self.batch_size = int(batch_size) if batch_size is not None else default_option_batch(self.machine, self_loops)
         self.tensorboard_log = tensorboard_log
         self.verbose = verbose
-        self.seed = config.seed
-        self.gamma = float(config.gamma)
-        self.device = get_device(config.device)
+        self.seed = seed
+        self.gamma = float(gamma)
+        self.train_freq = max(int(train_freq), 1)
+        self.gradient_steps = self.train_freq if gradient_steps < 0 else int(gradient_steps)
+        self.device = get_device(device)
 
-        set_random_seed(config.seed)
-        if config.shaping and potentials is None:
-            # The potentials have one owner (ResolvedRun); never silently unshaped.
-            raise RmdslError("HRM with shaping needs the run's potentials (rmdsl.learners.resolved_run.ResolvedRun.potentials)")
+        if seed is not None:  # as SB3's algorithms: no seed, no global reseeding
+            set_random_seed(seed)
         self.option_machine = OptionMachine(
-            self.machine.tables, self.options, config.hrm_r_min, config.hrm_r_max, potentials, config.gamma,
-            task.env_end,
+            self.machine.tables, self.options, r_min, r_max, potentials, gamma, task.env_end,
         )
         self.option_observation_space = spaces.Box(
             low=np.concatenate([space.low[: self.env_dim], np.zeros(self.num_options, dtype=space.dtype)]),
@@ -160,53 +187,37 @@ class HRM:
         self.observation_space = space
         self._option_eye = np.eye(self.num_options, dtype=space.dtype)
 
-        kwargs: dict[str, Any] = {
-            "learning_rate": config.learning_rate,
-            "buffer_size": config.buffer_size,
-            "batch_size": self.batch_size,
-            "tau": config.tau,
-            "gamma": config.gamma,
-            "train_freq": config.train_freq,
-            "gradient_steps": config.gradient_steps,
-            "replay_buffer_class": OptionReplayBuffer,
-            "replay_buffer_kwargs": {"machine": self.option_machine, "prune": prune},
-            "policy_kwargs": {"net_arch": list(config.net_arch), "activation_fn": _ACTIVATIONS[config.activation]},
-            "seed": config.seed,
-            "device": self.device,
-            "verbose": 0,
-        }
-        if config.learning_starts is not None:
-            kwargs["learning_starts"] = config.learning_starts
-        if config.normalize_obs:  # the env part only; the option one-hot passes through
-            kwargs["policy_kwargs"].update(normalizing_policy_kwargs(self.env_dim, config.normalize_obs_clip))
+        kwargs: dict[str, Any] = dict(option_kwargs or {})
+        kwargs.update(
+            batch_size=self.batch_size,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=OptionReplayBuffer,
+            replay_buffer_kwargs={"machine": self.option_machine, "prune": prune},
+            seed=seed,
+            device=self.device,
+            verbose=0,
+        )
         self._option_space_env = _OptionSpaceEnv(self.option_observation_space, env.action_space)
-        option_cls = OPTION_ALGOS[config.algo]
-        if uses_baselines_ddpg(config):  # the original's option learner: baselines' DDPG with parameter noise
-            option_cls = BaselinesDDPG
-            kwargs.update(baselines_ddpg_kwargs(config))
+        option_cls = option_class if option_class is not None else algorithm.learner_class("sb3")
         self.option_model = option_cls("MlpPolicy", self._option_space_env, **kwargs)
         self.learning_starts = int(self.option_model.learning_starts)
-
-        self.action_noise = None
-        if config.algo in ("ddpg", "td3") and config.action_noise > 0:
-            dim = int(np.prod(env.action_space.shape))
-            self.action_noise = NormalActionNoise(np.zeros(dim), config.action_noise * np.ones(dim))
+        self.action_noise = action_noise
 
         self.controller = Controller(
             obs_dim=space.shape[0],
             in_state=self.option_machine.in_state,
-            net_arch=config.hrm_controller_net_arch or config.net_arch,
-            activation=_ACTIVATIONS[config.activation],
-            lr=config.hrm_controller_lr,
-            batch_size=config.hrm_controller_batch_size,
-            exploration=config.hrm_controller_exploration,
-            buffer_size=controller_buffer_size or config.hrm_controller_buffer_size,
-            learning_starts=(
-                config.hrm_controller_learning_starts if controller_learning_starts is None else controller_learning_starts
-            ),
-            target_update_interval=controller_target_update_interval or config.hrm_controller_target_update_interval,
+            net_arch=list(controller_net_arch or kwargs.get("policy_kwargs", {}).get("net_arch", [256, 256])),
+            activation=activation_fn,
+            lr=controller_lr,
+            batch_size=controller_batch_size,
+            exploration=controller_exploration,
+            buffer_size=controller_buffer_size,
+            learning_starts=controller_learning_starts,
+            target_update_interval=controller_target_update_interval,
             device=self.device,
-            seed=config.seed,
+            seed=seed,
         )
 
         self.vec_env = DummyVecEnv([lambda: env])
@@ -403,11 +414,7 @@ class HRM:
         cb = self._make_callback(callback)
         if cb is not None:
             cb.on_training_start(locals(), globals())
-        cfg = self.config
-        train_freq = max(int(cfg.train_freq), 1)
-        gradient_steps = int(cfg.gradient_steps)
-        if gradient_steps < 0:
-            gradient_steps = train_freq
+        train_freq, gradient_steps = self.train_freq, self.gradient_steps
         continue_training = True
         while continue_training and self.num_timesteps < total:
             if cb is not None and self.num_timesteps % train_freq == 0:
@@ -491,7 +498,7 @@ class HRM:
         return p if p.suffix else p.with_suffix(".zip")
 
     def save(self, path: str | pathlib.Path) -> None:
-        """Saves both networks (and optimizers), the options and the config in one zip.
+        """Saves both networks (and optimizers) and the options in one zip.
 
         The zip holds ``hrm.json`` (metadata), ``option_model.zip`` (the SB3
         option model's own save) and ``controller.pt`` (the controller's
@@ -502,12 +509,11 @@ class HRM:
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
             "format": FORMAT_VERSION,
-            "algo": self.config.algo,
+            "algo": self.option_algo,
             "options": [list(o) for o in self.options],
             "batch_size": self.batch_size,
             "num_timesteps": self.num_timesteps,
             "episodes": self._episode_num,
-            "config": self.config.to_dict(),
         }
         option_bytes = io.BytesIO()
         self.option_model.save(option_bytes)
@@ -519,15 +525,15 @@ class HRM:
             zf.writestr("controller.pt", controller_bytes.getvalue())
 
     @classmethod
-    def load(cls, path: str | pathlib.Path, env: gym.Env, task, config, **kwargs: Any) -> HRM:
+    def load(cls, path: str | pathlib.Path, env: gym.Env, task, **kwargs: Any) -> HRM:
         """Rebuilds an HRM learner for ``env`` and restores a :meth:`save`.
 
         Args:
             path: The saved zip.
             env: The env to continue on (or evaluate in).
             task: The compiled task (must give the saved options).
-            config: The configuration (its ``algo`` must match the save).
-            **kwargs: Passed to the constructor.
+            **kwargs: Passed to the constructor (its ``option_algo`` must
+                match the save; the batch size is the save's).
 
         Raises:
             RmdslError: Not an HRM save, or one of another task or algorithm.
@@ -542,9 +548,10 @@ class HRM:
             raise RmdslError(f"{path} is not an HRM model: {exc}") from None
         if meta.get("format") != FORMAT_VERSION:
             raise RmdslError(f"{path}: unsupported HRM save format {meta.get('format')!r}")
-        if meta["algo"] != config.algo:
-            raise RmdslError(f"{path} holds {meta['algo']} option policies, the config asks for {config.algo}")
-        model = cls(env, task, config, batch_size=meta["batch_size"], **kwargs)
+        asked = kwargs.get("option_algo", "ddpg")
+        if meta["algo"] != asked:
+            raise RmdslError(f"{path} holds {meta['algo']} option policies, the config asks for {asked}")
+        model = cls(env, task, batch_size=meta["batch_size"], **kwargs)
         if [list(o) for o in model.options] != meta["options"]:
             raise RmdslError(f"{path} was trained with options {meta['options']}, this task has {model.options}")
         # SB3's own load restores everything its save wrote (weights, optimizers,

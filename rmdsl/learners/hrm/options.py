@@ -21,7 +21,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer, reachable_after
 
-__all__ = ["OptionMachine", "OptionReplayBuffer", "hrm_options", "option_edges"]
+__all__ = ["OptionMachine", "OptionReplayBuffer", "default_option_batch", "hrm_options", "option_edges"]
 
 def option_edges(machine, self_loops: bool = False) -> list[tuple[int, int]]:
     """The options of a reward machine: its edges ``(source, target)``.
@@ -49,6 +49,11 @@ def option_edges(machine, self_loops: bool = False) -> list[tuple[int, int]]:
             if v != u or self_loops:
                 pairs.add((u, v))
     return sorted(pairs)
+
+
+def default_option_batch(machine, self_loops: bool = False) -> int:
+    """HRM's default batch of option updates: 100 per option of :func:`option_edges` (the study's)."""
+    return 100 * len(option_edges(machine, self_loops))
 
 
 def hrm_options(machine, self_loops: bool = False) -> list[tuple[int, int]]:

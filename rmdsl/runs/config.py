@@ -32,7 +32,6 @@ read together (a test ties each rule to its field's type).
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from collections.abc import Mapping
@@ -43,7 +42,7 @@ from typing import Any
 import yaml
 
 from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
-from rmdsl.errors import RmdslError
+from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.fileio import read_text_file
 from rmdsl.runs import bounded_yaml
 from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, names
@@ -553,9 +552,7 @@ def check_key(key: Any) -> None:
     if not isinstance(key, str):
         raise RmdslError(f"config keys are names, got {shown(key)}")
     if key not in KEYS and key not in REMOVED_KEYS:
-        close = difflib.get_close_matches(key, KEYS, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise RmdslError(f"unknown config key {shown(key)}{hint}")
+        raise RmdslError(f"unknown config key {shown(key)}{did_you_mean(key, KEYS, '; ')}")
 
 
 def _check_removed(key: str, value: Any) -> None:

@@ -46,7 +46,8 @@ def _position(info: dict, keys: dict[str, str]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.config import MAX_SEED, MAX_STEPS, Rule, check_value
+    from rmdsl.runs.config import MAX_SEED, MAX_STEPS
+    from rmdsl.runs.rules import Rule, check_value
 
     args.steps = check_value(args.steps, Rule("int", low=0, high=MAX_STEPS), "--steps")
     args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")

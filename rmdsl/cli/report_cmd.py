@@ -35,7 +35,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.config import MAX_STEPS, Rule, check_value
+    from rmdsl.runs.config import MAX_STEPS
+    from rmdsl.runs.rules import Rule, check_value
 
     window = check_value(args.window, Rule("int", low=1, high=10**6), "--window")
     grid = None if args.grid is None else check_value(args.grid, Rule("int", low=1, high=MAX_STEPS), "--grid")

@@ -50,7 +50,7 @@ def register(sub) -> None:
 
 
 def _int(text: str | None, flag: str, low: int, high: int) -> int | None:
-    from rmdsl.runs.config import Rule, check_value
+    from rmdsl.runs.rules import Rule, check_value
 
     if text is None:
         return None
@@ -75,7 +75,7 @@ def _selected(study, patterns: list[str]):
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.config import Rule, check_value
+    from rmdsl.runs.rules import Rule, check_value
     from rmdsl.sweep.study import MAX_RETRIES, load_study
 
     workers = _int(args.workers, "--workers", 1, 4096)

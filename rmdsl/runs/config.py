@@ -4,36 +4,35 @@ A configuration is a flat mapping of known keys. Values given on the command
 line (``--set key=value``) are parsed as YAML scalars (``safe_load``), never
 ``eval``-ed; unknown keys are errors that suggest the closest valid key.
 
-Every key has a :class:`Rule` in :data:`RULES`: its type, its range (with
-finiteness for real numbers) or its choices. All layers (the defaults, YAML
-files, the CLI flags, ``--set``, a run directory's stored ``config.yaml``) go
-through the same coercion, so a value means the same wherever it is written:
+Each key is declared once, as a field of :class:`TrainConfig`: its type is
+the field's annotation, its default the field's, and its constraints (range,
+choices, pattern) the field's metadata (:func:`setting`); :data:`RULES`, the
+:class:`~rmdsl.runs.rules.Rule` of every key, is derived from them. All
+layers (the defaults, YAML files, the CLI flags, ``--set``, a run
+directory's stored ``config.yaml``) go through the same coercion
+(:func:`rmdsl.runs.rules.check_value`), so a value means the same wherever
+it is written; ``--set env_id=123`` is the string ``"123"``.
 
-* integer keys take integers, reals with an integral value (``3e6``, ``2.0``)
-  and numeric text (YAML 1.1 reads ``3e6`` as a string); a non-integral value
-  (``2.7``) is refused, never rounded;
-* real keys take integers and reals, and must be finite (``.nan``, ``1e309``
-  are refused) and within their range;
-* Boolean keys take only Booleans (``true``/``false``), not ``1`` or ``"yes"``
-  strings;
-* text keys take text (on the command line the text as typed, so
-  ``--set env_id=123`` is the string ``"123"``).
+Why field metadata rather than a validation library (pydantic v2 would give
+constraints, ``extra="forbid"`` and frozen models): the coercion rules are
+deliberately stricter and different from pydantic's (``3e6`` as text is an
+integer, ``2.7`` is never rounded, ``1`` is not a Boolean), and the error
+messages are rmdsl's own (naming the key, the valid range, the value, the
+file); pydantic would need a custom validator per kind and a translation of
+its errors, for one more dependency of the torch-free run layer.
 
-A value outside its range is an :class:`~rmdsl.errors.RmdslError` naming the
-key, the valid range and the value given. Rules that need the task or the
-environment (the batch size against the replay buffer, the memory a run
-needs, whether a CUDA device exists) are checked in
-:mod:`rmdsl.learners.factory` when the run is built.
-
-Size: about 640 lines, one module on purpose: the dataclass of keys, the
-rule of every key and the coercion that applies the rules are one table
-read together (a test ties each rule to its field's type).
+A configuration is made, coerced and validated once, by :func:`make_config`,
+and is frozen from then on. A value outside its range is an
+:class:`~rmdsl.errors.RmdslError` naming the key, the valid range and the
+value given. Rules that need the task or the environment (the batch size
+against the replay buffer, the memory a run needs, whether a CUDA device
+exists) are checked in :mod:`rmdsl.learners.factory` when the run is built.
 """
 
 from __future__ import annotations
 
-import math
 import re
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -46,6 +45,12 @@ from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.fileio import read_text_file
 from rmdsl.runs import bounded_yaml
 from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, names
+from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
+
+__all__ = [
+    "ALGOS", "BACKENDS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig", "check_key", "coerce",
+    "load_yaml", "make_config", "parse_set", "setting",
+]
 
 #: The ``algo`` names, from the registry (:mod:`rmdsl.runs.algorithms`), which
 #: holds every other fact about them: off-policy or not, SBX or not, HRM option learner or not.
@@ -73,7 +78,32 @@ MAX_CONFIG_BYTES = 1 << 20
 _DEVICE = re.compile(r"(cpu|cuda|cuda:\d{1,4}|gpu|gpu:\d{1,4}|mps|auto)")
 
 
-@dataclass
+def setting(default: Any = None, *, factory: Any = None, **rule: Any) -> Any:
+    """A config key's field: its default and its constraints (keyword arguments of :class:`Rule`).
+
+    The rule's kind and whether ``null`` is accepted come from the field's
+    annotation (``int | None`` is an optional integer), so they are never
+    written twice.
+    """
+    metadata = {"rule": rule}
+    if factory is not None:
+        return field(default_factory=factory, metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+def _count(default: Any, low: int = 1, high: int = MAX_STEPS, **kw: Any) -> Any:
+    return setting(default, low=low, high=high, **kw)
+
+
+def _unit(default: float, **kw: Any) -> Any:
+    """A real in (0, 1]."""
+    return setting(default, low=0.0, high=1.0, low_open=True, **kw)
+
+
+_LAYERS = dict(low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run (defaults: the study's setup, TASKS.md).
 
@@ -81,17 +111,17 @@ class TrainConfig:
     non-terminal machine states; 100 with ``crm_batch: fixed``) and for HRM
     (n = options), 100 for the cross-product baselines and 64 for PPO;
     ``learning_starts`` and the remaining algorithm settings fall back to
-    stable-baselines3's defaults. The valid values of each key are in
-    :data:`RULES`.
+    stable-baselines3's defaults. Each field declares its key's valid values
+    (:func:`setting`; the derived table is :data:`RULES`).
     """
 
-    task: str = ""
-    env_id: str | None = None
-    algo: str | None = None  # sac, or ddpg for HRM (the study's option learner)
-    method: str = "crm"
+    task: str = setting("")
+    env_id: str | None = setting(None, pattern=re.compile(r"\S+"), shown="a Gymnasium id such as rmdsl/PointMass1D-v0")
+    algo: str | None = setting(None, choices=ALGOS)  # sac, or ddpg for HRM (the study's option learner)
+    method: str = setting("crm", choices=METHODS)
     # sb3: stable-baselines3 / sb3-contrib on torch; sbx: the same algorithms
     # from SBX on JAX (rmdsl.learners.sbx_backend), same buffer and run files.
-    backend: str = "sb3"
+    backend: str = setting("sb3", choices=BACKENDS, why="sbx needs the jax extra")
     # CRM's derived batch (batch_size null), a trade-off between cost and data:
     # * per_state (the study): 100 samples per non-terminal machine state, so
     #   each state's values get as much data per update as a one-state task;
@@ -101,82 +131,85 @@ class TrainConfig:
     #   counterfactual expansion; an update costs what plain SAC's does, but
     #   each machine state gets ~100/n samples per update (noisier gradients,
     #   possibly more steps to learn). An explicit batch_size wins in both.
-    crm_batch: str = "per_state"
-    shaping: bool = False
+    crm_batch: str = setting("per_state", choices=CRM_BATCHES, why="per_state: 100 per machine state; fixed: 100")
+    shaping: bool = setting(False)
     # With shaping on, the potential: machine (value iteration over the
     # machine, the original code's) or geometry (also the distance to the next
     # goal's region, rmdsl.learners.geometry_shaping), geometry_weight per unit.
-    shaping_potential: str = "machine"
-    geometry_weight: float = 100.0
-    rs_gamma: float = 0.9
-    rs_sign: int = -1  # potential = rs_sign * V; -1 is the original code's choice (see learners/shaping.py)
-    total_steps: int = 3_000_000
-    seed: int = 0
-    gamma: float = 0.99
-    learning_rate: float = 3e-4
-    batch_size: int | None = None
-    buffer_size: int = 1_000_000
-    learning_starts: int | None = None
-    train_freq: int = 1
-    gradient_steps: int = 1
-    tau: float = 0.005
-    action_noise: float = 0.1
-    net_arch: list[int] = field(default_factory=lambda: [256, 256])
-    activation: str = "relu"
-    crm_prune: bool = False
+    shaping_potential: str = setting("machine", choices=("machine", "geometry"),
+                                     why="machine: value iteration over the machine; geometry: also the distance to the next goal")
+    geometry_weight: float = setting(100.0, low=0.0, high=1e9, low_open=True)
+    rs_gamma: float = _unit(0.9)
+    # potential = rs_sign * V; -1 is the original code's choice (see learners/shaping.py)
+    rs_sign: int = setting(-1, choices=(-1, 1), why="-1: potential -V as in the original code; 1: potential V")
+    total_steps: int = _count(3_000_000)
+    seed: int = _count(0, 0, MAX_SEED)
+    gamma: float = _unit(0.99)
+    learning_rate: float = _unit(3e-4)
+    batch_size: int | None = _count(None)
+    buffer_size: int = _count(1_000_000)
+    learning_starts: int | None = _count(None, 0)
+    train_freq: int = _count(1)
+    gradient_steps: int = _count(1, 0, why="0 collects experience without training")
+    tau: float = _unit(0.005)
+    action_noise: float = setting(0.1, low=0.0, why="the standard deviation of the exploration noise")
+    net_arch: list[int] = setting(factory=lambda: [256, 256], **_LAYERS)
+    activation: str = setting("relu", choices=tuple(ACTIVATIONS))
+    crm_prune: bool = setting(False)
     # DDPG as OpenAI baselines ran it (rmdsl.learners.baselines_ddpg); used when any is set
-    actor_lr: float | None = None  # None: learning_rate
-    critic_lr: float | None = None  # None: learning_rate
-    critic_l2: float = 0.0
-    param_noise: float = 0.0  # adaptive parameter noise: initial and desired action stddev; 0 = off
-    param_noise_interval: int = 50
+    actor_lr: float | None = _unit(None, why="null: learning_rate")
+    critic_lr: float | None = _unit(None, why="null: learning_rate")
+    critic_l2: float = setting(0.0, low=0.0, why="weight of the L2 penalty on the critic's hidden weights")
+    # adaptive parameter noise: initial and desired action stddev; 0 = off
+    param_noise: float = setting(0.0, low=0.0, high=10.0, why="0 turns parameter noise off")
+    param_noise_interval: int = _count(50, 1, 10**9)
     # observation normalisation inside the networks (rmdsl.learners.obs_normalization)
-    normalize_obs: bool = False
-    normalize_obs_clip: float = 5.0
+    normalize_obs: bool = setting(False)
+    normalize_obs_clip: float = setting(5.0, low=0.0, high=1e6, low_open=True, why="normalised values are clipped to ±this")
     # PPO
-    n_steps: int = 2048
-    n_epochs: int = 10
-    ent_coef: float = 0.0
-    crm_max_counterfactuals: int | None = None
+    n_steps: int = _count(2048)
+    n_epochs: int = _count(10)
+    ent_coef: float = setting(0.0, low=0.0, high=1.0)
+    crm_max_counterfactuals: int | None = _count(None, 0)
     # HRM
-    hrm_self_loops: bool = False
-    hrm_r_min: float = 0.0
-    hrm_r_max: float = 1000.0  # the scale of the task rewards; much smaller values destabilise the shared critic
-    hrm_controller_lr: float = 1e-4
-    hrm_controller_batch_size: int = 32
-    hrm_controller_exploration: float = 0.1
-    hrm_controller_net_arch: list[int] | None = None  # None: net_arch
-    hrm_controller_buffer_size: int = 50_000
-    hrm_controller_learning_starts: int = 1000
-    hrm_controller_target_update_interval: int = 500
+    hrm_self_loops: bool = setting(False)
+    hrm_r_min: float = setting(0.0)
+    # the scale of the task rewards; much smaller values destabilise the shared critic
+    hrm_r_max: float = setting(1000.0)
+    hrm_controller_lr: float = _unit(1e-4)
+    hrm_controller_batch_size: int = _count(32)
+    hrm_controller_exploration: float = setting(0.1, low=0.0, high=1.0)
+    hrm_controller_net_arch: list[int] | None = setting(None, **_LAYERS)  # None: net_arch
+    hrm_controller_buffer_size: int = _count(50_000)
+    hrm_controller_learning_starts: int = _count(1000, 0, why="SMDP transitions before the controller's first update")
+    hrm_controller_target_update_interval: int = _count(500)
     # DQN
-    exploration_fraction: float = 0.1
-    target_update_interval: int = 1000
+    exploration_fraction: float = _unit(0.1, why="SB3 divides by it")
+    target_update_interval: int = _count(1000)
     # running
-    device: str = "cpu"  # torch device; with backend sbx: cpu, gpu[:N] or auto (JAX's default device)
-    torch_threads: int = 1
-    checkpoint_every: int = 50_000
-    eval_every: int = 50_000
-    eval_episodes: int = 5
-    log_every: int = 1000
-    progress: bool = True
-    max_episode_steps: int | None = None
+    # torch device; with backend sbx: cpu, gpu[:N] or auto (JAX's default device).
+    # gpu and gpu:N (JAX's names) are valid for backend sbx only; validate() says so.
+    device: str = setting("cpu", pattern=_DEVICE,
+                          shown="cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx)")
+    torch_threads: int = _count(1, 0, 1024, why="0 keeps torch's own choice")
+    checkpoint_every: int = _count(50_000, 0, why="0 never checkpoints before the end")
+    eval_every: int = _count(50_000, 0, why="0 never evaluates")
+    eval_episodes: int = _count(5, 1, 10**6)
+    log_every: int = _count(1000)
+    progress: bool = setting(True)
+    max_episode_steps: int | None = _count(None, 1, MAX_TIME_LIMIT, why="null keeps the task's max_steps")
 
     # -- validation --------------------------------------------------------
     def validate(self) -> "TrainConfig":
-        """Checks every value against its rule and the rules between keys; returns ``self``.
-
-        Fills in ``algo`` when it is derived (``ddpg`` for HRM, else ``sac``).
+        """Checks the rules between keys (each value met its own rule when it was coerced); returns ``self``.
 
         Raises:
             RmdslError: A value is out of range or of the wrong kind (naming
                 the key, the valid range and the value), or two values do not
                 go together.
         """
-        for f in fields(self):
-            setattr(self, f.name, coerce(f.name, getattr(self, f.name)))
         if self.algo is None:
-            self.algo = "ddpg" if self.method == "hrm" else "sac"
+            raise RmdslError("no algorithm: make_config derives it (ddpg for HRM, else sac)")
         algorithm = ALGORITHMS[self.algo]
         if self.method == "hrm" and not algorithm.hrm_option:
             raise RmdslError(f"HRM's option policies are learned with {', '.join(sorted(names(hrm_option=True)))} (--algo), "
@@ -196,7 +229,7 @@ class TrainConfig:
         for prefix, methods in (("crm_", ("crm",)), ("hrm_", ("hrm",))):
             if self.method in methods:
                 continue
-            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != getattr(TrainConfig, k)]
+            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != _DEFAULTS[k]]
             if stray:
                 verb = "applies" if len(stray) == 1 else "apply"
                 raise RmdslError(f"{', '.join(stray)} {verb} to --method {methods[0]}, not {self.method}; remove "
@@ -254,140 +287,26 @@ class TrainConfig:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
-# -- rules -------------------------------------------------------------------
-@dataclass(frozen=True)
-class Rule:
-    """What one config key accepts.
-
-    Attributes:
-        kind: ``"int"``, ``"float"``, ``"bool"``, ``"str"`` or ``"int_list"``
-            (a non-empty list of integers, each checked against the range).
-        optional: ``None`` (YAML ``null``) is accepted and means "derived".
-        low: The smallest valid value (``None``: unbounded).
-        high: The largest valid value (``None``: unbounded).
-        low_open: ``low`` itself is not valid (e.g. a learning rate > 0).
-        choices: The valid values, for text and small integer sets.
-        pattern: A regular expression the whole text must match.
-        shown: How to name the valid values when ``pattern`` is used.
-        max_len: For lists: the most items.
-        why: A short reason shown with an out-of-range error.
-    """
-
-    kind: str
-    optional: bool = False
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    choices: tuple | None = None
-    pattern: re.Pattern | None = None
-    shown: str = ""
-    max_len: int | None = None
-    why: str = ""
-
-    def describe(self) -> str:
-        """The valid values in words, e.g. ``an integer in [1, 1e12]``."""
-        if self.choices is not None:
-            text = "one of " + ", ".join(str(c) for c in self.choices)
-        elif self.pattern is not None:
-            text = self.shown
-        elif self.kind == "bool":
-            text = "true or false"
-        elif self.kind == "str":
-            text = "a string"
-        else:
-            noun = {"int": "an integer", "float": "a finite number", "int_list": "a list of integers"}[self.kind]
-            text = noun + _range_words(self)
-            if self.kind == "int_list" and self.max_len is not None:
-                text = f"a non-empty list of at most {self.max_len} integers, each{_range_words(self)}"
-        return text + (" or null" if self.optional else "")
+_KINDS = {int: "int", float: "float", bool: "bool", str: "str"}
 
 
-def _fmt_bound(x: float) -> str:
-    if isinstance(x, float) and x.is_integer():
-        x = int(x)
-    if isinstance(x, int) and x >= 10**6 and str(x).rstrip("0") == "1":
-        return f"1e{len(str(x)) - 1}"  # 1e12 reads better than thirteen digits
-    return str(x)
+def _rule_of(annotation: Any, constraints: Mapping[str, Any]) -> Rule:
+    """A key's rule: the kind and optionality its annotation says, with its declared constraints."""
+    args = typing.get_args(annotation)
+    optional = type(None) in args
+    if optional:
+        (annotation,) = [a for a in args if a is not type(None)]
+    if typing.get_origin(annotation) is list:
+        kind = "int_list"
+    else:
+        kind = _KINDS[annotation]
+    return Rule(kind, optional=optional, **constraints)
 
 
-def _range_words(rule: Rule) -> str:
-    lo, hi = rule.low, rule.high
-    if lo is not None and hi is not None:
-        return f" in {'(' if rule.low_open else '['}{_fmt_bound(lo)}, {_fmt_bound(hi)}]"
-    if lo is not None:
-        return f" {'>' if rule.low_open else '>='} {_fmt_bound(lo)}"
-    if hi is not None:
-        return f" <= {_fmt_bound(hi)}"
-    return ""
-
-
-def _count(low: int = 1, high: int = MAX_STEPS, **kw) -> Rule:
-    return Rule("int", low=low, high=high, **kw)
-
-
-_UNIT = dict(low=0.0, high=1.0)
-
-#: The rule of every config key (a test checks that each key has one).
-RULES: dict[str, Rule] = {
-    "task": Rule("str"),
-    "env_id": Rule("str", optional=True, pattern=re.compile(r"\S+"), shown="a Gymnasium id such as rmdsl/PointMass1D-v0"),
-    "algo": Rule("str", optional=True, choices=ALGOS),
-    "method": Rule("str", choices=METHODS),
-    "backend": Rule("str", choices=BACKENDS, why="sbx needs the jax extra"),
-    "crm_batch": Rule("str", choices=CRM_BATCHES, why="per_state: 100 per machine state; fixed: 100"),
-    "shaping": Rule("bool"),
-    "shaping_potential": Rule("str", choices=("machine", "geometry"),
-                              why="machine: value iteration over the machine; geometry: also the distance to the next goal"),
-    "geometry_weight": Rule("float", low=0.0, high=1e9, low_open=True),
-    "rs_gamma": Rule("float", low=0.0, high=1.0, low_open=True),
-    "rs_sign": Rule("int", choices=(-1, 1), why="-1: potential -V as in the original code; 1: potential V"),
-    "total_steps": _count(),
-    "seed": _count(0, MAX_SEED),
-    "gamma": Rule("float", low=0.0, high=1.0, low_open=True),
-    "learning_rate": Rule("float", low=0.0, high=1.0, low_open=True),
-    "batch_size": _count(optional=True),
-    "buffer_size": _count(),
-    "learning_starts": _count(0, optional=True),
-    "train_freq": _count(),
-    "gradient_steps": _count(0, why="0 collects experience without training"),
-    "tau": Rule("float", low=0.0, high=1.0, low_open=True),
-    "action_noise": Rule("float", low=0.0, high=None, why="the standard deviation of the exploration noise"),
-    "net_arch": Rule("int_list", low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
-    "activation": Rule("str", choices=tuple(ACTIVATIONS)),
-    "crm_prune": Rule("bool"),
-    "actor_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),
-    "critic_lr": Rule("float", optional=True, low=0.0, high=1.0, low_open=True, why="null: learning_rate"),
-    "critic_l2": Rule("float", low=0.0, high=None, why="weight of the L2 penalty on the critic's hidden weights"),
-    "param_noise": Rule("float", low=0.0, high=10.0, why="0 turns parameter noise off"),
-    "param_noise_interval": _count(1, 10**9),
-    "normalize_obs": Rule("bool"),
-    "normalize_obs_clip": Rule("float", low=0.0, high=1e6, low_open=True, why="normalised values are clipped to ±this"),
-    "n_steps": _count(),
-    "n_epochs": _count(),
-    "ent_coef": Rule("float", low=0.0, high=1.0),
-    "crm_max_counterfactuals": _count(0, optional=True),
-    "hrm_self_loops": Rule("bool"),
-    "hrm_r_min": Rule("float"),
-    "hrm_r_max": Rule("float"),
-    "hrm_controller_lr": Rule("float", low=0.0, high=1.0, low_open=True),
-    "hrm_controller_batch_size": _count(),
-    "hrm_controller_exploration": Rule("float", **_UNIT),
-    "hrm_controller_net_arch": Rule("int_list", optional=True, low=1, high=MAX_LAYER_WIDTH, max_len=MAX_LAYERS),
-    "hrm_controller_buffer_size": _count(),
-    "hrm_controller_learning_starts": _count(0, why="SMDP transitions before the controller's first update"),
-    "hrm_controller_target_update_interval": _count(),
-    "exploration_fraction": Rule("float", low=0.0, high=1.0, low_open=True, why="SB3 divides by it"),
-    "target_update_interval": _count(),
-    # gpu and gpu:N (JAX's names) are valid for backend sbx only; validate() says so.
-    "device": Rule("str", pattern=_DEVICE, shown="cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx)"),
-    "torch_threads": _count(0, 1024, why="0 keeps torch's own choice"),
-    "checkpoint_every": _count(0, why="0 never checkpoints before the end"),
-    "eval_every": _count(0, why="0 never evaluates"),
-    "eval_episodes": _count(1, 10**6),
-    "log_every": _count(),
-    "progress": Rule("bool"),
-    "max_episode_steps": _count(1, MAX_TIME_LIMIT, optional=True, why="null keeps the task's max_steps"),
-}
+_HINTS = typing.get_type_hints(TrainConfig)
+#: The rule of every config key, derived from :class:`TrainConfig`'s fields.
+RULES: Mapping[str, Rule] = {f.name: _rule_of(_HINTS[f.name], f.metadata["rule"]) for f in fields(TrainConfig)}
+_DEFAULTS = {k: v for k, v in TrainConfig(task="").to_dict().items()}
 
 KEYS = tuple(f.name for f in fields(TrainConfig))
 
@@ -412,65 +331,8 @@ REMOVED_KEYS: dict[str, tuple[Any, str]] = {
 }
 
 
-def shown(value: Any) -> str:
-    """``repr(value)``, shortened so that a 400-digit number does not flood the terminal."""
-    text = repr(value)
-    return text if len(text) <= 40 else text[:30] + f"... ({len(text)} characters)"
-
-
-def _bad(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
-    """A value of the right kind outside its range: ``seed must be an integer in [0, ...], got -1``."""
-    why = f" ({rule.why})" if rule.why and not detail else ""
-    return RmdslError(f"{label} must be {rule.describe()}{why}, got {shown(value)}{detail}")
-
-
-def _wrong_kind(label: str, rule: Rule, value: Any, detail: str = "") -> RmdslError:
-    """A value of the wrong kind: ``bad value for batch_size: 'big' (expected an integer >= 1 or null)``."""
-    return RmdslError(f"bad value for {label}: {shown(value)} (expected {rule.describe()}){detail}")
-
-
-def _number_from_text(text: str) -> int | float | None:
-    """A number written as text (``"3e6"``, ``"12"``), or ``None``: parsing, never evaluation."""
-    s = text.strip()
-    try:
-        return int(s)
-    except ValueError:
-        pass
-    try:
-        return float(s)
-    except ValueError:
-        return None
-
-
-def _as_int(label: str, rule: Rule, value: Any) -> int:
-    original = value
-    if isinstance(value, str):
-        value = _number_from_text(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _wrong_kind(label, rule, original)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise _bad(label, rule, original)
-        if not value.is_integer():
-            raise _bad(label, rule, original, " (a whole number is needed; it is never rounded)")
-        value = int(value)
-    return value
-
-
-def _in_range(label: str, rule: Rule, value: int | float, shown: Any) -> None:
-    lo, hi = rule.low, rule.high
-    if rule.choices is not None:
-        if value not in rule.choices:
-            raise _bad(label, rule, shown)
-        return
-    if lo is not None and (value < lo or (rule.low_open and value == lo)):
-        raise _bad(label, rule, shown)
-    if hi is not None and value > hi:
-        raise _bad(label, rule, shown)
-
-
 def coerce(key: str, value: Any, label: str | None = None) -> Any:
-    """Converts and checks one value of config key ``key`` (see the module docstring).
+    """Converts and checks one value of config key ``key`` (see :mod:`rmdsl.runs.rules`).
 
     Args:
         key: A config key (see :data:`RULES`).
@@ -488,63 +350,12 @@ def coerce(key: str, value: Any, label: str | None = None) -> Any:
     return check_value(value, RULES[key], label or key)
 
 
-def check_value(value: Any, rule: Rule, label: str) -> Any:
-    """Converts and checks ``value`` against ``rule`` (for CLI flags that are not config keys).
+class Checked(dict):
+    """A layer of config values each already coerced by its key's rule (:func:`make_config` takes it as it is).
 
-    Raises:
-        RmdslError: The value is of the wrong kind or out of range (naming
-            ``label``, the valid values and the value given).
+    :func:`load_yaml` returns one: a file's values are checked when it is
+    read, so that an error names the file, and are not coerced again.
     """
-    if value is None:
-        if rule.optional:
-            return None
-        raise RmdslError(f"{label} cannot be null: it must be {rule.describe()}")
-    kind = rule.kind
-    if kind == "bool":
-        if isinstance(value, bool):
-            return value
-        raise _wrong_kind(label, rule, value)
-    if kind == "str":
-        if not isinstance(value, str):
-            raise _wrong_kind(label, rule, value, "; quote it to pass text")
-        if rule.choices is not None and value not in rule.choices:
-            raise _bad(label, rule, value)
-        if rule.pattern is not None and not rule.pattern.fullmatch(value):
-            raise _bad(label, rule, value)
-        return value
-    if kind == "int":
-        number = _as_int(label, rule, value)
-        _in_range(label, rule, number, value)
-        return number
-    if kind == "float":
-        original = value
-        if isinstance(value, str):
-            value = _number_from_text(value)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _wrong_kind(label, rule, original)
-        try:
-            number = float(value)
-        except OverflowError:  # an integer beyond the float range
-            raise _bad(label, rule, original) from None
-        if not math.isfinite(number):
-            raise _bad(label, rule, original)
-        _in_range(label, rule, number, original)
-        return number
-    if kind == "int_list":
-        if not isinstance(value, (list, tuple)):
-            raise _wrong_kind(label, rule, value)
-        if not value:
-            raise _bad(label, rule, value)
-        if rule.max_len is not None and len(value) > rule.max_len:
-            raise _bad(label, rule, value, f" ({len(value)} items)")
-        item_rule = Rule("int", low=rule.low, high=rule.high)
-        out = []
-        for i, item in enumerate(value):
-            number = _as_int(f"{label}[{i}]", item_rule, item)
-            _in_range(f"{label}[{i}]", item_rule, number, item)
-            out.append(number)
-        return out
-    raise AssertionError(f"unknown rule kind {kind!r}")  # pragma: no cover
 
 
 def check_key(key: Any) -> None:
@@ -558,29 +369,11 @@ def check_key(key: Any) -> None:
 def _check_removed(key: str, value: Any) -> None:
     kept, why = REMOVED_KEYS[key]
     try:
-        same = _as_int(key, RULES.get(key, Rule("int")), value) == kept
+        same = check_value(value, Rule("int"), key) == kept
     except RmdslError:
         same = False
     if not same:
         raise RmdslError(f"{key} is not a setting any more: {why}; remove {key}={shown(value)}")
-
-
-def parse_scalar(text: str) -> Any:
-    """Parses a ``--set`` value as a YAML scalar or flow list (never code)."""
-    try:
-        value = bounded_yaml.safe_load(text)
-    except RecursionError:
-        raise RmdslError(f"cannot parse value {shown(text)}: nested too deeply") from None
-    except (yaml.YAMLError, ValueError) as exc:
-        # ValueError: an integer of thousands of digits.
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RmdslError(f"cannot parse value {shown(text)}: {detail}") from None
-    if isinstance(value, str):
-        # YAML 1.1 reads 3e6 as a string; numbers like that are meant as numbers.
-        number = _number_from_text(value) if any(c.isdigit() for c in value) else None
-        if number is not None:
-            value = number
-    return value
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:
@@ -605,7 +398,7 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
+def load_yaml(path: str | Path) -> Checked:
     """Reads a YAML config file (a mapping of known keys).
 
     Raises:
@@ -624,10 +417,10 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
         # ValueError: an integer of thousands of digits.
         raise RmdslError(f"{path}: not valid YAML: {exc}") from None
     if loaded is None:
-        return {}
+        return Checked()
     if not isinstance(loaded, dict):
         raise RmdslError(f"{path}: a config file must be a mapping of keys to values")
-    out: dict[str, Any] = {}
+    out = Checked()
     # Every value is checked here, so a broken file is reported (naming it)
     # even when a flag or --set overrides the broken value.
     for key, value in loaded.items():
@@ -643,17 +436,24 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def make_config(*layers: Mapping[str, Any]) -> TrainConfig:
-    """Builds a validated config from layers applied in order (later wins).
+    """Builds a validated config from layers applied in order (later wins): each value coerced once.
+
+    ``algo`` is derived when no layer names one: ``ddpg`` for HRM (the
+    study's option learner), else ``sac``.
 
     Raises:
         RmdslError: An unknown key, or a value outside its rule (see :data:`RULES`).
     """
-    merged: dict[str, Any] = {}
+    values: dict[str, Any] = {}
     for layer in layers:
+        checked = isinstance(layer, Checked)
         for key, value in layer.items():
             check_key(key)
-            merged[key] = value
-    for key in [k for k in merged if k in REMOVED_KEYS]:
-        _check_removed(key, merged.pop(key))
-    values = {k: coerce(k, v) for k, v in merged.items()}
+            if key in REMOVED_KEYS:
+                _check_removed(key, value)
+                values.pop(key, None)
+            else:
+                values[key] = value if checked else coerce(key, value)
+    if values.get("algo") is None:
+        values["algo"] = "ddpg" if values.get("method") == "hrm" else "sac"
     return TrainConfig(**values).validate()

@@ -525,3 +525,15 @@ def test_a_grid_with_too_many_points_is_refused_with_the_smallest_that_works(tmp
     assert code == 2
     err = capsys.readouterr().err
     assert "--grid 1 gives 300 points" in err and "at most 100: use --grid 3 or more" in err
+
+
+def test_runs_without_a_finished_episode_draw_a_figure_that_says_so(tmp_path, capsys):
+    make_run(tmp_path / "runs" / "crm" / "seed0", reached=5)  # shorter than any episode: no rows
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib warned of an empty legend
+        code, err = run_cli([tmp_path / "runs", "-o", tmp_path / "out"], capsys)
+    assert code == 0, err
+    (svg,) = (tmp_path / "out").glob("*.svg")
+    assert "no finished episodes yet" in svg.read_text()

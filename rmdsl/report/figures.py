@@ -99,8 +99,11 @@ def plot_task(
     drawn_reference = any(line.get_label().startswith(REFERENCE_PREFIX) for line in ax.get_lines())
     header = (f"solid: ours ({centre_word},\nband {band_word})" + ("\ndashed: reference" if drawn_reference else "")
               + ("\nfaint band: reference min–max" if reference_band else ""))
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-              title=header, title_fontsize=7)
+    if ax.get_lines():
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                  title=header, title_fontsize=7)
+    else:  # runs without a finished episode yet: say so (an empty legend only made matplotlib warn)
+        ax.text(0.5, 0.5, "no finished episodes yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
     fig.tight_layout()
     return fig
 

@@ -21,16 +21,17 @@ import csv
 import dataclasses
 import math
 import os
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rmdsl.errors import RmdslError
-from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.runs.config import make_config
+from rmdsl.runs.csv_log import check_log, log_records
 from rmdsl.runs.names import run_method_label, task_label
-from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, check_log, last_evaluation
+from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation, read_progress
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 
@@ -141,16 +142,10 @@ def read_run(path: str | Path) -> Run:
         raise RmdslError(f"{run.path / CONFIG}: {exc}") from None
     episodes = read_episodes(run)
     evaluated, hours = last_evaluation(run.path)
-    steps_done = max(episodes.last_step, evaluated)
     if math.isfinite(hours) and evaluated >= episodes.last_step:
         # The run's own clock (eval.csv's hours) beats the estimate from steps_per_s.
         episodes = dataclasses.replace(episodes, hours=hours)
-    ckpt = run.latest_checkpoint()
-    if ckpt is not None:
-        try:
-            steps_done = max(steps_done, run.read_state(ckpt)["step"])
-        except CheckpointDamaged:
-            pass  # resume will set it aside; the log still says how far the run got
+    steps_done = read_progress(run).steps
     return Run(
         path=run.path,
         task=task_label(config.task, config.env_id),
@@ -217,10 +212,8 @@ class _Column:
 
 def _parse_episodes(path: Path) -> Episodes:
     """:func:`read_episodes`' reading, streamed row by row (see :class:`_Column`)."""
-    appending = path.stat().st_size > 0 and not _ends_with_newline(path)
-    with path.open(newline="", encoding="utf-8") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
+    with closing(log_records(path)) as records:
+        header = next(records, None)
         if not header:
             return Episodes.empty()
         at = {name: i for i, name in enumerate(header)}
@@ -232,16 +225,9 @@ def _parse_episodes(path: Path) -> Episodes:
         steps, rets, comps, speeds = _Column(np.int64), _Column(), _Column(), _Column()
         interrupted = _Column(bool)
         previous = 0
-        pending: list[str] | None = None
-        line = 1
-        for cells in reader:
-            if pending is not None:
-                previous = _parse_row(pending, at, path, line, previous, has_completions, has_speed,
-                                      steps, rets, comps, interrupted, speeds)
-            line += 1  # the header is line 1; cells of numbers hold no newlines
-            pending = cells
-        if pending is not None and not appending:  # a last line without its newline is being written: left out
-            _parse_row(pending, at, path, line, previous, has_completions, has_speed, steps, rets, comps, interrupted, speeds)
+        for line, cells in enumerate(records, start=2):  # the header is line 1; cells of numbers hold no newlines
+            previous = _parse_row(cells, at, path, line, previous, has_completions, has_speed,
+                                  steps, rets, comps, interrupted, speeds)
     if steps.n == 0 and not steps.blocks:
         return Episodes.empty()
     step_arr = steps.array()
@@ -323,8 +309,3 @@ def _number(text: str | None, path: Path, line: int, column: str) -> float:
         raise RmdslError(f"{path}:{line}: {column} is {text!r}, not a finite number")
     return value
 
-
-def _ends_with_newline(path: Path) -> bool:
-    with path.open("rb") as f:
-        f.seek(-1, os.SEEK_END)
-        return f.read(1) == b"\n"

@@ -41,9 +41,9 @@ import platform
 import re
 import secrets
 import shutil
-import stat
 import sys
 import tempfile
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -54,6 +54,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.fileio import read_text_file, write_text_atomic
 from rmdsl.runs import bounded_yaml, checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
+from rmdsl.runs.csv_log import check_log, ends_mid_row, last_row, log_dicts
 
 CONFIG = "config.yaml"
 TASK = "task.rm"
@@ -87,23 +88,6 @@ def read_small(path: Path, kind: str) -> str:
         RmdslError: Naming the path and what it is.
     """
     return read_text_file(path, MAX_SMALL_FILE, kind)
-
-
-def check_log(path: Path) -> bool:
-    """Whether a CSV log exists; refuses one that is not a regular file (it could block or never end).
-
-    Raises:
-        RmdslError: It exists and is not a regular file (naming it).
-    """
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        return False
-    except OSError as exc:
-        raise RmdslError(f"cannot read {path}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(mode):
-        raise RmdslError(f"{path} is not a regular file (a run's logs are plain CSV files); remove or replace it")
-    return True
 
 
 def package_versions() -> dict[str, str]:
@@ -401,9 +385,7 @@ class RunDir:
         path = self.path / name
         if not check_log(path):
             return 0
-        with path.open("rb") as f:
-            f.seek(0, os.SEEK_END)
-            unfinished = f.tell() > 0 and (f.seek(-1, os.SEEK_END), f.read(1))[1] != b"\n"
+        unfinished = ends_mid_row(path)
         rows = self._read_complete(path)
         columns = {"step": max_step} if max_episode is None else {"step": max_step, "episode": max_episode}
         kept = []
@@ -432,12 +414,8 @@ class RunDir:
 
     @staticmethod
     def _read_complete(path: Path) -> list[dict[str, str]]:
-        """The rows of a CSV log, without an unfinished last line."""
-        text = path.read_text(encoding="utf-8", errors="replace")
-        if not text.endswith("\n"):
-            # Rows are appended whole; no newline at the end means the writer died mid-row.
-            text = text[: text.rfind("\n") + 1]
-        return list(csv.DictReader(io.StringIO(text, newline="")))
+        """The rows of a CSV log, without a half-written last one (see :func:`~rmdsl.runs.csv_log.log_records`)."""
+        return log_dicts(path, errors="replace")
 
     @staticmethod
     def _rewrite(path: Path, header: list[str], rows: list[dict[str, str]]) -> None:
@@ -457,33 +435,6 @@ class RunDir:
             return list(csv.DictReader(f))
 
 
-def last_row(path: Path, max_bytes: int = 65_536) -> dict[str, str] | None:
-    """The newest complete row of a CSV log, reading its header and its end only (``None``: none, or not a regular file)."""
-    try:
-        if not stat.S_ISREG(Path(path).stat().st_mode):
-            return None
-        with open(path, "rb") as f:
-            header = f.readline()
-            f.seek(0, os.SEEK_END)
-            size = f.tell()
-            start = max(len(header), size - max_bytes)
-            f.seek(start)
-            tail = f.read()
-    except OSError:
-        return None
-    if not header.endswith(b"\n"):
-        return None
-    lines = tail.split(b"\n")
-    # The last piece follows the last newline: empty, or a row still being written. Read from the
-    # middle of the file, the first piece may be the end of a cut row.
-    complete = [ln for ln in lines[1 if start > len(header) else 0 : -1] if ln.strip()]
-    if not complete:
-        return None
-    text = (header + complete[-1] + b"\n").decode("utf-8", errors="replace")
-    rows = list(csv.DictReader(io.StringIO(text, newline="")))
-    return rows[0] if rows else None
-
-
 def last_evaluation(run: Path) -> tuple[int, float]:
     """The step of a run's last complete ``eval.csv`` row and the hours it had trained by then.
 
@@ -499,6 +450,45 @@ def last_evaluation(run: Path) -> tuple[int, float]:
     except ValueError:
         hours = float("nan")
     return (step or 0), (hours if 0 <= hours < float("inf") else float("nan"))
+
+
+@dataclass(frozen=True)
+class Progress:
+    """How far a run got, by its newest checkpoint and the ends of its logs."""
+
+    checkpoint_step: int  # the newest checkpoint's step (0: none, or a damaged one)
+    logged_step: int  # the step of the last complete episodes.csv or eval.csv row (0: none)
+    last_episode: dict[str, str] | None  # that episodes.csv row
+
+    @property
+    def steps(self) -> int:
+        """The steps the run reached (a run kept without its checkpoints ends at its last logged row)."""
+        return max(self.checkpoint_step, self.logged_step)
+
+
+def read_progress(run: RunDir) -> Progress:
+    """How far ``run`` got; reads the state of its newest checkpoint and its logs' ends only."""
+    checkpoint_step = 0
+    ckpt = run.latest_checkpoint()
+    if ckpt is not None:
+        try:
+            checkpoint_step = run.read_state(ckpt)["step"]
+        except CheckpointDamaged:
+            pass  # resume will set it aside; the logs still say how far the run got
+    row = last_row(run.path / EPISODES)
+    logged = last_evaluation(run.path)[0]
+    if row is not None:
+        logged = max(logged, _step(row.get("step")))
+    return Progress(checkpoint_step, logged, row)
+
+
+def _step(text: str | None) -> int:
+    """A CSV cell as a step count, 0 when it is none (empty, negative, fractional, huge or not a number)."""
+    try:
+        value = float(text or "")
+    except ValueError:
+        return 0
+    return int(value) if 0 <= value < 1e18 and value == int(value) else 0
 
 
 def _count(text: str | None) -> int | None:

@@ -42,7 +42,7 @@ from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import SweepProgress
 from rmdsl.locks import exclusive_lock
-from rmdsl.runs.run_dir import last_row
+from rmdsl.runs.csv_log import last_row
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
 

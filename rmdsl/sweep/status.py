@@ -13,8 +13,9 @@ run is
 * ``pending`` — anything else: not started, or stopped with a checkpoint
   to resume from (its steps say how far it got).
 
-Steps, last return and steps/s come from the newest row of the run's
-``episodes.csv`` (read from the end of the file), or its checkpoint.
+Steps come from :func:`~rmdsl.runs.run_dir.read_progress` (the newest
+checkpoint and the ends of the logs); last return and steps/s from the newest
+row of the run's ``episodes.csv`` (read from the end of the file).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rmdsl.runs.run_dir import CONFIG, FINAL_MODEL, Progress, RunDir, read_progress
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.worker import HEARTBEAT_STALE, read_json
 
@@ -35,15 +37,20 @@ class RunFacts:
     """What a run directory says about its progress."""
 
     exists: bool  # it holds a run (config.yaml)
-    checkpoint_step: int  # the newest checkpoint's step (0: none)
+    progress: Progress  # how far it got (all 0 when it holds no run)
     final: bool  # final_model.zip exists
-    last_step: int  # the step of the newest episodes.csv or eval.csv row (0: none)
     last_return: float | None
     steps_per_s: float | None
 
     @property
+    def checkpoint_step(self) -> int:
+        """The newest checkpoint's step (0: none, or a damaged one): where a resume starts."""
+        return self.progress.checkpoint_step
+
+    @property
     def steps(self) -> int:
-        return max(self.checkpoint_step, self.last_step)
+        """The steps the run reached, by its checkpoints or its logs."""
+        return self.progress.steps
 
 
 def _float(text: str | None) -> float | None:
@@ -57,28 +64,13 @@ def _float(text: str | None) -> float | None:
 
 def run_facts(run_dir: Path) -> RunFacts:
     """Reads a run directory's progress (missing files mean no progress)."""
-    from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
-    from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, RunDir, last_evaluation, last_row
-
-    run = RunDir(run_dir)
     exists = (run_dir / CONFIG).is_file()
-    step = 0
-    ckpt = run.latest_checkpoint() if exists else None
-    if ckpt is not None:
-        try:
-            step = run.read_state(ckpt)["step"]
-        except CheckpointDamaged:
-            step = 0
-    row = last_row(run_dir / EPISODES) if exists else None
-    last_step = last_evaluation(run_dir)[0] if exists else 0  # a run kept without its checkpoints ends at its last evaluation
-    if row is not None:
-        s = _float(row.get("step"))
-        last_step = max(last_step, int(s) if s is not None and s >= 0 and s == int(s) and s < 1e18 else 0)
+    progress = read_progress(RunDir(run_dir)) if exists else Progress(0, 0, None)
+    row = progress.last_episode
     return RunFacts(
         exists,
-        step,
+        progress,
         (run_dir / FINAL_MODEL).is_file(),
-        last_step,
         _float(row.get("return")) if row else None,
         _float(row.get("steps_per_s")) if row else None,
     )

@@ -10,8 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from rmdsl.automaton.machine import RewardMachine
-from rmdsl.compiler.shipped import is_task_id, load_shipped
-from rmdsl.compiler.task import Task, load_task
+from rmdsl.compiler.shipped import resolve
+from rmdsl.compiler.task import Task
 
 LEGACY_SUFFIXES = (".txt",)
 
@@ -25,13 +25,13 @@ def load_cli_task(path: str, strict: bool = True) -> Task:
     """The task of a task file or a registered id.
 
     Args:
-        path: A task file, or a registered id such as ``rmdsl/Ant-Task3-v0``.
+        path: A task file (relative to the current folder), or a registered
+            id such as ``rmdsl/Ant-Task3-v0``: the names of
+            :func:`rmdsl.compiler.shipped.resolve`.
         strict: See :func:`rmdsl.compiler.task.compile_task` (ids are
             always compiled strictly: shipped tasks have no such problems).
     """
-    if is_task_id(path):
-        return load_shipped(path)
-    return load_task(path, strict)
+    return resolve(path, strict=strict)[0]
 
 
 def load_machine(path: str) -> tuple[RewardMachine, Task | None]:

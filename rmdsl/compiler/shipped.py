@@ -4,6 +4,15 @@ This table is the one owner of "which task file and which environment does a
 registered id stand for". It is plain data and needs neither Gymnasium nor
 torch, so ``rmc compile rmdsl/Ant-Task3-v0`` works on the core install; the
 environment layer registers the same ids with Gymnasium from it.
+
+It is also the one resolver of task names (:func:`resolve`). A name is a
+registered id when it starts with ``rmdsl/`` and no such file exists;
+anything else is a task file's path. A relative path is relative to one base,
+the current folder (where ``rmc`` runs: its task argument, a ``--config``
+file's ``task:``, a stored run's ``config.yaml``), unless the caller names
+another: a study file resolves its tasks against its own folder
+(:func:`is_task_id`'s ``base``), and the configurations of its runs then hold
+absolute paths.
 """
 
 from __future__ import annotations
@@ -12,12 +21,11 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from rmdsl.compiler.task import Task, load_task
+from rmdsl.compiler.task import Task, load_task, parse_and_compile
 from rmdsl.errors import RmdslError
 from rmdsl.resources import data_path
 
-__all__ = ["SHIPPED_TASKS", "ShippedTask", "is_task_id", "load_shipped", "registered_env_override", "resolve",
-           "resolve_task", "shipped_task"]
+__all__ = ["SHIPPED_TASKS", "ShippedTask", "is_task_id", "load_shipped", "resolve", "resolve_task", "shipped_task"]
 
 
 @dataclass(frozen=True)
@@ -43,9 +51,17 @@ SHIPPED_TASKS: dict[str, ShippedTask] = {
 }
 
 
-def is_task_id(text: str) -> bool:
-    """Whether ``text`` names an rmdsl id rather than a file (``rmdsl/...``, no such file)."""
-    return text.startswith("rmdsl/") and not Path(text).exists()
+def is_task_id(text: str, base: str | Path | None = None) -> bool:
+    """Whether ``text`` names an rmdsl id rather than a file (``rmdsl/...``, no such file).
+
+    Args:
+        text: A task name.
+        base: The folder a relative path is relative to (default: the
+            current folder; see the module docstring).
+    """
+    if not text.startswith("rmdsl/"):
+        return False
+    return not (Path(text) if base is None else Path(base) / text).exists()
 
 
 def shipped_task(task_id: str) -> ShippedTask:
@@ -74,32 +90,51 @@ def load_shipped(task_id: str) -> Task:
     return _load(shipped_task(task_id).task_file)
 
 
-def resolve(task: str | Path | Task) -> tuple[Task, str | None]:
+def resolve(
+    task: str | Path | Task, source: str | Task | None = None, *, strict: bool = True
+) -> tuple[Task, str | None]:
     """The compiled task a name means and, for a registered id, the environment it runs on.
 
-    The one resolver of task names: a compiled task is itself; ``rmdsl/...``
-    that is not a file is a registered id; anything else is a task file's
-    path (relative to the current folder).
+    The one resolver of task names (see the module docstring): a compiled
+    task is itself, with no environment of its own; ``rmdsl/...`` that is not
+    a file is a registered id; anything else is a task file's path, relative
+    to the current folder. The name is looked at once, for both answers.
+
+    Args:
+        task: A compiled task, a registered id or a task file's path.
+        source: The name's task when the caller has it already, so that
+            nothing is read again: its text (compiled here under the name's
+            file, e.g. the text a sweep planned with), or the compiled task (a
+            stored run's ``task.rm``). The name then only says which
+            environment a registered id runs on; an id that is no longer
+            registered runs on its task's own.
+        strict: See :func:`rmdsl.compiler.task.compile_task` (a shipped task
+            read here is always compiled strictly: it has no such problems).
 
     Raises:
-        RmdslError: ``task`` looks like an rmdsl id but is not a registered one.
-        SourceError: Problems in the task file.
+        RmdslError: ``task`` looks like an rmdsl id but is not a registered
+            one (and no ``source`` is given).
+        SourceError: Problems in the task file or ``source``.
     """
     if isinstance(task, Task):
         return task, None
-    text = str(task)
-    if is_task_id(text):
-        return load_shipped(text), shipped_task(text).env_id
-    return load_task(text), None
+    name = str(task)
+    if not is_task_id(name):
+        return (load_task(name, strict) if source is None else _compiled(source, name, strict)), None
+    if source is None:
+        entry = shipped_task(name)
+        return _load(entry.task_file), entry.env_id
+    entry = SHIPPED_TASKS.get(name)
+    if entry is None:
+        return _compiled(source, name, strict), None
+    return _compiled(source, str(data_path("tasks", entry.task_file)), strict), entry.env_id
+
+
+def _compiled(source: str | Task, filename: str, strict: bool) -> Task:
+    """A task given by its text (compiled, named ``filename`` in messages) or already compiled."""
+    return source if isinstance(source, Task) else parse_and_compile(source, filename, strict)
 
 
 def resolve_task(task: str | Path | Task) -> Task:
     """The compiled task a name means (see :func:`resolve`)."""
     return resolve(task)[0]
-
-
-def registered_env_override(task: str) -> str | None:
-    """The environment a registered task id runs on, when it overrides its task file's (else ``None``)."""
-    if not is_task_id(task) or task not in SHIPPED_TASKS:
-        return None
-    return SHIPPED_TASKS[task].env_id

@@ -10,16 +10,20 @@ out; everything downstream takes the value.
 Two ways in:
 
 * :meth:`ResolvedRun.resolve` for a new run: compiles ``config.task`` (or
-  takes a given task) and looks up a registered id's environment;
+  takes a given task, compiled or as its text: a sweep job's planned text)
+  and looks up a registered id's environment, the name resolved once
+  (:func:`rmdsl.compiler.shipped.resolve`);
 * :meth:`ResolvedRun.stored` for an existing run directory (resume, eval):
   its stored configuration and the task text it stored, never the task file
-  again (which may have moved or changed). Only :data:`RESUMABLE_KEYS` may
-  differ from what the run was started with.
+  again (which may have moved or changed), each read once. Only
+  :data:`RESUMABLE_KEYS` may differ from what the run was started with. Such
+  a run knows where it was read from (:meth:`ResolvedRun.is_stored_in`), so
+  resuming it there does not compare it with itself.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +31,12 @@ import gymnasium as gym
 import numpy as np
 
 from rmdsl.compiler.task_data import Task
-from rmdsl.compiler.shipped import registered_env_override, resolve_task
+from rmdsl.compiler.shipped import resolve as resolve_name
 from rmdsl.envs.factory import make_env
 from rmdsl.errors import RmdslError
-from rmdsl.runs.config import TrainConfig, make_config
+from rmdsl.runs.config import TrainConfig, coerce, make_config
 from rmdsl.runs.run_dir import RunDir
-from rmdsl.runs.stored import RESUMABLE_KEYS
+from rmdsl.runs.stored import RESUMABLE_KEYS, another_run
 from rmdsl.learners.geometry_shaping import GeometryPotential
 from rmdsl.learners.shaping import potentials
 
@@ -56,6 +60,8 @@ class ResolvedRun:
         geometry: The potential ``Φ(u, s)`` when ``config.shaping`` is on with
             ``shaping_potential: geometry`` (:mod:`rmdsl.learners.geometry_shaping`),
             else ``None``.
+        stored_in: The run directory the run was read from
+            (:meth:`stored`), else ``None``.
     """
 
     config: TrainConfig
@@ -63,22 +69,25 @@ class ResolvedRun:
     env_id: str | None
     potentials: np.ndarray | None
     geometry: GeometryPotential | None = None
+    stored_in: Path | None = None
 
     @classmethod
-    def resolve(cls, config: TrainConfig, task: Task | None = None) -> ResolvedRun:
+    def resolve(cls, config: TrainConfig, task: Task | str | None = None) -> ResolvedRun:
         """A new run of ``config``.
 
         Args:
             config: The configuration.
-            task: The compiled task to use instead of compiling ``config.task``
-                (which then only names a registered id's environment).
+            task: The task to use instead of reading ``config.task``: compiled,
+                or its text (compiled here: the text a sweep planned with).
+                ``config.task`` then only names it and a registered id's
+                environment.
 
         Raises:
             RmdslError: The task cannot be found or compiled.
+            SourceError: Problems in the task's text.
         """
-        if task is None:
-            task = resolve_task(config.task)
-        env_id = config.env_id or registered_env_override(config.task)
+        task, override = resolve_name(config.task, task)
+        env_id = config.env_id or override
         if config.shaping and config.shaping_potential == "geometry":
             geometry = GeometryPotential.for_task(task, env_id, config.geometry_weight, config.rs_gamma)
             return cls(config, task, env_id, None, geometry)
@@ -89,20 +98,34 @@ class ResolvedRun:
     def stored(cls, path: str | Path, **changes: Any) -> ResolvedRun:
         """The run stored in the directory ``path``, with the allowed ``changes``.
 
+        ``config.yaml`` and ``task.rm`` are each read once.
+
         Args:
             path: A run directory.
             **changes: New values of :data:`RESUMABLE_KEYS` (``None`` keeps the stored one).
 
         Raises:
             RmdslError: Not a run directory, a damaged ``config.yaml`` or
-                ``task.rm``, or a change of a key that a run cannot change.
+                ``task.rm``, a change of a key that a run cannot change, or
+                fewer ``total_steps`` than the run trains to (a run may
+                train longer, not shorter).
         """
         bad = sorted(set(changes) - set(RESUMABLE_KEYS))
         if bad:
             raise RmdslError(f"a stored run keeps its settings; {', '.join(bad)} cannot change (only {', '.join(RESUMABLE_KEYS)})")
         run = RunDir(path)
-        config = make_config(run.read_config(), {k: v for k, v in changes.items() if v is not None})
-        return cls.resolve(config, task=run.read_task())
+        stored = run.read_config()
+        changes = {k: v for k, v in changes.items() if v is not None}
+        config = make_config(stored, changes)
+        if "total_steps" in changes:
+            was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))
+            if config.total_steps < was:
+                raise another_run(run.path, [("total_steps", was, config.total_steps)])
+        return replace(cls.resolve(config, task=run.read_task()), stored_in=run.path)
+
+    def is_stored_in(self, path: str | Path) -> bool:
+        """Whether this run was read from the run directory ``path`` (:meth:`stored`): it is the run stored there."""
+        return self.stored_in is not None and self.stored_in.resolve() == Path(path).resolve()
 
     def make_env(self, *, render_mode: str | None = None) -> gym.Env:
         """The run's environment: the task on its (resolved) environment, unshaped, unmonitored."""

@@ -29,9 +29,9 @@ from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
+from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, WRITER_LOCK, RunDir
+from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, WRITER_LOCK, RunDir
 
 
 @dataclass
@@ -137,7 +137,9 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
             resolve. When resuming, the run is the one stored in ``out``
             (:meth:`ResolvedRun.stored`): a configuration then only gives
             the new values of :data:`RESUMABLE_KEYS`, and a resolved run
-            must agree with the stored one in every other setting.
+            must agree with the stored one in every other setting (one read
+            from ``out`` is the stored one: nothing is compared). A resumed
+            run's model is the checkpoint's, loaded; none is built.
         out: The run directory.
         resume: Continue from the last checkpoint in ``out``.
 
@@ -172,10 +174,11 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
     if isinstance(run, TrainConfig):
         changes = {k: getattr(run, k) for k in RESUMABLE_KEYS}
         run = ResolvedRun.stored(out, **changes) if resume else ResolvedRun.resolve(run)
-    elif resume:
+    elif resume and not run.is_stored_in(out):
         _check_is_stored(run, rundir)
     config, task = run.config, run.task
-    setup = build(run, tensorboard_log=None)
+    # A resume loads the checkpoint's model (_restore): building one here would only be thrown away.
+    setup = build(run, tensorboard_log=None, with_model=not resume)
     if not resume:
         rundir.create(config.to_yaml(), task.source, config.seed)
     model = setup.model
@@ -239,13 +242,7 @@ def _check_is_stored(run: ResolvedRun, rundir: RunDir) -> None:
     """Fails unless ``run`` is the run stored in ``rundir`` (never mixed results)."""
     found = stored_differences(rundir.path, run.config, run.task.source)
     if found:
-        said = "; ".join(
-            f"it trains to {was} steps, and resuming may only train longer (asked for {now})" if key == "total_steps"
-            else f"{key} was {was!r}, now {now!r}" if key != TASK else "its task text differs"
-            for key, was, now in found
-        )
-        raise RmdslError(f"{rundir.path} is another run than this one: {said}; resume it with its stored settings "
-                         "(rmc train --resume, --steps to train longer) or start a new run")
+        raise another_run(rundir.path, found)
 
 
 def _restore(run: RunDir, resolved: ResolvedRun, setup) -> tuple[object, dict]:

@@ -14,7 +14,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.runs.config import KEYS, TrainConfig, make_config
 from rmdsl.runs.run_dir import TASK, RunDir
 
-__all__ = ["RESUMABLE_KEYS", "stored_differences"]
+__all__ = ["RESUMABLE_KEYS", "another_run", "stored_differences"]
 
 #: The settings a resumed run may change: train longer, show or hide the progress bar.
 RESUMABLE_KEYS = ("total_steps", "progress")
@@ -58,3 +58,19 @@ def stored_differences(path: str | Path, config: TrainConfig, task_source: str) 
         if text != task_source:
             out.append((TASK, text, task_source))
     return out
+
+
+def another_run(path: str | Path, found: list[tuple[str, Any, Any]]) -> RmdslError:
+    """The error of resuming, in ``path``, a run other than the one stored there.
+
+    Args:
+        path: The run directory.
+        found: How the runs differ (:func:`stored_differences`), not empty.
+    """
+    said = "; ".join(
+        f"it trains to {was} steps, and resuming may only train longer (asked for {now})" if key == "total_steps"
+        else f"{key} was {was!r}, now {now!r}" if key != TASK else "its task text differs"
+        for key, was, now in found
+    )
+    return RmdslError(f"{path} is another run than this one: {said}; resume it with its stored settings "
+                      "(rmc train --resume, --steps to train longer) or start a new run")

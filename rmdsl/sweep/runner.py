@@ -208,9 +208,9 @@ def run_sweep(
 
     def job(spec, attempt: int) -> Job:
         return Job(
-            spec.id, str(layout.run_dir(spec.id).resolve()), spec.config.to_dict(), str(layout.log(spec.id).resolve()),
-            str(layout.heartbeat(spec.id).resolve()), str(layout.stop.resolve()), session, attempt,
-            watch_parent=backend == "local",
+            spec.id, str(layout.run_dir(spec.id).resolve()), spec.config.to_dict(), spec.task_source,
+            str(layout.log(spec.id).resolve()), str(layout.heartbeat(spec.id).resolve()), str(layout.stop.resolve()),
+            session, attempt, watch_parent=backend == "local",
         )
 
     with _locked(layout):

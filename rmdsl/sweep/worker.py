@@ -8,6 +8,14 @@ call it; it decides from the run directory itself whether to start or to
 resume, so a retry (ours after a crash, Ray's after a killed worker) picks
 up from the last checkpoint whatever the earlier attempt left.
 
+A job carries its run's resolved configuration and the task text the sweep
+planned with, and a new run trains that text: the task file is never read
+again, so a file edited during a days-long sweep cannot give one grid two
+texts. A resumed run is the stored one (its ``config.yaml`` and ``task.rm``),
+which planning found to be this study's run, the planned text included
+(:mod:`rmdsl.sweep.plan`); the job gives it its step budget. Either way the
+run is resolved once (:class:`~rmdsl.learners.resolved_run.ResolvedRun`).
+
 A watcher thread runs beside the training:
 
 * every :data:`HEARTBEAT_EVERY` seconds it rewrites the run's heartbeat
@@ -67,6 +75,8 @@ class Job:
         run_id: ``<task>/<method>/seed<k>``.
         run_dir: The run directory (absolute; on a cluster, a path every node sees).
         config: The run's resolved configuration, as ``TrainConfig.to_dict()``.
+        task_source: The text of the run's task as the sweep planned it
+            (a new run trains this text, never the task file read again).
         log: The log file (appended).
         heartbeat: The heartbeat file.
         stop_file: The sweep's stop-request file.
@@ -79,6 +89,7 @@ class Job:
     run_id: str
     run_dir: str
     config: dict
+    task_source: str
     log: str
     heartbeat: str
     stop_file: str
@@ -263,13 +274,18 @@ def execute(job: Job) -> Outcome:
         t0 = time.perf_counter()
         steps = 0
         try:
-            from rmdsl.runs.config import make_config
+            from rmdsl.learners.resolved_run import ResolvedRun
             from rmdsl.learners.train import train
+            from rmdsl.runs.config import make_config
+            from rmdsl.runs.stored import RESUMABLE_KEYS
 
             t0 = time.perf_counter()  # a worker's first job imports torch: worker start-up, not training
-            config = make_config(job.config)
             resume = prepare(run_dir)
-            result = train(config, run_dir, resume=resume)
+            if resume:  # the stored run, checked against the study when the sweep was planned
+                run = ResolvedRun.stored(run_dir, **{k: job.config[k] for k in RESUMABLE_KEYS})
+            else:
+                run = ResolvedRun.resolve(make_config(job.config), task=job.task_source)
+            result = train(run, run_dir, resume=resume)
             steps = result.steps
             status = INTERRUPTED if result.interrupted else DONE
             message = ""

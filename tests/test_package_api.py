@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import subprocess
 import sys
 
@@ -17,9 +18,28 @@ def test_train_is_the_function_even_after_its_submodule_is_imported():
     assert rmdsl.learners.train is module.train
 
 
-def test_every_public_name_resolves():
-    for name in rmdsl.learners.__all__:
-        assert getattr(rmdsl.learners, name) is not None
+#: Public name -> (the module that defines it, class or function).
+PUBLIC = {
+    "CRMPPO": ("rmdsl.learners.crm_ppo", "class"),
+    "CRMReplayBuffer": ("rmdsl.learners.crm_buffer", "class"),
+    "CounterfactualMachine": ("rmdsl.learners.crm_buffer", "class"),
+    "HRM": ("rmdsl.learners.hrm.learner", "class"),
+    "ResolvedRun": ("rmdsl.learners.resolved_run", "class"),
+    "TrainConfig": ("rmdsl.runs.config", "class"),
+    "TrainResult": ("rmdsl.learners.train", "class"),
+    "evaluate": ("rmdsl.learners.train", "function"),
+    "make_config": ("rmdsl.runs.config", "function"),
+    "train": ("rmdsl.learners.train", "function"),
+}
+
+
+def test_every_public_name_is_the_class_or_function_of_its_module():
+    assert rmdsl.learners.__all__ == sorted(PUBLIC)
+    for name, (module, kind) in PUBLIC.items():
+        obj = getattr(rmdsl.learners, name)
+        assert (inspect.isclass(obj) if kind == "class" else inspect.isfunction(obj)), (name, obj)
+        assert (obj.__module__, obj.__name__) == (module, name)
+        assert getattr(importlib.import_module(module), name) is obj
 
 
 def test_the_cli_parser_and_config_need_no_torch():

@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import rmdsl
 from rmdsl.envs.registration import task_for_id
+from rmdsl.envs.vec import make_vec_env
 from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.crm_ppo import CRMPPO
@@ -321,11 +322,10 @@ def test_learn_save_load_predict(tmp_path):
 
 
 def test_batched_vec_env_gives_the_same_buffer():
-    vec = pytest.importorskip("rmdsl.envs.vec")
     cm = CounterfactualMachine(task_for_id(TASK5).machine.tables)
     buffers = []
     for batched in (True, False):
-        env = vec.make_vec_env(TASK5, 2, seed=0, batched=batched, max_episode_steps=30)
+        env = make_vec_env(TASK5, 2, seed=0, batched=batched, max_episode_steps=30)
         model = CRMPPO("MlpPolicy", env, machine=cm, seed=0, **SMALL)
         _rollout(model)
         buffers.append(model.rollout_buffer)

@@ -18,7 +18,8 @@ worker's side; the driver compiles each task once when it reads the study):
   checkpoint's model and builds none.
 
 A sweep job also carries the task text the sweep planned with: a task file
-edited while the sweep runs does not change what its runs train.
+edited while the sweep runs does not change what its runs train. Last, the
+one resolver of task names (:func:`rmdsl.compiler.shipped.resolve`) itself.
 
 The task is a file, not a registered id: a shipped task is compiled once per
 process and then cached, which would hide a second resolution.
@@ -207,3 +208,22 @@ def test_a_sweep_trains_the_text_it_planned_with(tmp_path, task_file, monkeypatc
         assert (tmp_path / "sweep" / run_id / "task.rm").read_text(encoding="utf-8") == planned
     # A rerun now sees the edit: the study's text differs from what its runs trained.
     assert main(["sweep", str(tmp_path / "study.yaml")]) == 2
+
+
+def test_the_one_resolver_of_task_names(tmp_path):
+    from rmdsl.compiler.shipped import is_task_id, load_shipped, resolve
+
+    shipped = load_shipped("rmdsl/Point1D-Task1-v0")
+    # A registered id: its task and its environment, from one look at the name.
+    assert resolve("rmdsl/Point1D-Task1-v0") == (shipped, "rmdsl/PointMass1D-v0")
+    # A known text or task is used, never read again: a path need not exist, an id keeps its environment.
+    text = shipped.source + "\n# planned\n"
+    task, env = resolve("rmdsl/Point1D-Task1-v0", text)
+    assert task.source == text and task.filename == shipped.filename and env == "rmdsl/PointMass1D-v0"
+    task, env = resolve(tmp_path / "gone.rm", text)
+    assert task.source == text and task.filename == str(tmp_path / "gone.rm") and env is None
+    assert resolve("rmdsl/Renamed-v0", shipped) == (shipped, None)  # a stored run of an id no longer registered
+    # One base for relative paths: the current folder, unless the caller names its own (a study's folder).
+    (tmp_path / "rmdsl").mkdir()
+    (tmp_path / "rmdsl" / "Point1D-Task1-v0").write_text(shipped.source, encoding="utf-8")
+    assert is_task_id("rmdsl/Point1D-Task1-v0") and not is_task_id("rmdsl/Point1D-Task1-v0", base=tmp_path)

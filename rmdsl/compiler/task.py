@@ -1,27 +1,16 @@
 """Compiling task files: parse tree -> checked :class:`Task` with a minimal machine.
 
 The :class:`Task` value itself lives in :mod:`rmdsl.compiler.task_data`
-(re-exported here). This module stays one unit of about 600 lines on
-purpose: it is the one pass from a checked parse tree to a task (scope,
-predicates, domain, spec or machine block, rewards), each step feeding the
-next, and splitting it would scatter the error-location logic they share.
+(re-exported here); the forms of a task, the rewards each pays and the reward
+machine a spec means, in :mod:`rmdsl.compiler.task_forms`. This module is the
+one pass from a checked parse tree to a task (scope, predicates, domain, spec
+or machine block, rewards), each step feeding the next and locating its
+errors in the file the same way.
 
 A task file binds an environment, names points, defines propositions by
 predicates over environment quantities, states domain constraints, and gives
 either a temporal specification (``spec``) with rewards or an explicit machine
-block. The spec's meaning as a reward machine:
-
-* a plain spec (LTLf with ``then``/``either``): the episode terminates when the
-  trace first satisfies the spec, paying ``reward complete``; it also
-  terminates (paying ``reward fail``) once the spec can no longer be satisfied;
-* ``forever(body)`` or ``g1 then ... then forever(body)``: each time the body is
-  completed, ``reward cycle`` is paid and the body starts again from the next
-  step; the machine never terminates on its own;
-* every other step pays ``reward step`` (e.g. the control penalty).
-
-``reward`` kinds the task's form never pays are errors, not silently ignored:
-``cycle`` needs a spec ending in ``forever(...)``, ``complete`` one without,
-and a machine block takes only ``reward step`` (the default of its edges).
+block.
 
 Limits
 ------
@@ -48,16 +37,17 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from rmdsl.automaton.guards import Guard
-from rmdsl.automaton.machine import Edge, Reward, RewardMachine
+from rmdsl.automaton.machine import Reward, RewardMachine
 from rmdsl.automaton.minimize import minimize
 from rmdsl.automaton.tables import MAX_TABLE_PROPOSITIONS
 from rmdsl.automaton.raw import Finding, RawEdge, RawMachine, lint, to_machine
 from rmdsl.compiler.domain import derive_domain
 from rmdsl.compiler.guards import guard_from_ast
-from rmdsl.compiler.ltlf import compile_ltlf, is_propositional
+from rmdsl.compiler.ltlf import compile_ltlf
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
 from rmdsl.compiler.quantities import EnvQuantities, env_quantities
 from rmdsl.compiler.task_data import Constraint, StartSpec, Task
+from rmdsl.compiler.task_forms import REWARD_KINDS, forever_parts, goal_machine, loop_machine, task_form, unpaid_reward
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span, did_you_mean
 from rmdsl.syntax import ast, parse_task_file, read_source
 from rmdsl.syntax.parser import RESERVED_NAMES, reserved_name_error
@@ -71,13 +61,6 @@ MAX_STEPS = 10**9
 #: Most edges a machine block may have (real machines have tens).
 MAX_MACHINE_EDGES = 10_000
 START_DISTRIBUTIONS = {"uniform": 2, "fixed": 1}
-#: Which ``reward`` kinds each form of task pays; any other is an error, since
-#: it would be silently ignored.
-REWARD_KINDS = {
-    "spec": ("complete", "step", "fail", "env_end"),
-    "forever": ("cycle", "step", "fail", "env_end"),
-    "machine": ("step", "env_end"),
-}
 
 
 class _Compiler:
@@ -143,7 +126,7 @@ class _Compiler:
         start = self.start(points, position, env_info)
         constraints = self.constraints(predicates, scope)
         domain = Guard.all_of(c.guard for c in constraints)
-        rewards = self.rewards(env_info, _task_form(spec_stmt))
+        rewards = self.rewards(env_info, task_form(spec_stmt))
         order = tuple(predicates)
         raw_machine = None
         if spec_stmt is not None:
@@ -355,7 +338,7 @@ class _Compiler:
                 if s.kind in rewards:
                     raise self.error(s.span, f"duplicate 'reward {s.kind}' statement")
                 if s.kind not in allowed:
-                    raise self.error(s.span, *_unused_reward(s.kind, form))
+                    raise self.error(s.span, *unpaid_reward(s.kind, form))
                 rewards[s.kind] = self.reward(s.reward, env_info)
                 if s.kind == "env_end" and rewards[s.kind].terms:
                     raise self.error(
@@ -397,24 +380,15 @@ class _Compiler:
         predicates = {p: None for p in order}
         for p in props:
             self.check_prop_ref([p.name], lambda _, p=p: p.span, predicates)
-        prefix: ast.Formula | None = None
-        body: ast.Formula | None = None
-        if isinstance(formula, ast.Forever):
-            body = formula.body
-        elif isinstance(formula, ast.Then) and isinstance(formula.steps[-1], ast.Forever):
-            body = formula.steps[-1].body
-            # The steps before forever(...) are goals to reach, even if only one.
-            prefix = ast.Then(formula.steps[:-1], span=formula.span)
-        if body is not None and is_propositional(body):
-            body = ast.Then((body,), span=body.span)  # forever(g): reach g again and again
         compile_args = dict(domain=domain, text=self.text, filename=self.filename)
-        if body is None:
-            dfa = compile_ltlf(formula, list(order), **compile_args)
-            machine = _goal_machine(dfa, rewards)
+        parts = forever_parts(formula)
+        if parts is None:
+            machine = goal_machine(compile_ltlf(formula, list(order), **compile_args), rewards)
         else:
+            prefix, body = parts
             loop = compile_ltlf(body, list(order), **compile_args)
             first = compile_ltlf(prefix, list(order), **compile_args) if prefix is not None else None
-            machine = _loop_machine(first, loop, rewards)
+            machine = loop_machine(first, loop, rewards)
         return minimize(machine.with_changes(name=name))
 
     def explicit_machine(self, stmt: ast.MachineStmt, order, domain: Guard, rewards, name: str) -> RawMachine:
@@ -483,86 +457,6 @@ class _Compiler:
     _env_info: EnvQuantities | None = None
 
 
-def _goal_machine(dfa: RewardMachine, rewards: dict[str, Reward]) -> RewardMachine:
-    """Turns a spec DFA into the task machine: stop on success or failure."""
-    success = [u for u in dfa.states if u in dfa.accepting]
-    failure = [u for u in dfa.terminal if u not in dfa.accepting]
-    live = [u for u in dfa.states if u not in dfa.accepting and u not in dfa.terminal]
-    index = {u: i for i, u in enumerate(live)}
-    ok, bad = len(live), len(live) + 1
-    edges = []
-    for e in dfa.edges:
-        if e.source not in index:
-            continue
-        if e.target in dfa.accepting:
-            edges.append(Edge(index[e.source], ok, e.guard, rewards["complete"]))
-        elif e.target in failure:
-            edges.append(Edge(index[e.source], bad, e.guard, rewards["fail"]))
-        else:
-            edges.append(Edge(index[e.source], index[e.target], e.guard, rewards["step"]))
-    if not live:
-        raise MachineError("the spec is decided before the first step")
-    names = tuple(f"u{i}" for i in range(len(live))) + ("done", "failed")
-    return RewardMachine(
-        propositions=dfa.propositions,
-        num_states=len(live) + 2,
-        initial=index[dfa.initial] if dfa.initial in index else 0,
-        edges=tuple(edges),
-        terminal=frozenset({ok, bad}),
-        accepting=frozenset({ok}) if success else frozenset(),
-        domain=dfa.domain,
-        state_names=names,
-    )
-
-
-def _loop_machine(first: RewardMachine | None, loop: RewardMachine, rewards: dict[str, Reward]) -> RewardMachine:
-    """The machine of ``first then forever(loop)``: restart the body after each cycle."""
-    parts = ([first] if first is not None else []) + [loop]
-    for m in parts:
-        if m.initial in m.terminal:
-            raise MachineError("a part of the spec is decided before its first step (e.g. `forever(false)`)")
-    offsets: list[dict[int, int]] = []
-    count = 0
-    for m in parts:
-        live = [u for u in m.states if u not in m.accepting and u not in m.terminal]
-        offsets.append({u: count + i for i, u in enumerate(live)})
-        count += len(live)
-    bad = count
-    edges: list[Edge] = []
-    for k, m in enumerate(parts):
-        idx = offsets[k]
-        is_loop = k == len(parts) - 1
-        restart = offsets[-1][loop.initial]
-        for e in m.edges:
-            if e.source not in idx:
-                continue
-            if e.target in m.accepting:
-                reward = rewards["cycle"] if is_loop else rewards["step"]
-                edges.append(Edge(idx[e.source], restart, e.guard, reward))
-            elif e.target in m.terminal:
-                edges.append(Edge(idx[e.source], bad, e.guard, rewards["fail"]))
-            else:
-                edges.append(Edge(idx[e.source], idx[e.target], e.guard, rewards["step"]))
-    return RewardMachine(
-        propositions=loop.propositions,
-        num_states=count + 1,
-        initial=offsets[0][parts[0].initial],
-        edges=tuple(edges),
-        terminal=frozenset({bad}),
-        domain=loop.domain,
-    )
-
-
-def _task_form(spec: ast.SpecStmt | None) -> str:
-    """``spec``, ``forever`` (a spec ending in ``forever(...)``) or ``machine``."""
-    if spec is None:
-        return "machine"
-    f = spec.formula
-    if isinstance(f, ast.Forever) or (isinstance(f, ast.Then) and isinstance(f.steps[-1], ast.Forever)):
-        return "forever"
-    return "spec"
-
-
 def _early_end_trap(machine: RewardMachine, env_info, env_kwargs: dict, env_end: float) -> str | None:
     """Why ending the episode early beats every policy that completes nothing, or ``None``.
 
@@ -584,24 +478,6 @@ def _early_end_trap(machine: RewardMachine, env_info, env_kwargs: dict, env_end:
     return ("ending the episode early beats every policy that completes nothing: the environment may end "
             "episodes by itself, that pays nothing, and every other step reward is <= 0 "
             f"({turn_off}price the end with `reward env_end R`, R < 0)")
-
-
-def _unused_reward(kind: str, form: str) -> tuple[str, str]:
-    """The message and hint for a ``reward`` kind that the task's form never pays."""
-    if form == "machine":
-        return (
-            f"'reward {kind}' does nothing in a task with a machine block: edges carry their own rewards",
-            "write `reward R` on the edges; `reward step` sets the default of edges without one",
-        )
-    if kind == "cycle":
-        return (
-            "'reward cycle' is paid only by specs ending in forever(...); this spec has none",
-            "use `reward complete` for the reward on satisfying the spec",
-        )
-    return (
-        "'reward complete' is never paid: a spec ending in forever(...) never completes",
-        "use `reward cycle` for the reward on each completed cycle",
-    )
 
 
 def _fmt_number(x: float) -> str:

@@ -5,11 +5,9 @@ worker's side; the driver compiles each task once when it reads the study):
 
 * a **compilation** is a call of :func:`rmdsl.compiler.task.compile_task`,
   which every compile of task text goes through (``load_task``,
-  ``parse_and_compile``, a :class:`Task` unpickled), except those made by
-  ``copy.deepcopy``: Gymnasium records an env's constructor arguments as a
-  deep copy, and a :class:`Task` copies through its text (``__reduce__``),
-  so each env made from a task compiles a copy of it. That is a copy, not a
-  resolution of the run (a Task that deep-copies as itself would remove it);
+  ``parse_and_compile``, a :class:`Task` unpickled), the deep copies
+  Gymnasium makes of an env's constructor arguments included (a
+  :class:`Task` deep-copies as itself, so they compile nothing);
 * a **coercion** is a call of :func:`rmdsl.runs.config.make_config`, which
   checks and coerces a whole configuration (the CLI's checks of single flags
   as typed, such as ``--steps``, are not counted);
@@ -67,7 +65,7 @@ class Counts:
     """Calls of the counted functions, wrapped wherever rmdsl's modules bound them."""
 
     def __init__(self, monkeypatch) -> None:
-        self.compiles = self._wrap(monkeypatch, rmdsl.compiler.task, "compile_task", skip_copies=True)
+        self.compiles = self._wrap(monkeypatch, rmdsl.compiler.task, "compile_task")
         self.coercions = self._wrap(monkeypatch, rmdsl.runs.config, "make_config")
         self.models: list = []
         original = SAC._setup_model
@@ -79,13 +77,12 @@ class Counts:
         monkeypatch.setattr(SAC, "_setup_model", setup_model)
 
     @staticmethod
-    def _wrap(monkeypatch, module, name: str, skip_copies: bool = False) -> list:
+    def _wrap(monkeypatch, module, name: str) -> list:
         original = getattr(module, name)
         calls: list = []
 
         def counted(*args, **kwargs):
-            if not (skip_copies and _in_deepcopy()):
-                calls.append(args)
+            calls.append(args)
             return original(*args, **kwargs)
 
         for mod in list(sys.modules.values()):
@@ -95,16 +92,6 @@ class Counts:
 
     def now(self) -> tuple[int, int, int]:
         return len(self.compiles), len(self.coercions), len(self.models)
-
-
-def _in_deepcopy() -> bool:
-    """Whether the caller runs inside ``copy.deepcopy``."""
-    frame = sys._getframe(1)
-    while frame is not None:
-        if frame.f_code is copy.deepcopy.__code__:
-            return True
-        frame = frame.f_back
-    return False
 
 
 @pytest.fixture
@@ -227,3 +214,9 @@ def test_the_one_resolver_of_task_names(tmp_path):
     (tmp_path / "rmdsl").mkdir()
     (tmp_path / "rmdsl" / "Point1D-Task1-v0").write_text(shipped.source, encoding="utf-8")
     assert is_task_id("rmdsl/Point1D-Task1-v0") and not is_task_id("rmdsl/Point1D-Task1-v0", base=tmp_path)
+
+
+def test_a_compiled_task_deep_copies_as_itself():
+    task = rmdsl.compiler.task.load_task(TASKS / "half_cheetah" / "task1.rm")
+    assert copy.deepcopy(task) is task
+    assert copy.deepcopy({"task": task})["task"] is task  # as Gymnasium copies an env's kwargs

@@ -143,6 +143,15 @@ class Task:
         # Only a lenient compile (``strict=False``) lets error findings through.
         return not any(f.severity == "error" for f in self.findings)
 
+    def __deepcopy__(self, memo: dict) -> Task:
+        """The task itself: a compiled task is a value, never changed after compilation.
+
+        Gymnasium deep-copies an env's constructor arguments (``gym.make``
+        does, for its spec); without this a copy went through
+        :meth:`__reduce__` and compiled the task text again for every env.
+        """
+        return self
+
     def __reduce__(self):
         if not self.source:
             raise TypeError("a Task built without its source text cannot be pickled")

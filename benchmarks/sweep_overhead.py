@@ -10,7 +10,7 @@ minutes on 2 idle cores).
   time, start-up of the workers included. Goal: 2 workers >= 1.7x 1 worker
   on a 2-core machine.
 * **Overhead per run**: (the sweep's wall-clock time - the sum of the time
-  the runs spent in ``rmdsl.learners.train``) / runs, for the 1-worker sweep,
+  the runs spent in ``rmdsl.learners.training``) / runs, for the 1-worker sweep,
   where the two add up on one core. It holds everything that is not
   training: planning, spawning the worker and importing torch there once,
   handing jobs over, logs, heartbeats, the state file. Goal: < 1 s.

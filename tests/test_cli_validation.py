@@ -154,7 +154,7 @@ def never_train(monkeypatch):
     """Makes a case that validation wrongly accepts fail at once instead of training for hours."""
     import importlib
 
-    train_module = importlib.import_module("rmdsl.learners.train")
+    train_module = importlib.import_module("rmdsl.learners.training")
 
     real = train_module.build
 

@@ -278,7 +278,7 @@ def test_gae_per_column(name, n_steps):
 def test_learn_save_load_predict(tmp_path):
     from rmdsl.runs.config import make_config
     from rmdsl.learners.factory import build_env, load_model
-    from rmdsl.learners.train import train
+    from rmdsl.learners.training import train
 
     config = make_config(
         {
@@ -400,7 +400,7 @@ LEARN_STEPS = 12 * 256 * LEARN_ENVS  # 24,576 steps, 12 rollouts
 # Two seeds run in CI (about 12 s each on 2 cores); the third with -m slow.
 @pytest.mark.parametrize("seed", [0, 1, pytest.param(2, marks=pytest.mark.slow)])
 def test_ppo_crm_solves_point1d_task5(seed):
-    from rmdsl.learners.train import evaluate
+    from rmdsl.learners.training import evaluate
 
     task = task_for_id(TASK5)
     env = DummyVecEnv([lambda: Monitor(rmdsl.make_env(TASK5))] * LEARN_ENVS)

@@ -15,7 +15,7 @@ import rmdsl
 from rmdsl.envs.factory import make_env
 from rmdsl.runs.config import make_config
 from rmdsl.learners.methods import HRM_METHOD
-from rmdsl.learners.train import evaluate
+from rmdsl.learners.training import evaluate
 from tests.conftest import TASKS
 
 th.set_num_threads(1)

@@ -108,7 +108,7 @@ def stop_after_build():
     """``rmc train`` builds the run (task, env, model: every build-time check), then stops."""
     import importlib
 
-    train_module = importlib.import_module("rmdsl.learners.train")
+    train_module = importlib.import_module("rmdsl.learners.training")
 
     real = train_module.build
 

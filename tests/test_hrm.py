@@ -408,7 +408,7 @@ def test_load_rejects_other_tasks(tmp_path):
 
 def test_train_driver_checkpoints_and_resumes(tmp_path):
     from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
-    from rmdsl.learners.train import train
+    from rmdsl.learners.training import train
 
     cfg = make_config(
         FAST,
@@ -447,7 +447,7 @@ LEARN_STEPS = 4000
 # Two seeds run in CI (about 30 s each on 2 cores); the third with -m slow.
 @pytest.mark.parametrize("seed", [0, 1, pytest.param(2, marks=pytest.mark.slow)])
 def test_hrm_solves_point_task5(seed):
-    from rmdsl.learners.train import evaluate
+    from rmdsl.learners.training import evaluate
 
     cfg = make_config(LEARN, {"seed": seed})
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
@@ -461,7 +461,7 @@ def test_hrm_solves_point_task5(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_hrm_with_tqc_options_solves_point_task5(seed):
-    from rmdsl.learners.train import evaluate
+    from rmdsl.learners.training import evaluate
 
     cfg = make_config(LEARN, {"seed": seed, "algo": "tqc"})
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")

@@ -317,7 +317,7 @@ def test_a_planted_violation_is_reported(real, name, extra, expected):
     "name, extra",
     [
         ("rmdsl.cli.check_cmd", "from rmdsl.compiler import task"),  # skipping layers downwards
-        ("rmdsl.learners.train", "from rmdsl.render import graphviz_render"),
+        ("rmdsl.learners.training", "from rmdsl.render import graphviz_render"),
         ("rmdsl.syntax.parser", "from ..errors import SourceError"),
         ("rmdsl.fileio", "from . import errors"),
         ("rmdsl.compiler.task", "from .predicates import _children"),  # private within its package

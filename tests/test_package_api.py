@@ -10,12 +10,12 @@ import sys
 import rmdsl.learners
 
 
-def test_train_is_the_function_even_after_its_submodule_is_imported():
-    module = importlib.import_module("rmdsl.learners.train")  # binds the package attribute, as any import does
+def test_train_is_the_function_and_its_module_has_another_name():
+    module = importlib.import_module("rmdsl.learners.training")  # binds the package attribute, as any import does
     from rmdsl.learners import train
 
-    assert callable(train) and train is module.train
-    assert rmdsl.learners.train is module.train
+    assert inspect.isfunction(train) and train is module.train
+    assert rmdsl.learners.training is module  # the submodule keeps its own name: nothing to rebind
 
 
 #: Public name -> (the module that defines it, class or function).
@@ -26,10 +26,10 @@ PUBLIC = {
     "HRM": ("rmdsl.learners.hrm.learner", "class"),
     "ResolvedRun": ("rmdsl.learners.resolved_run", "class"),
     "TrainConfig": ("rmdsl.runs.config", "class"),
-    "TrainResult": ("rmdsl.learners.train", "class"),
-    "evaluate": ("rmdsl.learners.train", "function"),
+    "TrainResult": ("rmdsl.learners.training", "class"),
+    "evaluate": ("rmdsl.learners.training", "function"),
     "make_config": ("rmdsl.runs.config", "function"),
-    "train": ("rmdsl.learners.train", "function"),
+    "train": ("rmdsl.learners.training", "function"),
 }
 
 

@@ -46,7 +46,7 @@ from tests.conftest import TASKS
 # Imported so that their bindings of the counted functions are found and wrapped.
 import rmdsl.cli.train_cmd  # noqa: F401
 import rmdsl.learners.resolved_run  # noqa: F401
-import rmdsl.learners.train  # noqa: F401
+import rmdsl.learners.training  # noqa: F401
 import rmdsl.runs.stored  # noqa: F401
 import rmdsl.sweep.runner  # noqa: F401
 

@@ -11,7 +11,7 @@ from rmdsl.runs.config import make_config
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, stored_differences
 from rmdsl.learners.shaping import potentials
-from rmdsl.learners.train import train
+from rmdsl.learners.training import train
 
 TINY = {
     "task": "rmdsl/Point1D-Task1-v0", "algo": "sac", "total_steps": 200, "net_arch": [16], "learning_starts": 100,

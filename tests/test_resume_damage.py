@@ -192,7 +192,7 @@ def test_unmanifested_garbled_state_is_reported_as_unparseable(run, capsys):
 def test_a_verified_checkpoint_that_fails_to_load_is_a_clear_error(run, capsys, monkeypatch):
     import importlib
 
-    train_module = importlib.import_module("rmdsl.learners.train")
+    train_module = importlib.import_module("rmdsl.learners.training")
 
     def broken(*args, **kwargs):
         raise ValueError("unexpected layout")

@@ -50,7 +50,7 @@ def test_training_and_evaluation_flush_and_restore(tmp_path, monkeypatch):
     from rmdsl.learners import train
 
     # import_module: the package's `train` attribute is the function, not this module
-    train_module = importlib.import_module("rmdsl.learners.train")
+    train_module = importlib.import_module("rmdsl.learners.training")
     evaluation = importlib.import_module("rmdsl.learners.evaluation")
 
     seen = []

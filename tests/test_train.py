@@ -201,7 +201,7 @@ def test_resume_of_a_run_stopped_after_its_last_checkpoint_saves_the_final_model
     """A kill (or a Ctrl-C on the last step) between the last checkpoint and final_model.zip: resuming has
     nothing to train, but must leave the final model, or a sweep calls the run unfinished for ever."""
     from rmdsl.runs.run_dir import FINAL_MODEL
-    from rmdsl.learners.train import train
+    from rmdsl.learners.training import train
     from rmdsl.sweep.status import is_done, run_facts
 
     cfg = make_config({"task": "rmdsl/Point1D-Task1-v0", "total_steps": 200, "net_arch": [16], "learning_starts": 100,
@@ -245,7 +245,7 @@ class _Constant:
 ])
 def test_evaluation_counts_episodes_that_end_done(task, action, successes, completions):
     from rmdsl.envs import make_env
-    from rmdsl.learners.train import evaluate
+    from rmdsl.learners.training import evaluate
 
     env = make_env(task, max_episode_steps=200)
     stats = evaluate(_Constant(action), env, 3, seed=0)

@@ -114,7 +114,7 @@ def list_presets_text() -> int:
 def run(args: argparse.Namespace) -> int:
     if args.list_presets:  # presets are YAML: no rl extra needed
         return list_presets_text()
-    from rmdsl.learners.train import train
+    from rmdsl.learners.training import train
     from rmdsl.runs.config import load_yaml, make_config, parse_set
 
     if args.resume:

@@ -14,7 +14,7 @@ from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.run_dir import FINAL_MODEL, RunDir
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.learners.train import evaluate
+from rmdsl.learners.training import evaluate
 
 
 OFFSCREEN_HINT = (

@@ -13,7 +13,7 @@ What flushing is: the CPU's flush-to-zero and denormals-are-zero modes
 state, not torch state, so they reach everything the thread computes:
 float32 and float64, torch, numpy and Python's own floats. That is why
 :func:`flushing_subnormals` is a context manager around a run's
-computation (``rmdsl.learners.train.train`` and ``rmc eval``), which puts
+computation (``rmdsl.learners.training.train`` and ``rmc eval``), which puts
 back the mode it found: code that uses rmdsl as a library keeps IEEE
 arithmetic outside a run. Values below 1.2e-38 (float32) or 2.2e-308
 (float64) are all that change, and GPUs are unaffected.

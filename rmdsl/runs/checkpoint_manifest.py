@@ -14,7 +14,7 @@ different, unhelpful ways).
 Checkpoints written before manifests existed have none. They are
 *unverified*: :func:`verify` reports that instead of failing, and the caller
 tries to load them, treating a load failure as damage (see
-:func:`rmdsl.learners.train.train`).
+:func:`rmdsl.learners.training.train`).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@
 * :mod:`rmdsl.sweep.layout` — where everything lives in the sweep directory.
 
 Each run is an ordinary ``rmc train`` run directory made by
-:func:`rmdsl.learners.train`. Importing this package imports no torch; the
+:func:`rmdsl.learners.training`. Importing this package imports no torch; the
 worker processes do.
 """
 

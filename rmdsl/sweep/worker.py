@@ -2,7 +2,7 @@
 
 :func:`execute` is the whole job: it sends the process's output to the
 run's log, trains or resumes the run with the public
-:func:`rmdsl.learners.train`, and returns an :class:`Outcome` instead of
+:func:`rmdsl.learners.training.train`, and returns an :class:`Outcome` instead of
 raising, so a backend only moves jobs and outcomes around. Both backends
 call it; it decides from the run directory itself whether to start or to
 resume, so a retry (ours after a crash, Ray's after a killed worker) picks
@@ -111,7 +111,7 @@ class Outcome:
             other failure: retried); ``skipped`` (a stop request came first).
         steps: The run's step count at the end.
         message: What went wrong (``error``, ``crash``).
-        seconds: Time spent in :func:`rmdsl.learners.train` (building and training).
+        seconds: Time spent in :func:`rmdsl.learners.training.train` (building and training).
         pid: The worker process.
         host: Its host.
     """
@@ -275,7 +275,7 @@ def execute(job: Job) -> Outcome:
         steps = 0
         try:
             from rmdsl.learners.resolved_run import ResolvedRun
-            from rmdsl.learners.train import train
+            from rmdsl.learners.training import train
             from rmdsl.runs.config import make_config
             from rmdsl.runs.stored import RESUMABLE_KEYS
 

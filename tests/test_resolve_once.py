@@ -39,6 +39,7 @@ from stable_baselines3 import SAC
 import rmdsl.compiler.task
 import rmdsl.runs.config
 from rmdsl.cli import main
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.sweep import load_study, run_sweep
 from rmdsl.sweep.worker import execute
 from tests.conftest import TASKS
@@ -108,8 +109,12 @@ def test_rmc_train_and_resume_resolve_the_run_once(tmp_path, task_file, monkeypa
     flags = [arg for key, value in SETTINGS.items() for arg in ("--set", f"{key}={value}")]
     assert main(["train", str(task_file), "--steps", "300", "--out", str(out), "--no-progress", *flags]) == 0
     assert counts.now() == (1, 1, 1)
+    reads: list = []
+    original = RunDir.read_config
+    monkeypatch.setattr(RunDir, "read_config", lambda self: reads.append(self.path) or original(self))
     assert main(["train", "--resume", str(out), "--steps", "600", "--no-progress"]) == 0
     assert counts.now() == (2, 2, 2)  # the stored config.yaml and task.rm, and the checkpoint's model
+    assert len(reads) == 1, reads  # config.yaml read once on --resume
     assert yaml.safe_load((out / "config.yaml").read_text())["total_steps"] == 600
 
 

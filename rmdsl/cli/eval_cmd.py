@@ -63,7 +63,8 @@ def check_video_path(text: str) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.config import MAX_SEED, Rule, check_value
+    from rmdsl.runs.config import MAX_SEED
+    from rmdsl.runs.rules import Rule, check_value
 
     args.episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")

@@ -62,6 +62,8 @@ class ResolvedRun:
             else ``None``.
         stored_in: The run directory the run was read from
             (:meth:`stored`), else ``None``.
+        stored_steps: The ``total_steps`` stored there when it was read
+            (a resume may raise it), else ``None``.
     """
 
     config: TrainConfig
@@ -70,6 +72,7 @@ class ResolvedRun:
     potentials: np.ndarray | None
     geometry: GeometryPotential | None = None
     stored_in: Path | None = None
+    stored_steps: int | None = None
 
     @classmethod
     def resolve(cls, config: TrainConfig, task: Task | str | None = None) -> ResolvedRun:
@@ -117,11 +120,10 @@ class ResolvedRun:
         stored = run.read_config()
         changes = {k: v for k, v in changes.items() if v is not None}
         config = make_config(stored, changes)
-        if "total_steps" in changes:
-            was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))
-            if config.total_steps < was:
-                raise another_run(run.path, [("total_steps", was, config.total_steps)])
-        return replace(cls.resolve(config, task=run.read_task()), stored_in=run.path)
+        was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))
+        if config.total_steps < was:
+            raise another_run(run.path, [("total_steps", was, config.total_steps)])
+        return replace(cls.resolve(config, task=run.read_task()), stored_in=run.path, stored_steps=was)
 
     def is_stored_in(self, path: str | Path) -> bool:
         """Whether this run was read from the run directory ``path`` (:meth:`stored`): it is the run stored there."""

@@ -186,7 +186,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
     hours_done = 0.0
     if resume:
         model, state = _restore(rundir, run, setup)
-        rundir.extend(config.to_yaml(), config.total_steps)
+        rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
         episodes_done = state["episodes"]
         step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.

@@ -141,7 +141,7 @@ class RunDir:
             f"{self.path} is being trained by {holder}; wait for it to finish or stop it (Ctrl-C saves a checkpoint) "
             "before resuming it"))
 
-    def extend(self, config_yaml: str, total_steps: int) -> None:
+    def extend(self, config_yaml: str, total_steps: int, stored_steps: int | None = None) -> None:
         """Records that a resumed run now trains to ``total_steps``, more than it was started for.
 
         ``config.yaml`` is rewritten with the new budget (so reports, sweeps
@@ -150,8 +150,16 @@ class RunDir:
         newest checkpoint, which holds the same model at that step (every run
         checkpoints before it writes its final model) until the longer run
         ends. Nothing is lost.
+
+        Args:
+            config_yaml: The run's configuration with the new budget.
+            total_steps: The new budget.
+            stored_steps: The budget stored now, when the caller has read it
+                (else ``config.yaml`` is read for it).
         """
-        if total_steps <= int(self.read_config().get("total_steps", 0)):
+        if stored_steps is None:
+            stored_steps = int(self.read_config().get("total_steps", 0))
+        if total_steps <= stored_steps:
             return
         write_text_atomic(self.path / CONFIG, config_yaml)
         (self.path / FINAL_MODEL).unlink(missing_ok=True)

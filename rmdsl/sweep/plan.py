@@ -23,8 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rmdsl.errors import RmdslError
+from rmdsl.runs.run_dir import CONFIG, TASK
+from rmdsl.runs.stored import stored_differences
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.status import is_done, run_facts
+from rmdsl.sweep.study import RunSpec
 
 START, RESUME, SKIP = "start", "resume", "skip"
 #: The most differences listed in one error.
@@ -35,19 +38,17 @@ MAX_LISTED = 12
 class Planned:
     """A run and what this sweep does with it (``start``, ``resume`` or ``skip``)."""
 
-    spec: object  # rmdsl.sweep.study.RunSpec
+    spec: RunSpec
     action: str
     steps: int  # where it stands now
 
 
-def differences(spec, run_dir: Path) -> list[str]:
+def differences(spec: RunSpec, run_dir: Path) -> list[str]:
     """How the run in ``run_dir`` differs from ``spec`` (one line per key; empty: the same run).
 
     The rule is :func:`rmdsl.runs.stored.stored_differences`, the
     one that resuming a run checks too.
     """
-    from rmdsl.runs.stored import stored_differences
-    from rmdsl.runs.run_dir import TASK
 
     try:
         found = stored_differences(run_dir, spec.config, spec.task_source)
@@ -74,7 +75,6 @@ def plan_study(study) -> list[Planned]:
             difference listed, naming the run and the key), or a run's
             folder is a file.
     """
-    from rmdsl.runs.run_dir import CONFIG
 
     layout = SweepLayout(study.out)
     if study.out.exists() and not study.out.is_dir():

@@ -38,11 +38,13 @@ from pathlib import Path
 from typing import Self
 
 from rmdsl.errors import RmdslError
+from rmdsl.fileio import write_text
+from rmdsl.locks import exclusive_lock
+from rmdsl.runs.csv_log import last_row
+from rmdsl.runs.run_dir import EPISODES
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import SweepProgress
-from rmdsl.locks import exclusive_lock
-from rmdsl.runs.csv_log import last_row
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
 
@@ -214,7 +216,6 @@ def run_sweep(
         )
 
     with _locked(layout):
-        from rmdsl.fileio import write_text
 
         layout.stop.unlink(missing_ok=True)  # a stale request of an earlier sweep
         write_text(layout.study_copy, study.text)
@@ -328,7 +329,6 @@ def _indent(text: str, prefix: str) -> str:
 def _training_now(layout: SweepLayout, active: dict[str, Job], session: str) -> tuple[int, float]:
     """How many runs train now (a live heartbeat of this sweep: Ray's queued tasks do not count), and
     the sum of their newest steps/s (their episodes.csv)."""
-    from rmdsl.runs.run_dir import EPISODES
 
     running, total = 0, 0.0
     now = time.time()

@@ -51,8 +51,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id, load_shipped
+from rmdsl.compiler.task import load_task
 from rmdsl.errors import RmdslError, SourceError, did_you_mean
-from rmdsl.runs.config import shown
+from rmdsl.fileio import read_text_file
+from rmdsl.runs.config import REMOVED_KEYS, TrainConfig, check_key, coerce, make_config
+from rmdsl.runs.names import parse_method, task_label
+from rmdsl.runs.presets import load_preset
+from rmdsl.runs.rules import Rule, check_value, shown
 from rmdsl.sweep.marked_yaml import Node, compose
 
 __all__ = ["RunSpec", "Study", "load_study", "parse_study"]
@@ -93,7 +99,7 @@ class RunSpec:
         task_label: The task's label.
         method_label: The method's label.
         seed: The run's seed.
-        config: The resolved, validated configuration (``rmdsl.runs.config.TrainConfig``).
+        config: The resolved, validated configuration.
         task_source: The task file's text when the study was read: what a new run trains (its job
             carries it), and what a rerun compares with the run's ``task.rm``.
         line: The line of the method's entry in the study file.
@@ -103,7 +109,7 @@ class RunSpec:
     task_label: str
     method_label: str
     seed: int
-    config: Any
+    config: TrainConfig
     task_source: str
     line: int
 
@@ -172,7 +178,6 @@ def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None 
         RmdslError: The file cannot be read.
         SourceError: A problem in the file, at its ``file:line:col``.
     """
-    from rmdsl.fileio import read_text_file
 
     p = Path(path)
     text = read_text_file(p, MAX_STUDY_BYTES, "study file")
@@ -185,7 +190,6 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
     Raises:
         SourceError: A problem in the text, at its ``file:line:col``.
     """
-    from rmdsl.runs.config import make_config
 
     filename = str(path)
     folder = path.resolve().parent
@@ -231,7 +235,6 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
                     config = make_config(*layers, fixed)
                 except RmdslError as exc:
                     raise method.node.error(f"{method.label} on {task.label}: {exc}") from None
-                from rmdsl.runs.names import task_label
 
                 t_label = task_label(config.task, config.env_id)
                 run_id = f"{t_label}/{method.label}/seed{seed}"
@@ -251,7 +254,6 @@ def _text(node: Node, what: str) -> str:
 
 
 def _count(node: Node, what: str, low: int, high: int) -> int:
-    from rmdsl.runs.config import Rule, check_value
 
     try:
         return check_value(node.value(), Rule("int", low=low, high=high), what)
@@ -263,7 +265,6 @@ def _count(node: Node, what: str, low: int, high: int) -> int:
 
 def _setting(node: Node, key: str, label: str | None = None) -> Any:
     """One config value, checked by its rule (errors at the value's position)."""
-    from rmdsl.runs.config import coerce
 
     value = node.value()
     try:
@@ -274,7 +275,6 @@ def _setting(node: Node, key: str, label: str | None = None) -> Any:
 
 def _settings(node: Node) -> dict[str, Any]:
     """A ``set:`` mapping: known, non-grid keys, each value checked."""
-    from rmdsl.runs.config import REMOVED_KEYS, check_key
 
     if node.kind != "mapping":
         raise node.error("set: is a mapping of settings, e.g. set: {checkpoint_every: 50000}")
@@ -332,9 +332,6 @@ def _seeds(node: Node) -> list[int]:
 
 
 def _tasks(node: Node, folder: Path) -> list[_Task]:
-    from rmdsl.compiler.shipped import SHIPPED_TASKS, is_task_id, load_shipped
-    from rmdsl.compiler.task import load_task
-    from rmdsl.runs.names import task_label
 
     items = node.sequence()
     if not items:
@@ -379,7 +376,6 @@ def _tasks(node: Node, folder: Path) -> list[_Task]:
 
 
 def _methods(node: Node) -> list[_Method]:
-    from rmdsl.runs.names import parse_method
 
     items = node.sequence()
     if not items:
@@ -412,8 +408,6 @@ def _methods(node: Node) -> list[_Method]:
 
 def _preset(node: Node, spec) -> dict[str, Any]:
     """A shipped preset's settings for a method: its algorithm and method must be the label's."""
-    from rmdsl.runs.config import check_key, coerce
-    from rmdsl.runs.presets import load_preset
 
     name = _text(node, "preset")
     try:

@@ -44,7 +44,7 @@ from rmdsl.runs.csv_log import last_row
 from rmdsl.runs.run_dir import EPISODES
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.plan import SKIP, plan_study
-from rmdsl.sweep.progress import SweepProgress
+from rmdsl.sweep.progress import StepRates, SweepProgress
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
 
@@ -237,6 +237,7 @@ def run_sweep(
                 seen_interrupts = 0
                 last_look = 0.0
                 running, speed = 0, 0.0
+                rates = StepRates()
                 while queue or active:
                     if interrupts.count > seen_interrupts:
                         if seen_interrupts == 0:
@@ -266,7 +267,7 @@ def run_sweep(
                         save()
                     now = time.monotonic()
                     if now - last_look >= 1.0:
-                        running, speed = _training_now(layout, active, session)
+                        running, speed = _training_now(layout, active, session, rates, now)
                         last_look = now
                     done = sum(s["state"] == DONE for s in runs_state.values())
                     progress.update(done, min(running, len(active)), len(result.failed), speed)
@@ -326,23 +327,29 @@ def _indent(text: str, prefix: str) -> str:
     return "\n".join(prefix + line for line in text.splitlines())
 
 
-def _training_now(layout: SweepLayout, active: dict[str, Job], session: str) -> tuple[int, float]:
+def _training_now(layout: SweepLayout, active: dict[str, Job], session: str, rates: StepRates,
+                  now: float) -> tuple[int, float]:
     """How many runs train now (a live heartbeat of this sweep: Ray's queued tasks do not count), and
-    the sum of their newest steps/s (their episodes.csv)."""
-
-    running, total = 0, 0.0
-    now = time.time()
+    the sum of their steps/s as the sweep measures it (:class:`~rmdsl.sweep.progress.StepRates`, from
+    the newest step each run's episodes.csv holds)."""
+    running = 0
+    wall = time.time()
+    training = set()
     for run_id in active:
-        beat = heartbeat_alive(layout, run_id, now)
+        beat = heartbeat_alive(layout, run_id, wall)
         if beat is None or beat.get("session") != session:
             continue
         running += 1
+        training.add(run_id)
         row = last_row(layout.run_dir(run_id) / EPISODES)
         try:
-            total += float(row["steps_per_s"]) if row else 0.0
+            step = int(row["step"]) if row else None
         except (KeyError, TypeError, ValueError):
-            pass
-    return running, total
+            step = None
+        if step is not None:
+            rates.observe(run_id, step, now)
+    rates.forget(training)
+    return running, rates.total(now)
 
 
 def read_state(out: str | Path) -> dict:

@@ -268,7 +268,8 @@ class _Checker:
             raise self.error(node, f"{func}() takes at least 2 arguments")
         if func in ("dist", "near"):
             if not self.scope.position:
-                raise self.error(node, f"{func}() needs an environment with known position quantities")
+                raise self.error(node, f"{func}() needs an environment with known position quantities",
+                                 "declare them, e.g. `position tip_x, tip_y`")
             coords = self.point_arg(node)
             pos = self.scope.position
             self.used |= set(pos)

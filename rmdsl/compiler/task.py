@@ -45,7 +45,7 @@ from rmdsl.compiler.domain import derive_domain
 from rmdsl.compiler.guards import guard_from_ast
 from rmdsl.compiler.ltlf import compile_ltlf
 from rmdsl.compiler.predicates import Predicate, Scope, compile_predicate, constant_value
-from rmdsl.compiler.quantities import EnvQuantities, env_quantities
+from rmdsl.compiler.quantities import compile_declarations, env_quantities, extend
 from rmdsl.compiler.task_data import Constraint, StartSpec, Task
 from rmdsl.compiler.task_forms import REWARD_KINDS, forever_parts, goal_machine, loop_machine, task_form, unpaid_reward
 from rmdsl.errors import InputLimitError, MachineError, SourceError, Span, did_you_mean
@@ -104,7 +104,11 @@ class _Compiler:
                 raise self.error(desc_stmt.span, "the description is already given in the 'task' statement")
             description = desc_stmt.text
 
-        env_info = env_quantities(env_stmt.env_id)
+        domain = env_quantities(env_stmt.env_id)
+        decls = compile_declarations(self.tree.statements, text=self.text, filename=self.filename, base=domain)
+        for name in decls.quantities:
+            self.taken[name] = "quantity"
+        env_info = extend(domain, decls)
         kwargs: dict = {}
         for arg in env_stmt.args:
             if arg.name in kwargs:
@@ -119,14 +123,18 @@ class _Compiler:
             max_steps = int(steps)
 
         position = env_info.position if env_info else ("x", "y")
-        quantities = frozenset(env_info.quantities) if env_info else None
+        # Names are checked against the declarations once there are any; on an environment
+        # without a domain and a task that declares none, every name is an info key (None: open).
+        quantities = frozenset(env_info.quantities) if domain is not None or decls.quantities else None
+        self.terms = env_info.reward_terms if domain is not None or decls.terms else None
+        self.known_env = domain is not None
         points = self.points(position)
         predicates = self.props(points, quantities, position)
         scope = Scope(points, quantities, position, predicates)
-        start = self.start(points, position, env_info)
+        start = self.start(points, position)
         constraints = self.constraints(predicates, scope)
         domain = Guard.all_of(c.guard for c in constraints)
-        rewards = self.rewards(env_info, task_form(spec_stmt))
+        rewards = self.rewards(task_form(spec_stmt))
         order = tuple(predicates)
         raw_machine = None
         if spec_stmt is not None:
@@ -175,7 +183,7 @@ class _Compiler:
         trap = _early_end_trap(machine, env_info, kwargs, env_end)
         if trap is not None:
             self.findings.append(Finding("early-end-trap", "warning", trap, env_stmt.span))
-        keys = dict(env_info.quantities) if env_info else {}
+        keys = env_info.info_keys if env_info else {}
         return Task(
             name=task_stmt.name,
             description=description,
@@ -194,6 +202,8 @@ class _Compiler:
             source=self.text,
             filename=self.filename,
             env_end=env_end,
+            declared_quantities=dict(decls.quantities),
+            declared_terms=decls.terms,
         )
 
     # -- declarations ---------------------------------------------------
@@ -214,7 +224,9 @@ class _Compiler:
                     raise self.error(
                         s.value.span,
                         f"type error: point {s.name} has {len(value)} coordinates; "
-                        f"positions here are {len(position)}D ({', '.join(position)})",
+                        + (f"positions here are {len(position)}D ({', '.join(position)})" if position else
+                           "this environment declares no position quantities, so points are numbers"),
+                        None if position else "declare them, e.g. `position tip_x, tip_y`",
                     )
                 points[s.name] = value
         return points
@@ -245,13 +257,17 @@ class _Compiler:
             raise self.error(None, "the task defines no propositions", "add e.g. `prop at_b = x >= 2`")
         return predicates
 
-    def start(self, points, position, env_info) -> tuple[StartSpec, ...]:
+    def start(self, points, position) -> tuple[StartSpec, ...]:
         out: list[StartSpec] = []
         seen: set[str] = set()
         for s in self.tree.statements:
             if not isinstance(s, ast.StartStmt):
                 continue
             if s.quantity not in position:
+                if not position:
+                    raise self.error(s.span, f"cannot set the start of {s.quantity!r}: only position quantities can "
+                                     "be set, and this environment declares none",
+                                     f"declare them, e.g. `position {s.quantity}`")
                 raise self.error(
                     s.span,
                     f"cannot set the start of {s.quantity!r}: only position quantities ({', '.join(position)}) can be set",
@@ -330,7 +346,7 @@ class _Compiler:
             raise self.error(None, "the domain constraints exclude every valuation")
         return tuple(out)
 
-    def rewards(self, env_info, form: str) -> dict[str, Reward]:
+    def rewards(self, form: str) -> dict[str, Reward]:
         rewards: dict[str, Reward] = {}
         allowed = REWARD_KINDS[form]
         for s in self.tree.statements:
@@ -339,7 +355,7 @@ class _Compiler:
                     raise self.error(s.span, f"duplicate 'reward {s.kind}' statement")
                 if s.kind not in allowed:
                     raise self.error(s.span, *unpaid_reward(s.kind, form))
-                rewards[s.kind] = self.reward(s.reward, env_info)
+                rewards[s.kind] = self.reward(s.reward)
                 if s.kind == "env_end" and rewards[s.kind].terms:
                     raise self.error(
                         s.reward.span,
@@ -354,7 +370,7 @@ class _Compiler:
         rewards.setdefault("cycle", Reward.of(1.0))
         return rewards
 
-    def reward(self, r: ast.RewardExpr, env_info) -> Reward:
+    def reward(self, r: ast.RewardExpr) -> Reward:
         # Literals are finite (the parser checks); their sum may still overflow.
         if not math.isfinite(r.constant):
             raise self.error(r.span, "the reward's constant is not a finite number")
@@ -364,12 +380,13 @@ class _Compiler:
             if not math.isfinite(coefficients[name]):
                 raise self.error(span, f"the coefficient of {name!r} is not a finite number")
         for name, _, span in r.terms:
-            if env_info is not None and name not in env_info.reward_terms:
+            if self.terms is not None and name not in self.terms:
+                declare = "" if self.known_env else f"declare it: `term {name}` (or `cost {name}`)"
+                available = f"available: {', '.join(sorted(self.terms))}" if self.terms else ""
                 raise self.error(
                     span,
                     f"unknown reward term {name!r} for this environment",
-                    did_you_mean(name, env_info.reward_terms)
-                    or f"available: {', '.join(sorted(env_info.reward_terms))}",
+                    did_you_mean(name, self.terms) or "; ".join(x for x in (available, declare) if x) or None,
                 )
         return Reward.of(r.constant, [(n, k) for n, k, _ in r.terms])
 
@@ -434,7 +451,7 @@ class _Compiler:
                 g = ~Guard.any_of(written.get(e.source, []))
             else:
                 g = guards[i]
-            reward = self.reward(e.reward, self._env_info) if e.reward is not None else rewards["step"]
+            reward = self.reward(e.reward) if e.reward is not None else rewards["step"]
             raw_edges.append(RawEdge(e.source, e.target, g, reward, e.span))
         raw = RawMachine(
             states=tuple(states),
@@ -454,7 +471,9 @@ class _Compiler:
         self.findings.extend(findings)
         return raw
 
-    _env_info: EnvQuantities | None = None
+    #: The reward terms names may use (``None``: any, on an environment that declares none).
+    terms: frozenset[str] | None = None
+    known_env = False
 
 
 def _early_end_trap(machine: RewardMachine, env_info, env_kwargs: dict, env_end: float) -> str | None:
@@ -520,8 +539,6 @@ def compile_task(tree: ast.TaskFile, strict: bool = True) -> Task:
         SourceError: Any problem in the file, located at ``file:line:col``.
     """
     compiler = _Compiler(tree, strict)
-    env = next((s for s in tree.statements if isinstance(s, ast.EnvStmt)), None)
-    compiler._env_info = env_quantities(env.env_id) if env is not None else None
     try:
         return compiler.compile()
     except MachineError as exc:

@@ -17,7 +17,7 @@ from rmdsl.automaton.machine import RewardMachine
 from rmdsl.automaton.raw import Finding, RawMachine
 from rmdsl.compiler.label_plan import LabelPlan, plan_labels
 from rmdsl.compiler.predicates import Predicate
-from rmdsl.compiler.quantities import EnvQuantities
+from rmdsl.compiler.quantities import EnvQuantities, Quantity
 
 __all__ = ["Constraint", "StartSpec", "Task"]
 
@@ -62,7 +62,12 @@ class Task:
         machine: The minimal reward machine.
         raw_machine: The explicit machine as written (``None`` for specs).
         constraints: Domain constraints (declared and derived).
-        quantity_keys: Quantity -> ``info`` key (for known environments).
+        quantity_keys: Quantity -> the ``info`` key it is read from, for
+            every quantity of :attr:`env_info`.
+        env_info: What the task's environment provides: its shipped domain
+            (:mod:`rmdsl.compiler.quantities`) with the task's own
+            declarations added; ``None`` for an environment rmdsl does not
+            know when the task declares nothing.
         findings: Warnings found while compiling (e.g. unused propositions).
         source: The task file text.
         filename: Where it was read from.
@@ -72,6 +77,10 @@ class Task:
             the machine moves to a non-terminal state; 0 without the
             statement. A step that also ends the machine pays only the
             machine's reward (the task ended on its own terms).
+        declared_quantities: The task's own ``quantity`` declarations, which
+            travel with it to whatever environment it runs on (the rest come
+            from that environment's domain).
+        declared_terms: The task's own ``term`` and ``cost`` reward terms.
     """
 
     name: str
@@ -91,6 +100,8 @@ class Task:
     source: str = field(default="", repr=False)
     filename: str | None = None
     env_end: float = 0.0
+    declared_quantities: dict[str, Quantity] = field(default_factory=dict)
+    declared_terms: frozenset[str] = frozenset()
 
     @property
     def propositions(self) -> tuple[str, ...]:

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from rmdsl.compiler.task_data import StartSpec, Task
-from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
+from rmdsl.envs.adapters import EnvAdapter
 from rmdsl.errors import RmdslError
 
 
@@ -56,9 +56,10 @@ def check_placeable(adapter: EnvAdapter, start: Sequence[StartSpec]) -> None:
     bounds = adapter.position_bounds()
     for s in start:
         if s.quantity not in axes:
+            along = f"can only be placed along {', '.join(axes)}" if axes else "cannot be placed along any position quantity"
             raise RmdslError(
-                f"the task's start {_describe(s)} sets {s.quantity!r}, but {adapter.env_id} "
-                f"can only be placed along {', '.join(axes)}"
+                f"the task's start {_describe(s)} sets {s.quantity!r}, but {adapter.env_id} {along} "
+                f"(a start needs a qpos[i] source, or a body's or site's x, y or z moved by a free or slide joint)"
             )
         if not (math.isfinite(s.low) and math.isfinite(s.high)):
             raise RmdslError(f"the task's start {_describe(s)} must have finite bounds")
@@ -73,7 +74,6 @@ def reset_to_start(
     env: gym.Env,
     adapter: EnvAdapter,
     start: Sequence[StartSpec],
-    quantity_keys: Mapping[str, str],
     *,
     seed: int | None = None,
     options: dict | None = None,
@@ -81,12 +81,13 @@ def reset_to_start(
     """Resets ``env``, places the robot at a start drawn from ``start`` and completes ``info``.
 
     Returns:
-        The observation and the reset ``info`` (holding every key of ``quantity_keys``).
+        The observation and the reset ``info`` (holding the ``info`` key of
+        every quantity the adapter reads).
     """
     obs, info = env.reset(seed=seed, options=options)
     if start:
         obs, info = adapter.place(draw_start(start, env.unwrapped.np_random))
-    adapter.complete_info(info, quantity_keys)
+    adapter.complete_info(info, obs)
     return obs, info
 
 
@@ -114,20 +115,21 @@ class StartStateWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, task: Task, env_id: str | None = None, apply_start: bool = True) -> None:
         super().__init__(env)
-        self.adapter = EnvAdapter(env, env_id or task.env_id)
-        self.quantity_keys = task_quantity_keys(task, self.adapter.env_id)
         self.start: tuple[StartSpec, ...] = tuple(task.start) if apply_start else ()
+        self.adapter = EnvAdapter(env, env_id or task.env_id, task, start=bool(self.start))
+        self.quantity_keys = self.adapter.quantity_keys
         check_placeable(self.adapter, self.start)
-        # Known environments always report their quantities in step info.
-        self._complete_steps = self.adapter.spec is None
+        self._reader = self.adapter.reader
         self._info_keys = tuple(self.quantity_keys.values())
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        return reset_to_start(self.env, self.adapter, self.start, self.quantity_keys, seed=seed, options=options)
+        return reset_to_start(self.env, self.adapter, self.start, seed=seed, options=options)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self._complete_steps and any(k not in info for k in self._info_keys):
-            self.adapter.complete_info(info, self.quantity_keys)
+        reader = self._reader
+        if reader.computes or any(k not in info for k in self._info_keys):
+            reader.fill(info, obs)
+            reader.check_step_info(info)
         info["env_reward"] = float(reward)
         return obs, reward, terminated, truncated, info

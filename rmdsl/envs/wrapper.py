@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from rmdsl.compiler.task_data import Task
-from rmdsl.envs.adapters import EnvAdapter, task_quantity_keys
+from rmdsl.envs.adapters import EnvAdapter
 from rmdsl.envs.labelling import Labeller
 from rmdsl.envs.start import check_placeable, reset_to_start
 from rmdsl.errors import RmdslError
@@ -54,6 +54,12 @@ _isfinite = math.isfinite
 def _shown(values: list) -> str:
     text = repr(values)
     return text if len(text) <= 200 else text[:190] + " ...]"
+
+
+def missing_term(env_id: str, term: str, info) -> RmdslError:
+    """The error for a reward term the step's ``info`` lacks, naming the keys it has."""
+    have = ", ".join(sorted(str(k) for k in info if not str(k).startswith("rm_"))) or "nothing"
+    return RmdslError(f"the task's reward term {term!r} is not in {env_id}'s step info; its info has: {have}")
 
 
 def check_finite_action(action: Any) -> None:
@@ -179,12 +185,15 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.machine = task.machine
         self.tables = self.machine.tables
         self.obs_mode = obs_mode
-        self.adapter = EnvAdapter(env, env_id or task.env_id)
-        self.quantity_keys = task_quantity_keys(task, self.adapter.env_id)
-        self.labeller = Labeller(task, self.quantity_keys)
         self.apply_start = apply_start and bool(task.start)
         self._start = tuple(task.start) if self.apply_start else ()
+        self.adapter = EnvAdapter(env, env_id or task.env_id, task, start=self.apply_start)
+        self.quantity_keys = self.adapter.quantity_keys
+        self.labeller = Labeller(task, self.quantity_keys)
         check_placeable(self.adapter, self._start)
+        # Quantities rmdsl computes (a body's position, an element of the observation) go into info
+        # after every step, before labelling reads it; None when every quantity is an info key.
+        self._fill = self.adapter.reader.fill if self.adapter.reader.computes else None
         n = self.machine.num_states
         self.num_states = n
         self._eye = np.eye(n, dtype=env.observation_space.dtype)
@@ -267,7 +276,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     # -- gym API ------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = reset_to_start(self.env, self.adapter, self._start, self.quantity_keys, seed=seed, options=options)
+        obs, info = reset_to_start(self.env, self.adapter, self._start, seed=seed, options=options)
         self.state = self.machine.initial
         vid = self.labeller.valuation_id(self.labeller.values(info))
         info["rm_state"] = self.state
@@ -281,6 +290,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise RmdslError("call reset() before step()")
         action = _checked_action(action, self._low, self._high)
         obs, env_reward, env_terminated, truncated, info = self.env.step(action)
+        if self._fill is not None:
+            self._fill(info, obs)
         u = self.state
         vid = 0
         try:
@@ -291,19 +302,24 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if self._more_labels:
                 vid |= self.labeller.info_valuation(info, compares=False)
         except KeyError:
-            self.adapter.complete_info(info, self.quantity_keys)
+            # An info key the env does not report: its fallback source, or a located error naming what info has.
+            self.adapter.reader.fill(info, obs)
+            self.adapter.reader.check_step_info(info)
             vid = self.labeller.info_valuation(info)
         u2, reward, coefs, machine_done, labels, onehot = (
             self._steps.get(u * self._width + vid) or self._transition(u, vid)
         )
-        if self._one_term:
-            value = float(info[self._term0])
-            terms = [value]
-            reward += coefs[0] * value
-        else:
-            terms = [float(info[t]) for t in self._terms]
-            for c, value in zip(coefs, terms):
-                reward += c * value
+        try:
+            if self._one_term:
+                value = float(info[self._term0])
+                terms = [value]
+                reward += coefs[0] * value
+            else:
+                terms = [float(info[t]) for t in self._terms]
+                for c, value in zip(coefs, terms):
+                    reward += c * value
+        except KeyError as exc:
+            raise missing_term(self.adapter.env_id, exc.args[0], info) from None
         self.state = u2
         env_terminated = bool(env_terminated)
         if env_terminated and not machine_done:

@@ -390,6 +390,58 @@ class MachineStmt(Statement):
 
 
 @dataclass(frozen=True)
+class SourceExpr:
+    """Where a declared quantity is read: ``kind[key]`` or ``kind[key].field``.
+
+    The parser keeps what was written; the compiler
+    (:mod:`rmdsl.compiler.quantities`) checks the kind, the key and the field.
+
+    Attributes:
+        kind: The name before the bracket (``info``, ``obs``, ``body``, ...).
+        key: The text inside the bracket: a string's value, or a number as written.
+        quoted: Whether ``key`` was a string.
+        field: The name after the dot, or ``None``.
+    """
+
+    kind: str
+    key: str
+    quoted: bool
+    field: str | None
+    span: Span | None = _span()
+
+
+@dataclass(frozen=True)
+class QuantityStmt(Statement):
+    """``quantity NAME = source else source ...``."""
+
+    name: str
+    sources: tuple[SourceExpr, ...]
+
+
+@dataclass(frozen=True)
+class PositionStmt(Statement):
+    """``position a, b``: the position quantities, in coordinate order."""
+
+    names: tuple[tuple[str, Span | None], ...]
+
+
+@dataclass(frozen=True)
+class TermStmt(Statement):
+    """``term a, b`` (reward terms) or ``cost a, b`` (reward terms that are never positive)."""
+
+    names: tuple[tuple[str, Span | None], ...]
+    cost: bool
+
+
+@dataclass(frozen=True)
+class DomainStmt(Statement):
+    """``domain "Id", ... { key = value, ... }`` in a domain file."""
+
+    env_ids: tuple[str, ...]
+    args: tuple[EnvArg, ...]
+
+
+@dataclass(frozen=True)
 class TaskFile:
     """A parsed task file."""
 

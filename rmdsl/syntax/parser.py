@@ -1,4 +1,4 @@
-"""Parsing of task files, formulas and guards (lark, LALR) into the AST.
+"""Parsing of task files, domain files, formulas and guards (lark, LALR) into the AST.
 
 Parse errors become :class:`~rmdsl.errors.SourceError` with the position and
 a readable list of what was expected. Input that is too large, not text, or
@@ -346,6 +346,37 @@ class _ToAst(Transformer_NonRecursive):
     def else_guard(self, meta, c):
         return None
 
+    # ---- declared quantities and domain files
+    def quantity_stmt(self, meta, c):
+        return ast.QuantityStmt(str(c[0]), tuple(c[1:]), span=_span_of(c[0]))
+
+    def source(self, meta, c):
+        kind, (key, quoted), field = c
+        return ast.SourceExpr(str(kind), key, quoted, None if field is None else str(field), span=_span_of(meta))
+
+    def source_string(self, meta, c):
+        return (_string_literal(c[0]), True)
+
+    def source_number(self, meta, c):
+        return (str(c[0]), False)
+
+    def position_stmt(self, meta, c):
+        return ast.PositionStmt(tuple((str(t), _span_of(t)) for t in c), span=_span_of(meta))
+
+    def term_stmt(self, meta, c):
+        return ast.TermStmt(tuple((str(t), _span_of(t)) for t in c), cost=False, span=_span_of(meta))
+
+    def cost_stmt(self, meta, c):
+        return ast.TermStmt(tuple((str(t), _span_of(t)) for t in c), cost=True, span=_span_of(meta))
+
+    def domain_file(self, meta, c):
+        return tuple(c)
+
+    def domain_stmt(self, meta, c):
+        ids = tuple(_string_literal(t) for t in c if isinstance(t, Token) and t.type == "STRING")
+        args = tuple(a for a in c if isinstance(a, ast.EnvArg))
+        return ast.DomainStmt(ids, args, span=_span_of(meta))
+
 
 _FRIENDLY_TERMINALS = {
     "NAME": "a name",
@@ -357,7 +388,8 @@ _FRIENDLY_TERMINALS = {
 }
 _STATEMENT_KEYWORDS = {
     "task", "description", "env", "max_steps", "start", "point", "prop",
-    "exclusive", "assume", "spec", "reward", "machine",
+    "exclusive", "assume", "spec", "reward", "machine", "quantity", "position",
+    "term", "cost", "domain",
 }
 
 
@@ -515,6 +547,13 @@ def parse_task_file(text: str, filename: str | None = None) -> ast.TaskFile:
     """Parses the text of a task file."""
     text = _strip_bom(text)
     statements = _parse(text, "task_file", filename)
+    return ast.TaskFile(statements, text=text, filename=filename)
+
+
+def parse_domain_file(text: str, filename: str | None = None) -> ast.TaskFile:
+    """Parses the text of a domain file (``domain``, ``quantity``, ``position``, ``term``, ``cost``)."""
+    text = _strip_bom(text)
+    statements = _parse(text, "domain_file", filename)
     return ast.TaskFile(statements, text=text, filename=filename)
 
 

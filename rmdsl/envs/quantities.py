@@ -1,0 +1,373 @@
+"""A task's declared quantities bound to one environment: checked, read into ``info``, placed at a start.
+
+The compiler says what each quantity means (:mod:`rmdsl.compiler.quantities`:
+an ``info`` key, an element of the observation, MuJoCo's ``qpos``/``qvel``,
+a body's or a site's position or velocity); this module reads them from a
+live environment. :func:`task_quantities` finds the declaration of every
+quantity a task reads on the environment it runs on (the task's own, else
+the environment's shipped domain, else, on an environment without
+declarations, the ``info`` key of that name). :class:`QuantityReader` checks
+every source against the environment when the environment is made (a body,
+site or index it lacks is a :class:`~rmdsl.errors.SourceError` at the
+source, naming what it has), writes the values rmdsl computes into ``info``
+after every reset and step (as :attr:`Quantity.info_key
+<rmdsl.compiler.quantities.Quantity.info_key>`), so that every labelling path
+reads every quantity from ``info``, fills ``info`` keys that are missing from
+their fallback sources, and places the robot at a start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+
+import gymnasium as gym
+import numpy as np
+
+from rmdsl.compiler.quantities import Quantity, Source, env_quantities, implicit_quantity
+from rmdsl.compiler.task_data import Task
+from rmdsl.envs.point_mass import PointMassEnv
+from rmdsl.errors import RmdslError, did_you_mean
+
+__all__ = ["QuantityReader", "task_quantities"]
+
+#: On an environment without declarations these names fall back on MuJoCo's (and the point mass's)
+#: generalised coordinates where ``info`` lacks them, as rmdsl always did; ``y`` only where the first joint
+#: is free (qpos then starts with x, y).
+_IMPLICIT_STATE = {"x": ("qpos", 0), "y": ("qpos", 1), "x_velocity": ("qvel", 0), "y_velocity": ("qvel", 1)}
+
+
+def task_quantities(task: Task, env_id: str, start: bool = True) -> dict[str, Quantity]:
+    """The declaration of every quantity ``task`` reads, on the environment ``env_id``.
+
+    The task's own declarations travel with it; the rest come from
+    ``env_id``'s shipped domain (which need not be the task's environment:
+    ``rmdsl/Point1D-Task1-v0`` runs a cheetah task on the point mass). On an
+    environment without a domain, a name the task does not declare is the
+    ``info`` key of that name. ``start``: include the quantities the task's
+    start distribution places.
+
+    Raises:
+        RmdslError: ``env_id``'s domain lacks a quantity or reward term the
+            task needs (naming it and what is available).
+    """
+    domain = env_quantities(env_id)
+    own = task.declared_quantities
+    needed = set(task.quantities) | ({s.quantity for s in task.start} if start else set())
+    if domain is not None:
+        missing = sorted(needed - set(domain.quantities) - set(own))
+        if missing:
+            raise RmdslError(
+                f"environment {env_id} does not provide quantit{'y' if len(missing) == 1 else 'ies'} "
+                f"{', '.join(missing)}; available: {', '.join(sorted(set(domain.quantities) | set(own)))}"
+            )
+        missing_terms = sorted(set(task.machine.reward_terms) - domain.reward_terms - task.declared_terms)
+        if missing_terms:
+            raise RmdslError(
+                f"environment {env_id} does not provide reward term(s) {', '.join(missing_terms)}; "
+                f"available: {', '.join(sorted(domain.reward_terms | task.declared_terms))}"
+            )
+    out = {}
+    for name in sorted(needed):
+        if name in own:
+            out[name] = own[name]
+        elif domain is not None:
+            out[name] = domain.quantities[name]
+        else:
+            out[name] = implicit_quantity(name)
+    return out
+
+
+def _names(model, objtype, count: int) -> list[str]:
+    import mujoco
+
+    return [mujoco.mj_id2name(model, objtype, i) or f"#{i}" for i in range(count)]
+
+
+def _quat_rotate(q, v) -> np.ndarray:
+    """``v`` rotated by the unit quaternion ``q`` (w, x, y, z), as MuJoCo's ``mju_rotVecQuat``."""
+    w, x, y, z = (float(c) for c in q)
+    u = np.array([x, y, z])
+    v = np.asarray(v, dtype=np.float64)
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+class QuantityReader:
+    """Reads a task's quantities from one environment into its ``info``, and places its start.
+
+    Args:
+        env: The (possibly wrapped) environment.
+        env_id: Its id (for messages).
+        quantities: Name -> declaration of every quantity to read
+            (:func:`task_quantities`).
+
+    Attributes:
+        keys: Quantity -> the ``info`` key it is read from.
+        computes: Whether some quantity is computed by rmdsl or a velocity
+            is tracked (then :meth:`fill` must run after every step).
+
+    Raises:
+        SourceError: A source names something the environment lacks: a body,
+            a site, an index beyond the observation, ``qpos`` or ``qvel``, or
+            a MuJoCo source on an environment that is not MuJoCo. Located at
+            the source, naming what the environment has.
+    """
+
+    def __init__(self, env: gym.Env, env_id: str, quantities: Mapping[str, Quantity]) -> None:
+        self.env = env
+        self.base = env.unwrapped
+        self.env_id = env_id
+        self.is_point = isinstance(self.base, PointMassEnv)
+        self.is_mujoco = hasattr(self.base, "data") and hasattr(self.base, "model") and hasattr(self.base, "set_state")
+        space = env.observation_space
+        self.obs_size = int(space.shape[0]) if isinstance(space, gym.spaces.Box) and len(space.shape) == 1 else None
+        self.quantities = {n: self._with_implicit_state(q) for n, q in quantities.items()}
+        self.keys: dict[str, str] = {n: q.info_key for n, q in self.quantities.items()}
+        for q in self.quantities.values():
+            for s in q.sources:
+                self._check(q, s)
+        # Per source: the object (body or site id) it reads, resolved once.
+        self._ids: dict[Source, int] = {}
+        for q in self.quantities.values():
+            for s in q.sources:
+                if s.kind in ("body", "site"):
+                    self._ids[s] = self._object_id(s.kind, str(s.key))
+        self._computed = tuple((q.info_key, q.sources[0]) for q in self.quantities.values() if q.computed)
+        used = [s for q in self.quantities.values() for s in q.sources]
+        self._kinematics = self.is_mujoco and any(s.kind in ("body", "site") for s in used)
+        # Bodies and sites whose velocity is read: their position at the previous reset or step.
+        self._tracked = tuple(sorted({(s.kind, self._ids[s]) for s in used if s.is_velocity}))
+        self.computes = bool(self._computed or self._tracked)
+        self._previous: dict[tuple[str, int], np.ndarray] = {}
+        self._fallbacks = {q.info_key: q for q in self.quantities.values() if not q.computed and len(q.sources) > 1}
+
+    # -- checks ---------------------------------------------------------------
+    def _with_implicit_state(self, q: Quantity) -> Quantity:
+        """An undeclared name (``info`` key of that name) with the legacy ``qpos``/``qvel`` stand-ins added."""
+        if not q.implicit or q.name not in _IMPLICIT_STATE or not (self.is_mujoco or self.is_point):
+            return q
+        kind, index = _IMPLICIT_STATE[q.name]
+        if index == 1 and self.is_mujoco:
+            model = self.base.model
+            if not (model.njnt > 0 and int(model.jnt_type[0]) == 0):  # mjJNT_FREE: qpos starts with x, y
+                return q
+        if index == 1 and self.is_point and self.base.dim < 2:
+            return q
+        return Quantity(q.name, q.sources + (Source(kind, index),), implicit=True)
+
+    def _check(self, q: Quantity, s: Source) -> None:
+        env = self.env_id
+        if s.kind == "obs":
+            if self.obs_size is None:
+                raise q.error(f"obs[...] needs a flat Box observation; {env}'s is {self.env.observation_space}", s)
+            if s.key >= self.obs_size:  # type: ignore[operator]
+                raise q.error(f"{s} is outside the observation: {env}'s observation has {self.obs_size} elements "
+                              f"(obs[0] to obs[{self.obs_size - 1}])", s)
+        elif s.kind in ("qpos", "qvel"):
+            if not (self.is_mujoco or self.is_point):
+                raise q.error(f"{s.kind}[...] needs a MuJoCo environment (or rmdsl's point mass); {env} is neither", s,
+                              'read it from info["key"] or obs[i] instead')
+            size = self.base.dim if self.is_point else (self.base.model.nq if s.kind == "qpos" else self.base.model.nv)
+            if s.key >= size:  # type: ignore[operator]
+                raise q.error(f"{s} is outside {s.kind}: {env} has {size} ({s.kind}[0] to {s.kind}[{size - 1}])", s)
+        elif s.kind in ("body", "site"):
+            if not self.is_mujoco:
+                raise q.error(f"{s.kind}[...] needs a MuJoCo environment; {env} is not one", s,
+                              'read it from info["key"] or obs[i] instead')
+            self._object_id(s.kind, str(s.key), q, s)
+
+    def _object_id(self, kind: str, name: str, q: Quantity | None = None, s: Source | None = None) -> int:
+        import mujoco
+
+        model = self.base.model
+        objtype = mujoco.mjtObj.mjOBJ_BODY if kind == "body" else mujoco.mjtObj.mjOBJ_SITE
+        i = mujoco.mj_name2id(model, objtype, name)
+        if i < 0 and q is not None:
+            known = _names(model, objtype, model.nbody if kind == "body" else model.nsite)
+            if kind == "body":
+                known = known[1:]  # the world body
+            have = f"its {kind}s: {', '.join(known)}" if known else f"it has no {kind}s"
+            hint = did_you_mean(name, known, "; ")
+            raise q.error(f"{self.env_id} has no {kind} {name!r}", s, have + hint)
+        return i
+
+    # -- reading --------------------------------------------------------------
+    def _read(self, s: Source, obs, dt: float | None) -> float:
+        """The value of one non-``info`` source now (``dt``: the step's, ``None`` at reset)."""
+        kind = s.kind
+        if kind == "obs":
+            return float(obs[s.key])
+        if kind in ("qpos", "qvel"):
+            if self.is_point:
+                values = self.base.position if kind == "qpos" else self.base.velocity
+            else:
+                values = self.base.data.qpos if kind == "qpos" else self.base.data.qvel
+            return float(values[s.key])
+        data = self.base.data
+        i = self._ids[s]
+        if not s.is_velocity:
+            return float((data.xpos if kind == "body" else data.site_xpos)[i, s.axis])
+        if dt is None:
+            return self._instant_velocity(kind, i)[s.axis]
+        now = (data.xpos if kind == "body" else data.site_xpos)[i]
+        return float((now[s.axis] - self._previous[(kind, i)][s.axis]) / dt)
+
+    def _instant_velocity(self, kind: str, i: int) -> np.ndarray:
+        import mujoco
+
+        out = np.zeros(6)
+        objtype = mujoco.mjtObj.mjOBJ_BODY if kind == "body" else mujoco.mjtObj.mjOBJ_SITE
+        mujoco.mj_objectVelocity(self.base.model, self.base.data, objtype, i, out, 0)
+        return out[3:]  # [rotational; linear], world frame
+
+    def _refresh(self) -> None:
+        if self._kinematics:
+            import mujoco
+
+            # After mj_step, data.xpos is of the last substep's start: recompute it for the state reached.
+            mujoco.mj_kinematics(self.base.model, self.base.data)
+
+    def _remember(self) -> None:
+        if self._tracked:
+            data = self.base.data
+            self._previous = {(k, i): (data.xpos if k == "body" else data.site_xpos)[i].copy() for k, i in self._tracked}
+
+    def _dt(self) -> float:
+        dt = getattr(self.base, "dt", None)
+        if dt is None:  # pragma: no cover - MuJoCo envs have dt
+            raise RmdslError(f"{self.env_id} has no dt: body and site velocities need the env's step length")
+        return float(dt)
+
+    def fill(self, info: dict, obs) -> dict:
+        """After a step: writes the computed quantities into ``info`` and fills missing ``info`` keys.
+
+        Raises:
+            SourceError: ``info`` lacks a key a quantity is read from and the
+                quantity has no other source (located at its declaration,
+                naming the keys ``info`` has).
+        """
+        self._refresh()
+        dt = self._dt() if self._tracked else None
+        for key, s in self._computed:
+            info[key] = self._read(s, obs, dt)
+        for q in self._fallbacks.values():
+            if q.info_key not in info:
+                info[q.info_key] = self._fallback(q, obs, dt)
+        self._remember()
+        return info
+
+    def missing(self, info: Mapping[str, object]) -> str | None:
+        """The first ``info`` key a quantity without fallback reads that ``info`` lacks, or ``None``."""
+        for name, key in self.keys.items():
+            if key not in info and not self.quantities[name].computed and key not in self._fallbacks:
+                return key
+        return None
+
+    def check_step_info(self, info: Mapping[str, object]) -> None:
+        """Raises the located error for a key that a step's ``info`` lacks (see :meth:`fill`)."""
+        key = self.missing(info)
+        if key is None:
+            return
+        q = next(q for q in self.quantities.values() if q.info_key == key)
+        have = ", ".join(sorted(str(k) for k in info if not str(k).startswith("rm_"))) or "nothing"
+        raise q.error(f"{self.env_id}'s step info has no key {key!r}", q.sources[0], f"its info has: {have}")
+
+    def at_reset(self, info: dict, obs) -> dict:
+        """After a reset (and placement): the quantities into ``info``; velocities start from here.
+
+        ``info`` keys missing at reset come from the next source, else are
+        NaN (the labels at reset are reported, never consumed).
+        """
+        self._refresh()
+        for key, s in self._computed:
+            info[key] = self._read(s, obs, None)
+        for name, key in self.keys.items():
+            if key not in info:
+                info[key] = self._fallback(self.quantities[name], obs, None)
+        self._remember()
+        return info
+
+    def _fallback(self, q: Quantity, obs, dt: float | None) -> float:
+        for s in q.sources[1:]:
+            return self._read(s, obs, dt)  # only info sources can be followed: the first other is always there
+        return math.nan
+
+    # -- placing --------------------------------------------------------------
+    def placer(self, name: str) -> Callable[[np.ndarray, float], None] | None:
+        """How to place quantity ``name`` (a function shifting a ``qpos`` copy), or ``None`` when it cannot be placed.
+
+        See :mod:`rmdsl.compiler.quantities` (start states) for which
+        quantities can be placed.
+        """
+        q = self.quantities.get(name)
+        if q is None or not (self.is_mujoco or self.is_point):
+            return None
+        for s in q.sources:
+            if s.kind == "qpos":
+                index = int(s.key)
+
+                def set_coordinate(qpos: np.ndarray, value: float, i=index) -> None:
+                    qpos[i] = value
+
+                return set_coordinate
+            if s.kind in ("body", "site") and not s.is_velocity and self.is_mujoco:
+                joint = self._root_translation(s)
+                if joint is not None:
+                    index, scale = joint
+
+                    def shift(qpos: np.ndarray, value: float, s=s, i=index, k=scale) -> None:
+                        qpos[i] += (value - self._read(s, None, None)) / k
+
+                    return shift
+        return None
+
+    def _root_translation(self, s: Source) -> tuple[int, float] | None:
+        """The ``qpos`` coordinate that moves ``s`` along its axis and how far per unit, or ``None``."""
+        model = self.base.model
+        body = self._ids[s] if s.kind == "body" else int(model.site_bodyid[self._ids[s]])
+        while body > 0 and int(model.body_parentid[body]) != 0:
+            body = int(model.body_parentid[body])
+        if body <= 0:
+            return None
+        first, count = int(model.body_jntadr[body]), int(model.body_jntnum[body])
+        for j in range(first, first + count):
+            kind = int(model.jnt_type[j])
+            if kind == 0:  # mjJNT_FREE: qpos holds the world position first
+                return int(model.jnt_qposadr[j]) + s.axis, 1.0
+            if kind != 2:  # a hinge or ball joint: later slides move along rotated axes
+                return None
+            axis = _quat_rotate(model.body_quat[body], model.jnt_axis[j])
+            others = [abs(axis[k]) for k in range(3) if k != s.axis]
+            if abs(abs(axis[s.axis]) - 1.0) < 1e-9 and max(others) < 1e-9:
+                return int(model.jnt_qposadr[j]), float(axis[s.axis])
+        return None
+
+    def place(self, position: Mapping[str, float]) -> None:
+        """Moves the robot so that each quantity of ``position`` takes its value (after a reset).
+
+        Raises:
+            RmdslError: A quantity cannot be placed (callers check first).
+        """
+        base = self.base
+        placers = {}
+        for name in position:
+            p = self.placer(name)
+            if p is None:  # pragma: no cover - check_placeable refuses this first
+                raise RmdslError(f"cannot set the start of {name!r} in {self.env_id}")
+            placers[name] = p
+        if self.is_point:
+            pos = base.position
+            for name, value in position.items():
+                placers[name](pos, value)
+            base.set_position(pos)
+            return
+        qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
+        self._refresh()
+        for name, value in position.items():
+            placers[name](qpos, value)
+        base.set_state(qpos, qvel)
+
+    def placeable(self, position: tuple[str, ...]) -> tuple[str, ...]:
+        """Those of the ``position`` quantities that can be placed."""
+        return tuple(q for q in position if self.placer(q) is not None)
+

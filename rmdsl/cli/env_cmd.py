@@ -41,7 +41,7 @@ def _fmt(x: float) -> str:
 
 
 def _position(info: dict, keys: dict[str, str]) -> str:
-    parts = [f"{q}={_fmt(float(info[k]))}" for q, k in keys.items() if q in ("x", "y") and k in info]
+    parts = [f"{q}={_fmt(float(info[k]))}" for q, k in keys.items() if k in info]
     return " ".join(parts)
 
 
@@ -69,7 +69,8 @@ def _trace(env, args: argparse.Namespace) -> int:
     out = print
     verbose = not args.quiet
     env.action_space.seed(args.seed)
-    positions = {q: env.quantity_keys[q] for q in ("x", "y") if q in env.quantity_keys}
+    # The position quantities (declared ones too, e.g. a fingertip's tip_x), where the env reads them.
+    positions = {q: env.quantity_keys[q] for q in env.adapter.position if q in env.quantity_keys}
     out(
         f"task {task.name} on {env.adapter.env_id}: {machine.num_states} states, "
         f"propositions {', '.join(machine.propositions) or '-'}; "

@@ -41,6 +41,12 @@ def task_summary(task: Task) -> str:
     lines.append(f"  env:         {task.env_id}" + (f" ({kwargs})" if kwargs else "") + f", time limit {task.max_episode_steps} steps")
     if task.env_info is None:
         lines.append("               (unknown to rmdsl: quantity names are checked when the env is made)")
+    elif task.env_info.filename is None:
+        lines.append("               (unknown to rmdsl: the declared names are checked when the env is made)")
+    for q in task.declared_quantities.values():
+        lines.append(f"  quantity:    {q.describe()}")
+    if task.declared_quantities and task.env_info is not None and task.env_info.position:
+        lines.append(f"  position:    {', '.join(task.env_info.position)}")
     for s in task.start:
         if s.distribution == "fixed":
             lines.append(f"  start:       {s.quantity} = {_fmt_value(s.low)}")

@@ -371,7 +371,7 @@ def _source(src: ast.SourceExpr, error) -> Source:
         key = src.key
     if kind in ("body", "site"):
         if src.field is None:
-            raise error(src.span, f"{kind}[{src.key!r}] needs a field: one of {', '.join(FIELDS)}",
+            raise error(src.span, f'{kind}["{src.key}"] needs a field: one of {", ".join(FIELDS)}',
                         f'e.g. {kind}["{src.key}"].x')
         if src.field not in FIELDS:
             raise error(src.span, f"unknown field {src.field!r} of a {kind}",

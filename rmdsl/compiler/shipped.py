@@ -42,12 +42,18 @@ class ShippedTask:
     env_id: str | None = None
 
 
-#: Registered id -> shipped task, in the order of ``TASKS.md``.
+#: Registered id -> shipped task: the eight of ``TASKS.md``, on their envs and on the point masses, then one per
+#: further MuJoCo domain.
 SHIPPED_TASKS: dict[str, ShippedTask] = {
     **{f"rmdsl/HalfCheetah-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm") for i in range(1, 6)},
     **{f"rmdsl/Ant-Task{i}-v0": ShippedTask(f"ant/task{i}.rm") for i in range(1, 4)},
     **{f"rmdsl/Point1D-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm", "rmdsl/PointMass1D-v0") for i in range(1, 6)},
     **{f"rmdsl/Point2D-Task{i}-v0": ShippedTask(f"ant/task{i}.rm", "rmdsl/PointMass2D-v0") for i in range(1, 4)},
+    # The rest of Gymnasium's MuJoCo suite (issue 19), one example task per domain (tasks/domains/*.domain).
+    **{f"rmdsl/{name}-Task1-v0": ShippedTask(f"{folder}/task1.rm") for name, folder in (
+        ("Hopper", "hopper"), ("Walker2d", "walker2d"), ("Swimmer", "swimmer"),
+        ("Humanoid", "humanoid"), ("Reacher", "reacher"), ("Pusher", "pusher"),
+    )},
 }
 
 

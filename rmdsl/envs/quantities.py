@@ -138,7 +138,12 @@ class QuantityReader:
         # Bodies and sites whose velocity is read: their position at the previous reset or step.
         self._tracked = tuple(sorted({(s.kind, self._ids[s]) for s in used if s.is_velocity}))
         self.computes = bool(self._computed or self._tracked)
-        self._previous: dict[tuple[str, int], np.ndarray] = {}
+        self._step_readers = self._reset_readers = None
+        self._fill: Callable[[dict, object], dict] | None = None
+        self._kin = None
+        self._tracked_arrays: tuple = ()
+        self._now: list = []
+        self._prev: list = []
         self._fallbacks = {q.info_key: q for q in self.quantities.values() if not q.computed and len(q.sources) > 1}
 
     # -- checks ---------------------------------------------------------------
@@ -186,31 +191,65 @@ class QuantityReader:
             known = _names(model, objtype, model.nbody if kind == "body" else model.nsite)
             if kind == "body":
                 known = known[1:]  # the world body
-            have = f"its {kind}s: {', '.join(known)}" if known else f"it has no {kind}s"
+            plural = "bodies" if kind == "body" else "sites"
+            have = f"its {plural}: {', '.join(known)}" if known else f"it has no {plural}"
             hint = did_you_mean(name, known, "; ")
             raise q.error(f"{self.env_id} has no {kind} {name!r}", s, have + hint)
         return i
 
     # -- reading --------------------------------------------------------------
-    def _read(self, s: Source, obs, dt: float | None) -> float:
-        """The value of one non-``info`` source now (``dt``: the step's, ``None`` at reset)."""
-        kind = s.kind
-        if kind == "obs":
-            return float(obs[s.key])
-        if kind in ("qpos", "qvel"):
-            if self.is_point:
-                values = self.base.position if kind == "qpos" else self.base.velocity
-            else:
-                values = self.base.data.qpos if kind == "qpos" else self.base.data.qvel
-            return float(values[s.key])
-        data = self.base.data
-        i = self._ids[s]
-        if not s.is_velocity:
-            return float((data.xpos if kind == "body" else data.site_xpos)[i, s.axis])
-        if dt is None:
-            return self._instant_velocity(kind, i)[s.axis]
-        now = (data.xpos if kind == "body" else data.site_xpos)[i]
-        return float((now[s.axis] - self._previous[(kind, i)][s.axis]) / dt)
+    def _bind(self) -> None:
+        """Compiles the readers of every source against the environment's arrays (at each reset: cheap).
+
+        The step's readers are closures over MuJoCo's arrays (views that stay
+        valid while the env keeps its ``data``), so a step costs a forward
+        kinematics pass where bodies or sites are read, and a few Python
+        operations per quantity.
+        """
+        base = self.base
+        slots = {obj: k for k, obj in enumerate(self._tracked)}
+        now: list = [None] * len(slots)
+        prev: list = [None] * len(slots)
+        tracked = []
+        if self.is_mujoco:
+            import mujoco
+
+            data = base.data
+            arrays = {"body": data.xpos, "site": data.site_xpos, "qpos": data.qpos, "qvel": data.qvel}
+            tracked = [(slot, arrays[kind], i) for (kind, i), slot in slots.items()]
+            self._kin = (mujoco.mj_kinematics, base.model, data) if self._kinematics else None
+            dt = float(base.dt) if slots else 1.0  # Gymnasium's dt: model.opt.timestep * frame_skip
+        else:
+            arrays, self._kin, dt = {}, None, 1.0
+
+        def reader(s: Source, at_reset: bool) -> Callable[[object], float]:
+            kind, key = s.kind, s.key
+            if kind == "obs":
+                return lambda obs, i=key: float(obs[i])
+            if kind in ("qpos", "qvel") and self.is_point:
+                attr = "position" if kind == "qpos" else "velocity"
+                return lambda obs, i=key, attr=attr: float(getattr(base, attr)[i])
+            if kind in ("qpos", "qvel"):
+                return lambda obs, a=arrays[kind], i=key: a.item(i)
+            i, axis = self._ids[s], s.axis
+            if not s.is_velocity:
+                return lambda obs, a=arrays[kind], i=i, axis=axis: a.item(i, axis)
+            if at_reset:
+                return lambda obs, kind=kind, i=i, axis=axis: float(self._instant_velocity(kind, i)[axis])
+            slot = slots[(kind, i)]
+            # Divided, not multiplied by 1 / dt: the same rounding as Gymnasium's (after - before) / dt.
+            return lambda obs, slot=slot, axis=axis: (now[slot][axis] - prev[slot][axis]) / dt
+
+        def compile_readers(at_reset: bool):
+            computed = tuple((key, reader(s, at_reset)) for key, s in self._computed)
+            fallbacks = tuple((q.info_key, reader(q.sources[1], at_reset)) for q in self._fallbacks.values())
+            return computed, fallbacks
+
+        self._step_readers = compile_readers(False)
+        self._reset_readers = compile_readers(True)
+        self._tracked_arrays = tuple(tracked)
+        self._now, self._prev = now, prev
+        self._fill = self._step_fill()
 
     def _instant_velocity(self, kind: str, i: int) -> np.ndarray:
         import mujoco
@@ -220,41 +259,37 @@ class QuantityReader:
         mujoco.mj_objectVelocity(self.base.model, self.base.data, objtype, i, out, 0)
         return out[3:]  # [rotational; linear], world frame
 
-    def _refresh(self) -> None:
-        if self._kinematics:
-            import mujoco
+    def _step_fill(self) -> Callable[[dict, object], dict]:
+        """The step's :meth:`fill`, one closure over the bound readers (it runs after every step)."""
+        computed, fallbacks = self._step_readers
+        kin, tracked, now, prev = self._kin, self._tracked_arrays, self._now, self._prev
+        kinematics, model, data = kin if kin is not None else (None, None, None)
 
-            # After mj_step, data.xpos is of the last substep's start: recompute it for the state reached.
-            mujoco.mj_kinematics(self.base.model, self.base.data)
+        def fill(info: dict, obs) -> dict:
+            if kinematics is not None:
+                # After mj_step, data.xpos is of the last substep's start: recompute it for the state reached.
+                kinematics(model, data)
+            for slot, a, i in tracked:
+                now[slot] = a[i].tolist()
+            for key, read in computed:
+                info[key] = read(obs)
+            for key, read in fallbacks:
+                if key not in info:
+                    info[key] = read(obs)
+            prev[:] = now
+            return info
 
-    def _remember(self) -> None:
-        if self._tracked:
-            data = self.base.data
-            self._previous = {(k, i): (data.xpos if k == "body" else data.site_xpos)[i].copy() for k, i in self._tracked}
-
-    def _dt(self) -> float:
-        dt = getattr(self.base, "dt", None)
-        if dt is None:  # pragma: no cover - MuJoCo envs have dt
-            raise RmdslError(f"{self.env_id} has no dt: body and site velocities need the env's step length")
-        return float(dt)
+        return fill
 
     def fill(self, info: dict, obs) -> dict:
         """After a step: writes the computed quantities into ``info`` and fills missing ``info`` keys.
 
-        Raises:
-            SourceError: ``info`` lacks a key a quantity is read from and the
-                quantity has no other source (located at its declaration,
-                naming the keys ``info`` has).
+        ``info`` keys that stay missing (no other source) are left out: see
+        :meth:`check_step_info`.
         """
-        self._refresh()
-        dt = self._dt() if self._tracked else None
-        for key, s in self._computed:
-            info[key] = self._read(s, obs, dt)
-        for q in self._fallbacks.values():
-            if q.info_key not in info:
-                info[q.info_key] = self._fallback(q, obs, dt)
-        self._remember()
-        return info
+        if self._fill is None:
+            self._bind()
+        return self._fill(info, obs)
 
     def missing(self, info: Mapping[str, object]) -> str | None:
         """The first ``info`` key a quantity without fallback reads that ``info`` lacks, or ``None``."""
@@ -264,7 +299,13 @@ class QuantityReader:
         return None
 
     def check_step_info(self, info: Mapping[str, object]) -> None:
-        """Raises the located error for a key that a step's ``info`` lacks (see :meth:`fill`)."""
+        """Raises the located error for a key that a step's ``info`` lacks.
+
+        Raises:
+            SourceError: ``info`` lacks a key a quantity is read from and the
+                quantity has no other source (located at its declaration,
+                naming the keys ``info`` has).
+        """
         key = self.missing(info)
         if key is None:
             return
@@ -278,19 +319,22 @@ class QuantityReader:
         ``info`` keys missing at reset come from the next source, else are
         NaN (the labels at reset are reported, never consumed).
         """
-        self._refresh()
-        for key, s in self._computed:
-            info[key] = self._read(s, obs, None)
-        for name, key in self.keys.items():
+        self._bind()
+        kin = self._kin
+        if kin is not None:
+            kin[0](kin[1], kin[2])
+        for slot, a, i in self._tracked_arrays:
+            self._now[slot] = a[i].tolist()
+        computed, fallbacks = self._reset_readers
+        for key, read in computed:
+            info[key] = read(obs)
+        for key, read in fallbacks:
             if key not in info:
-                info[key] = self._fallback(self.quantities[name], obs, None)
-        self._remember()
+                info[key] = read(obs)
+        for key in self.keys.values():
+            info.setdefault(key, math.nan)
+        self._prev[:] = self._now
         return info
-
-    def _fallback(self, q: Quantity, obs, dt: float | None) -> float:
-        for s in q.sources[1:]:
-            return self._read(s, obs, dt)  # only info sources can be followed: the first other is always there
-        return math.nan
 
     # -- placing --------------------------------------------------------------
     def placer(self, name: str) -> Callable[[np.ndarray, float], None] | None:
@@ -316,7 +360,9 @@ class QuantityReader:
                     index, scale = joint
 
                     def shift(qpos: np.ndarray, value: float, s=s, i=index, k=scale) -> None:
-                        qpos[i] += (value - self._read(s, None, None)) / k
+                        data = self.base.data
+                        current = (data.xpos if s.kind == "body" else data.site_xpos)[self._ids[s], s.axis]
+                        qpos[i] += (value - float(current)) / k
 
                     return shift
         return None
@@ -362,7 +408,10 @@ class QuantityReader:
             base.set_position(pos)
             return
         qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
-        self._refresh()
+        if self._kinematics:
+            import mujoco
+
+            mujoco.mj_kinematics(base.model, base.data)  # positions of the state reset left
         for name, value in position.items():
             placers[name](qpos, value)
         base.set_state(qpos, qvel)

@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[rl,jax,ray,report,dev]"
+	$(PY) -m pip install -q -e ".[rl,jax,ray,tune,report,dev]"
 	@touch $(STAMP)
 
 # Graphviz's `dot` draws PNG/SVG/PDF diagrams (.dot output works without it).

@@ -26,6 +26,7 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "optax": "jax",
     "ray": "ray",
     "matplotlib": "report",
+    "optuna": "tune",
 }
 
 

@@ -3,7 +3,8 @@
 The graph (``a <- b``: ``b`` may import ``a``; transitively, so ``cli`` may
 import ``compiler``)::
 
-    {syntax, automaton} <- compiler <- {render, envs, runs} <- learners <- cli
+    {syntax, automaton} <- compiler <- {render, envs, runs} <- learners <- sweep <- tune <- cli
+    runs <- report <- tune
 
 Modules at the top of the package, :data:`BASE` (``errors``, ``resources``,
 ``extras``, ``fileio``), are usable from every layer and import only each
@@ -54,7 +55,8 @@ DIRECT = {
     "learners": frozenset({"render", "envs", "runs"}),
     "report": frozenset({"runs"}),  # reads run directories; no torch
     "sweep": frozenset({"learners"}),
-    "cli": frozenset({"sweep", "report", "rmdsl"}),
+    "tune": frozenset({"sweep", "report"}),  # Optuna searches; trials are sweep jobs, figures are report's
+    "cli": frozenset({"sweep", "report", "tune", "rmdsl"}),
     "rmdsl": frozenset({"render", "envs"}),  # the façade: rmdsl/__init__.py
     "__main__": frozenset({"cli"}),
 }
@@ -70,6 +72,7 @@ CONFINED = {
     "sbx": {"learners"},
     "flax": {"learners"},
     "optax": {"learners"},
+    "optuna": {"tune"},
 }
 
 #: Violations in the tree that are known, each with the reason it stays for now.

@@ -61,7 +61,11 @@ from rmdsl.runs.presets import load_preset
 from rmdsl.runs.rules import Rule, check_value, shown
 from rmdsl.sweep.marked_yaml import Node, compose
 
-__all__ = ["RunSpec", "Study", "load_study", "parse_study"]
+__all__ = [
+    "RunSpec", "Study", "load_study", "parse_study",
+    # the entries of a study file, for other files written alike (rmc tune's tuning files)
+    "read_count", "read_method", "read_seeds", "read_setting", "read_settings", "read_tasks", "read_text",
+]
 
 #: Largest study file read.
 MAX_STUDY_BYTES = 1 << 20
@@ -165,6 +169,7 @@ class _Method:
     settings: dict[str, Any]  # preset, then the method's set (each value checked)
     grid: dict[str, Any]  # algo, method, shaping
     node: Node
+    name_node: Node  # where its label is written
 
 
 def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None = None) -> Study:
@@ -383,27 +388,33 @@ def _methods(node: Node) -> list[_Method]:
     out: list[_Method] = []
     labels: dict[str, int] = {}
     for item in items:
-        settings: dict[str, dict[str, Any]] = {}
-        if item.kind == "mapping":
-            fields = _entry_fields(item, "method", METHOD_KEYS, "name: (its label, e.g. name: ddpg-hrm)",
-                                   "a method is a label, or a mapping with name, and optionally set and preset")
-            name_node = fields["name"]
-        else:
-            fields, name_node = {}, item
-        given = _text(name_node, "a method")
-        try:
-            spec = parse_method(given)
-        except RmdslError as exc:
-            raise name_node.error(str(exc)) from None
-        if "preset" in fields:
-            settings["preset"] = _preset(fields["preset"], spec)
-        if "set" in fields:
-            settings["set"] = _settings(fields["set"])
-        if spec.label in labels:
-            raise name_node.error(f"method {spec.label} is listed twice (first on line {labels[spec.label]})")
-        labels[spec.label] = name_node.line
-        out.append(_Method(spec.label, settings, spec.settings(), item))
+        method = _method(item)
+        if method.label in labels:
+            raise method.name_node.error(f"method {method.label} is listed twice (first on line {labels[method.label]})")
+        labels[method.label] = method.name_node.line
+        out.append(method)
     return out
+
+
+def _method(item: Node) -> _Method:
+    """One method entry: a label, or a mapping with ``name`` and optionally ``preset`` and ``set``."""
+    settings: dict[str, dict[str, Any]] = {}
+    if item.kind == "mapping":
+        fields = _entry_fields(item, "method", METHOD_KEYS, "name: (its label, e.g. name: ddpg-hrm)",
+                               "a method is a label, or a mapping with name, and optionally set and preset")
+        name_node = fields["name"]
+    else:
+        fields, name_node = {}, item
+    given = _text(name_node, "a method")
+    try:
+        spec = parse_method(given)
+    except RmdslError as exc:
+        raise name_node.error(str(exc)) from None
+    if "preset" in fields:
+        settings["preset"] = _preset(fields["preset"], spec)
+    if "set" in fields:
+        settings["set"] = _settings(fields["set"])
+    return _Method(spec.label, settings, spec.settings(), item, name_node)
 
 
 def _preset(node: Node, spec) -> dict[str, Any]:
@@ -426,3 +437,78 @@ def _preset(node: Node, spec) -> dict[str, Any]:
     except RmdslError as exc:  # a broken shipped file: say which
         raise node.error(f"preset {name} ({preset.path}): {exc}") from None
     return settings
+
+
+# -- the entries, for other files written like a study file (rmc tune's tuning files) --------------
+# Each reads one entry as a study file does, with the same checks and the same located errors.
+def read_text(node: Node, what: str) -> str:
+    """Non-empty text (``name``, ``out``); ``what`` names it in errors.
+
+    Raises:
+        SourceError: Anything else, at the node.
+    """
+    return _text(node, what)
+
+
+def read_count(node: Node, what: str, low: int, high: int) -> int:
+    """An integer in ``[low, high]`` (``retries``), by the rules of ``--set`` values.
+
+    Raises:
+        SourceError: Anything else, at the node.
+    """
+    return _count(node, what, low, high)
+
+
+def read_setting(node: Node, key: str, label: str | None = None) -> Any:
+    """One value of config key ``key``, checked by its rule; ``label`` names it in errors (default: the key).
+
+    Raises:
+        SourceError: The value breaks the key's rule, at the node.
+    """
+    return _setting(node, key, label)
+
+
+def read_settings(node: Node) -> dict[str, Any]:
+    """A ``set:`` mapping: known config keys other than :data:`GRID_KEYS`, each value checked.
+
+    Raises:
+        SourceError: An unknown or grid key (at the key), a bad value (at the value).
+    """
+    return _settings(node)
+
+
+def read_seeds(node: Node) -> list[int]:
+    """``seeds:``: a count ``n`` (seeds ``0..n-1``) or a list of distinct seeds.
+
+    Raises:
+        SourceError: A bad count, seed or a seed listed twice, at the entry.
+    """
+    return _seeds(node)
+
+
+def read_tasks(node: Node, folder: Path) -> list:
+    """``tasks:``: task files (relative to ``folder``) or registered ids, each optionally with its own ``steps``.
+
+    Returns:
+        One entry per task, with ``config_task`` (what a run's config stores),
+        ``label``, ``source`` (the task's text), ``node`` and ``steps`` (its own
+        budget, or ``None``).
+
+    Raises:
+        SourceError: An unknown task, one that does not compile, or one listed twice, at the entry.
+    """
+    return _tasks(node, folder)
+
+
+def read_method(node: Node):
+    """One method entry: a label (``sbx-crossq-crm``) or a mapping with ``name``, ``preset`` and ``set``.
+
+    Returns:
+        The entry, with ``label``, ``settings`` (``{"preset": {...}, "set": {...}}``,
+        each present when given), ``grid`` (the keys the label sets: algo,
+        method, shaping, backend, shaping_potential) and ``node``.
+
+    Raises:
+        SourceError: An unknown label, preset or setting, at the entry.
+    """
+    return _method(node)

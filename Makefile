@@ -55,6 +55,7 @@ bench: setup
 	$(PY) benchmarks/compile_speed.py
 	$(PY) benchmarks/machine_steps.py
 	$(PY) benchmarks/env_overhead.py
+	$(PY) benchmarks/declared_quantities_overhead.py
 	$(PY) benchmarks/learner_speed.py
 	$(PY) benchmarks/denormal_speed.py
 

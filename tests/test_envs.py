@@ -39,6 +39,8 @@ RM_RESET_KEYS = {"rm_state", "rm_labels", "rm_valuation"}
 UNWRAPPED_WARNING = "is different from the unwrapped version"
 # MuJoCo's own observation spaces are unbounded; the checker says so for the bare env too.
 UNBOUNDED_WARNINGS = ("observation space minimum value is -infinity", "observation space maximum value is infinity")
+# Humanoid's actions lie in [-0.4, 0.4], Pusher's in [-2, 2]: both checkers advise [-1, 1] for the bare env too.
+ACTION_RANGE_WARNINGS = ("symmetric and normalized Box action space", "symmetric and normalized space")
 
 
 def _is_mujoco(env_id: str) -> bool:
@@ -76,6 +78,8 @@ def test_env_checkers(env_id):
         for text in UNBOUNDED_WARNINGS:
             assert any(text in m for m in bare_msgs)
         allowed += list(UNBOUNDED_WARNINGS)
+        bare_msgs += _checker_warnings(lambda: sb3_check_env(bare, warn=True))
+        allowed += [text for text in ACTION_RANGE_WARNINGS if any(text in m for m in bare_msgs)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for text in allowed:

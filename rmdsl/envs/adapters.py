@@ -45,7 +45,7 @@ class EnvAdapter:
         self.base = env.unwrapped
         self.env_id = env_id
         self.spec: EnvQuantities | None = env_quantities(env_id)
-        self.reader = QuantityReader(env, env_id, task_quantities(task, env_id, start=start))
+        self.reader = QuantityReader(env, env_id, task_quantities(task, env_id, start=start), stepped=task.quantities)
         self.is_point = self.reader.is_point
         self.is_mujoco = self.reader.is_mujoco
         self.position: tuple[str, ...] = task.env_info.position if task.env_info else ("x", "y")

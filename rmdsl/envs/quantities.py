@@ -19,7 +19,7 @@ their fallback sources, and places the robot at a start.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -100,6 +100,8 @@ class QuantityReader:
         env_id: Its id (for messages).
         quantities: Name -> declaration of every quantity to read
             (:func:`task_quantities`).
+        stepped: The quantities read after every step (what the labels
+            need); the others are read at reset only (a start's). Default: all.
 
     Attributes:
         keys: Quantity -> the ``info`` key it is read from.
@@ -113,7 +115,9 @@ class QuantityReader:
             the source, naming what the environment has.
     """
 
-    def __init__(self, env: gym.Env, env_id: str, quantities: Mapping[str, Quantity]) -> None:
+    def __init__(
+        self, env: gym.Env, env_id: str, quantities: Mapping[str, Quantity], stepped: Iterable[str] | None = None
+    ) -> None:
         self.env = env
         self.base = env.unwrapped
         self.env_id = env_id
@@ -132,11 +136,21 @@ class QuantityReader:
             for s in q.sources:
                 if s.kind in ("body", "site"):
                     self._ids[s] = self._object_id(s.kind, str(s.key))
-        self._computed = tuple((q.info_key, q.sources[0]) for q in self.quantities.values() if q.computed)
-        used = [s for q in self.quantities.values() for s in q.sources]
-        self._kinematics = self.is_mujoco and any(s.kind in ("body", "site") for s in used)
-        # Bodies and sites whose velocity is read: their position at the previous reset or step.
-        self._tracked = tuple(sorted({(s.kind, self._ids[s]) for s in used if s.is_velocity}))
+        every = tuple(self.quantities.values())
+        step_names = set(self.quantities) if stepped is None else set(stepped) & set(self.quantities)
+        self._stepped = tuple(q for q in every if q.name in step_names)
+        # The step's work covers only the stepped quantities; a reset reads them all.
+        self._phases = {}
+        for phase, qs in (("step", self._stepped), ("reset", every)):
+            used = [s for q in qs for s in q.sources]
+            self._phases[phase] = (
+                tuple((q.info_key, q.sources[0]) for q in qs if q.computed),
+                tuple(q for q in qs if not q.computed and len(q.sources) > 1),
+                self.is_mujoco and any(s.kind in ("body", "site") for s in used),
+            )
+        # Bodies and sites whose velocity is read after steps: their position at the previous reset or step.
+        self._tracked = tuple(sorted({(s.kind, self._ids[s]) for q in self._stepped for s in q.sources if s.is_velocity}))
+        self._computed = self._phases["step"][0]
         self.computes = bool(self._computed or self._tracked)
         self._step_readers = self._reset_readers = None
         self._fill: Callable[[dict, object], dict] | None = None
@@ -144,7 +158,18 @@ class QuantityReader:
         self._tracked_arrays: tuple = ()
         self._now: list = []
         self._prev: list = []
-        self._fallbacks = {q.info_key: q for q in self.quantities.values() if not q.computed and len(q.sources) > 1}
+        self._fallbacks = {q.info_key for q in every if not q.computed and len(q.sources) > 1}
+
+    #: Bound to the live environment's arrays: rebuilt after unpickling, never pickled.
+    _BOUND = ("_step_readers", "_reset_readers", "_fill", "_kin", "_tracked_arrays")
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._BOUND}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._step_readers = self._reset_readers = self._fill = self._kin = None
+        self._tracked_arrays = ()
 
     # -- checks ---------------------------------------------------------------
     def _with_implicit_state(self, q: Quantity) -> Quantity:
@@ -209,7 +234,8 @@ class QuantityReader:
         base = self.base
         slots = {obj: k for k, obj in enumerate(self._tracked)}
         now: list = [None] * len(slots)
-        prev: list = [None] * len(slots)
+        # Kept across a rebinding (after unpickling, the last step's positions still count).
+        prev: list = self._prev if len(self._prev) == len(slots) else [None] * len(slots)
         tracked = []
         if self.is_mujoco:
             import mujoco
@@ -217,7 +243,7 @@ class QuantityReader:
             data = base.data
             arrays = {"body": data.xpos, "site": data.site_xpos, "qpos": data.qpos, "qvel": data.qvel}
             tracked = [(slot, arrays[kind], i) for (kind, i), slot in slots.items()]
-            self._kin = (mujoco.mj_kinematics, base.model, data) if self._kinematics else None
+            self._kin = (mujoco.mj_kinematics, base.model, data)
             dt = float(base.dt) if slots else 1.0  # Gymnasium's dt: model.opt.timestep * frame_skip
         else:
             arrays, self._kin, dt = {}, None, 1.0
@@ -240,13 +266,15 @@ class QuantityReader:
             # Divided, not multiplied by 1 / dt: the same rounding as Gymnasium's (after - before) / dt.
             return lambda obs, slot=slot, axis=axis: (now[slot][axis] - prev[slot][axis]) / dt
 
-        def compile_readers(at_reset: bool):
-            computed = tuple((key, reader(s, at_reset)) for key, s in self._computed)
-            fallbacks = tuple((q.info_key, reader(q.sources[1], at_reset)) for q in self._fallbacks.values())
-            return computed, fallbacks
+        def compile_readers(phase: str):
+            computed, fallbacks, kinematics = self._phases[phase]
+            at_reset = phase == "reset"
+            return (tuple((key, reader(s, at_reset)) for key, s in computed),
+                    tuple((q.info_key, reader(q.sources[1], at_reset)) for q in fallbacks),
+                    kinematics)
 
-        self._step_readers = compile_readers(False)
-        self._reset_readers = compile_readers(True)
+        self._step_readers = compile_readers("step")
+        self._reset_readers = compile_readers("reset")
         self._tracked_arrays = tuple(tracked)
         self._now, self._prev = now, prev
         self._fill = self._step_fill()
@@ -261,13 +289,27 @@ class QuantityReader:
 
     def _step_fill(self) -> Callable[[dict, object], dict]:
         """The step's :meth:`fill`, one closure over the bound readers (it runs after every step)."""
-        computed, fallbacks = self._step_readers
+        computed, fallbacks, kinematic = self._step_readers
         kin, tracked, now, prev = self._kin, self._tracked_arrays, self._now, self._prev
-        kinematics, model, data = kin if kin is not None else (None, None, None)
+        kinematics, model, data = kin if kin is not None and kinematic else (None, None, None)
+        # kinematics: after mj_step, data.xpos is of the last substep's start; it is recomputed for the state reached.
+        if not tracked and not fallbacks:
+            # The common case (positions of bodies, elements of the observation): the least work per step.
+            if kinematics is None:
+                def fill(info: dict, obs) -> dict:
+                    for key, read in computed:
+                        info[key] = read(obs)
+                    return info
+            else:
+                def fill(info: dict, obs) -> dict:
+                    kinematics(model, data)
+                    for key, read in computed:
+                        info[key] = read(obs)
+                    return info
+            return fill
 
         def fill(info: dict, obs) -> dict:
             if kinematics is not None:
-                # After mj_step, data.xpos is of the last substep's start: recompute it for the state reached.
                 kinematics(model, data)
             for slot, a, i in tracked:
                 now[slot] = a[i].tolist()
@@ -287,15 +329,22 @@ class QuantityReader:
         ``info`` keys that stay missing (no other source) are left out: see
         :meth:`check_step_info`.
         """
+        return self.step_function()(info, obs)
+
+    def step_function(self) -> Callable[[dict, object], dict]:
+        """:meth:`fill` as a function bound to the environment's arrays, for a caller's hot loop.
+
+        It stays valid until the next reset (which binds again).
+        """
         if self._fill is None:
             self._bind()
-        return self._fill(info, obs)
+        return self._fill
 
     def missing(self, info: Mapping[str, object]) -> str | None:
-        """The first ``info`` key a quantity without fallback reads that ``info`` lacks, or ``None``."""
-        for name, key in self.keys.items():
-            if key not in info and not self.quantities[name].computed and key not in self._fallbacks:
-                return key
+        """The first ``info`` key a stepped quantity without fallback reads that ``info`` lacks, or ``None``."""
+        for q in self._stepped:
+            if q.info_key not in info and not q.computed and q.info_key not in self._fallbacks:
+                return q.info_key
         return None
 
     def check_step_info(self, info: Mapping[str, object]) -> None:
@@ -320,12 +369,12 @@ class QuantityReader:
         NaN (the labels at reset are reported, never consumed).
         """
         self._bind()
+        computed, fallbacks, kinematic = self._reset_readers
         kin = self._kin
-        if kin is not None:
+        if kin is not None and (kinematic or self._tracked_arrays):
             kin[0](kin[1], kin[2])
         for slot, a, i in self._tracked_arrays:
             self._now[slot] = a[i].tolist()
-        computed, fallbacks = self._reset_readers
         for key, read in computed:
             info[key] = read(obs)
         for key, read in fallbacks:
@@ -408,7 +457,7 @@ class QuantityReader:
             base.set_position(pos)
             return
         qpos, qvel = base.data.qpos.copy(), base.data.qvel.copy()
-        if self._kinematics:
+        if self._phases["reset"][2]:
             import mujoco
 
             mujoco.mj_kinematics(base.model, base.data)  # positions of the state reset left

@@ -192,7 +192,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.labeller = Labeller(task, self.quantity_keys)
         check_placeable(self.adapter, self._start)
         # Quantities rmdsl computes (a body's position, an element of the observation) go into info
-        # after every step, before labelling reads it; None when every quantity is an info key.
+        # after every step, before labelling reads it; None when every quantity is an info key. Bound
+        # to the env's arrays at each reset.
         self._fill = self.adapter.reader.fill if self.adapter.reader.computes else None
         n = self.machine.num_states
         self.num_states = n
@@ -231,7 +232,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     # -- pickling -------------------------------------------------------------
     #: Built from the task: compiled predicates are closures, so they are rebuilt rather than pickled.
-    _FROM_TASK = ("labeller", "_compares", "_steps")
+    _FROM_TASK = ("labeller", "_compares", "_steps", "_fill")
 
     def __getstate__(self) -> dict:
         # A pickled env (vector envs with subprocesses send them) carries its task as source text
@@ -243,6 +244,7 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.labeller = Labeller(self.task, self.quantity_keys)
         self._compares = self.labeller.thresholds
         self._steps = {}
+        self._fill = self.adapter.reader.fill if self.adapter.reader.computes else None
 
     # -- helpers ------------------------------------------------------------
     def observation(self, env_obs: np.ndarray, state: int) -> Any:
@@ -277,6 +279,8 @@ class RewardMachineEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     # -- gym API ------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = reset_to_start(self.env, self.adapter, self._start, seed=seed, options=options)
+        if self._fill is not None:
+            self._fill = self.adapter.reader.step_function()
         self.state = self.machine.initial
         vid = self.labeller.valuation_id(self.labeller.values(info))
         info["rm_state"] = self.state

@@ -357,3 +357,12 @@ def test_a_body_declared_start_places_the_body(tmp_path):
         assert -0.25 <= info[COMPUTED_PREFIX + "object_y"] <= -0.15
         np.testing.assert_allclose(pusher.unwrapped.data.body("object").xpos[:2],
                                    [info[COMPUTED_PREFIX + "object_x"], info[COMPUTED_PREFIX + "object_y"]], atol=1e-12)
+
+
+def test_an_undeclared_name_the_info_lacks_says_to_declare_it(tmp_path):
+    path = _write(tmp_path, 'task t\nenv "CartPole-v1"\nprop p = angle > 1\nspec F p\n')
+    env = make_env(path)
+    _, info = env.reset(seed=0)
+    assert np.isnan(info["angle"])  # at reset: unknown, and the labels at reset move nothing
+    with pytest.raises(RmdslError, match=r"reads 'angle', which is not declared, .* `quantity angle = obs\[0\]`"):
+        env.step(0)

@@ -360,6 +360,9 @@ class QuantityReader:
             return
         q = next(q for q in self.quantities.values() if q.info_key == key)
         have = ", ".join(sorted(str(k) for k in info if not str(k).startswith("rm_"))) or "nothing"
+        if q.implicit:  # declared nowhere: there is no declaration to point at
+            raise RmdslError(f"the task reads {q.name!r}, which is not declared, and {self.env_id}'s step info has no "
+                             f"key {key!r}; its info has: {have} (declare it, e.g. `quantity {q.name} = obs[0]`)")
         raise q.error(f"{self.env_id}'s step info has no key {key!r}", q.sources[0], f"its info has: {have}")
 
     def at_reset(self, info: dict, obs) -> dict:

@@ -184,8 +184,10 @@ MORE_BAD = [
     (None, "sampler: grid\n", 12, "unknown sampler 'grid'"),
     ("trials: 4\n", "trials: 0\n", 10, "trials must be an integer in [1, 100000], got 0"),
     ("method: sac-crm\n", "method: sac-crn\n", 2, "unknown method 'sac-crn'"),
-    ("set: {net_arch: [32, 32], eval_every: 500, checkpoint_every: 500}\n", "set: {net_arch: [32, 32]}\n", 3,
-     "eval_every is 50000, it must be in [1, 3000]"),
+    ("set: {net_arch: [32, 32], eval_every: 500, checkpoint_every: 500}\n", "set: {net_arch: [32, 32]}\n", 9,
+     "eval_every is 50000, it must be in [1, 3000]"),  # the default: at the budget it exceeds
+    ("set: {net_arch: [32, 32], eval_every: 500, checkpoint_every: 500}\n", "set: {net_arch: [32, 32],\n"
+     "      eval_every: 5000}\n", 4, "eval_every is 5000, it must be in [1, 3000]"),
     (None, "storage: study.db\n", 12, "storage is an Optuna storage URL"),
     (None, "enqueue:\n  - {learning_rate: 0.5}\n", 13, "lies outside its space"),
     (None, "seeds: [0, 1, 0]\n", 12, "seed 0 is listed twice"),

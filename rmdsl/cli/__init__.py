@@ -4,8 +4,9 @@ Exit codes (every subcommand):
 
 * 0: success (also ``--help``, ``--version`` and a closed output pipe, as
   with ``rmc compile ... | head``);
-* 1: ``rmc check`` findings, machines that differ (``--equiv``), or a
-  sweep in which some runs failed (``rmc sweep``; the others finished);
+* 1: ``rmc check`` findings, machines that differ (``--equiv``), a
+  sweep in which some runs failed (``rmc sweep``; the others finished), or
+  a search that stopped because its trials kept failing (``rmc tune``);
 * 2: errors in the input or the usage: task and config files, flag and
   ``--set`` values (each validated at the boundary, the message naming the
   valid range), output paths that cannot be written, a missing extra, a
@@ -35,7 +36,8 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    from rmdsl.cli import check_cmd, compile_cmd, env_cmd, eval_cmd, render_cmd, report_cmd, sweep_cmd, train_cmd
+    from rmdsl.cli import (check_cmd, compile_cmd, env_cmd, eval_cmd, render_cmd, report_cmd, sweep_cmd, train_cmd,
+                           tune_cmd)
 
     parser = argparse.ArgumentParser(
         prog="rmc",
@@ -46,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rmc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (compile_cmd, check_cmd, render_cmd, env_cmd, train_cmd, eval_cmd, sweep_cmd, report_cmd):
+    for module in (compile_cmd, check_cmd, render_cmd, env_cmd, train_cmd, eval_cmd, sweep_cmd, tune_cmd, report_cmd):
         module.register(sub)
     return parser
 

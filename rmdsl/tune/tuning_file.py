@@ -318,7 +318,8 @@ def parse_tuning(text: str, path: Path, out: str | os.PathLike[str] | None = Non
 
     tuning = Tuning(path, name, text, tasks, method.label, layers, dict(method.grid), space, objective, steps, trials,
                     seeds, pruner, sampler, (), storage, out_dir, retries)
-    _check_trials(tuning, method.node, top["space"], top.get("set") or top["steps"])
+    _check_trials(tuning, method.node, top["space"], _entry(top.get("set"), "eval_every") or
+                  _entry(_method_set_node(top["method"]), "eval_every") or top["steps"])
     enqueue = _enqueue(top["enqueue"], tuning) if "enqueue" in top else ()
     if pruner.name == "median" and pruner.warmup_steps > min(t.steps for t in tasks):
         raise (top.get("pruner") or root).error(f"warmup_steps ({pruner.warmup_steps}) is beyond the budget "
@@ -334,10 +335,15 @@ def _lines(node: Node | None) -> dict[str, int]:
     return {key: key_node.line for key, key_node, _ in node.items()}
 
 
-def _method_set_node(node: Node) -> Node | None:
-    if node.kind != "mapping":
+def _entry(node: Node | None, key: str) -> Node | None:
+    """The value node of ``key`` in a mapping (``None``: no mapping, or no such key)."""
+    if node is None or node.kind != "mapping":
         return None
-    return next((v for key, _, v in node.items() if key == "set"), None)
+    return next((v for k, _, v in node.items() if k == key), None)
+
+
+def _method_set_node(node: Node) -> Node | None:
+    return _entry(node, "set")
 
 
 def _named(node: Node, what: str, names: tuple[str, ...], options: dict[str, tuple[str, ...]]) -> tuple[str, dict[str, Node]]:

@@ -116,6 +116,21 @@ def test_the_best_settings_are_a_config_rmc_train_takes(searched, tmp_path, caps
     capsys.readouterr()
 
 
+def test_the_report_has_the_table_the_best_settings_and_figures(searched, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert main(["tune", str(searched), "--report", str(out)]) == 0
+    for name in ("trials.csv", "trials.md", "best.yaml", "summary.md", "history.png", "history.svg",
+                 "intermediate.png", "intermediate.svg", "importances.png", "importances.svg"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    rows = (out / "trials.csv").read_text().splitlines()
+    assert rows[0].startswith("trial,state,solved,") and len(rows) == 4
+    summary = (out / "summary.md").read_text()
+    assert "![optimisation history](history.svg)" in summary and "| learning_rate | 1.000 |" in summary
+    # A trial's runs are ordinary run directories: rmc report reads them.
+    assert main(["report", str(run_dir(searched, 0).parent.parent), "-o", str(tmp_path / "trial0")]) == 0
+    capsys.readouterr()
+
+
 def test_a_rerun_of_a_finished_search_trains_nothing(searched, capsys):
     before = sorted(p.name for p in run_dir(searched, 0).joinpath("checkpoints").iterdir())
     assert main(["tune", str(searched)]) == 0

@@ -1,0 +1,147 @@
+"""A small real search: SBX CrossQ-CRM on Half-Cheetah task 1, then its best settings against the defaults on fresh seeds.
+
+Runs, each resumable (rerun the script to go on; Ctrl-C checkpoints):
+
+1. ``rmc tune examples/tuning/hc1-crossq-crm.yaml`` — 12 trials of 100k
+   steps over the learning rate, batch size and network width (TPE, the
+   median pruner from 30k steps); its first trial is the recipe of
+   ``examples/studies/eight-tasks.yaml`` (learning rate 1e-3, batch 200, 2x256).
+2. ``rmc tune ... --confirm K --top N`` — the N best trials again on K
+   fresh seeds (1..K: the search used seed 0).
+3. The defaults on the same fresh seeds: ``rmc sweep`` of a study written to
+   ``runs/tune/hc1-crossq-crm-defaults.yaml`` (the eight-tasks
+   recipe at the same budget and evaluations).
+
+Then a table per settings and seed: the steps and wall-clock hours to
+*solved* (the first evaluation in which every episode makes at least 3
+round trips, benchmarks/time_to_solve.py's criterion) and the final
+evaluation return. ``--table`` prints it from the runs on disk only.
+
+Meant to run in the background, for hours on 2 cores::
+
+    nohup nice -n 19 .venv/bin/python benchmarks/tune_hc1.py > runs/tune/hc1.log 2>&1 &
+    .venv/bin/rmc tune examples/tuning/hc1-crossq-crm.yaml --status    # meanwhile, from any shell
+    .venv/bin/python benchmarks/tune_hc1.py --table                     # the comparison so far
+
+Exit status: that of the first step that did not finish (130: interrupted), else 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from rmdsl.tune import load_tuning  # noqa: E402
+from rmdsl.tune.objective import Objective  # noqa: E402
+from rmdsl.runs.csv_log import log_dicts  # noqa: E402
+from rmdsl.runs.run_dir import EVAL  # noqa: E402
+
+TUNING = ROOT / "examples" / "tuning" / "hc1-crossq-crm.yaml"
+#: examples/studies/eight-tasks.yaml's recipe for SBX CrossQ-CRM (everything else: the defaults).
+DEFAULTS = {"learning_rate": 1e-3}
+
+
+def _rmc(*args: str) -> int:
+    env = dict(os.environ, OMP_NUM_THREADS="1",
+               XLA_FLAGS=os.environ.get("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"))
+    cmd = [sys.executable, "-m", "rmdsl", *args]
+    print("$ rmc " + " ".join(args), file=sys.stderr, flush=True)
+    return subprocess.call(cmd, env=env, cwd=ROOT)
+
+
+def defaults_study(tuning, seeds: list[int]) -> Path:
+    """Writes the study of the defaults on ``seeds`` (same task, budget and evaluations as the search)."""
+    tuning.out.parent.mkdir(parents=True, exist_ok=True)
+    fixed = tuning.fixed_settings()
+    study = {
+        "name": f"{tuning.name}-defaults",
+        "description": "eight-tasks.yaml's SBX CrossQ-CRM recipe on the search's fresh seeds",
+        "tasks": [t.config_task for t in tuning.tasks],
+        "methods": [{"name": tuning.method, "set": dict(DEFAULTS)}],
+        "seeds": seeds,
+        "steps": tuning.steps,
+        "set": {k: fixed[k] for k in ("eval_every", "eval_episodes", "checkpoint_every") if k in fixed},
+        "out": f"{tuning.name}-defaults",
+    }
+    path = tuning.out.parent / f"{tuning.name}-defaults.yaml"  # beside its sweep directory, which must hold only runs
+    path.write_text(yaml.safe_dump(study, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _row(label: str, run: Path, objective: Objective) -> str:
+    rows = log_dicts(run / EVAL) if (run / EVAL).is_file() else []
+    if not rows:
+        return f"| {label} | {run.name} | not evaluated yet | - |"
+    solved = next((r for r in rows if float(r.get("min_completions") or "nan") >= objective.completions), None)
+    last = rows[-1]
+    if solved is None:
+        reached = f"not by {int(float(last['step'])) // 1000}k"
+    else:
+        hours = float(solved.get("hours") or "nan")
+        reached = f"{int(float(solved['step'])) // 1000}k / {'?' if math.isnan(hours) else f'{hours:.2f} h'}"
+    final = f"{float(last['mean_return']):.0f} @{int(float(last['step'])) // 1000}k"
+    return f"| {label} | {run.name} | {reached} | {final} |"
+
+
+def table(tuning, seeds: list[int]) -> str:
+    """Steps and hours to solved, and the final return, of the confirmed trials and the defaults, per fresh seed."""
+    from rmdsl.tune.optuna_study import open_search
+
+    objective, budget = tuning.objective, tuning.steps
+    task = tuning.tasks[0].label
+    lines = [f"Half-Cheetah task 1, {tuning.method}, {budget // 1000}k steps; solved: every evaluation episode makes "
+             f">= {objective.completions} round trips. Cells: steps / wall-clock hours trained to solved; the last "
+             "evaluation's mean return.", "", "| settings | seed | solved | final return |", "| --- | --- | --- | --- |"]
+    try:
+        search = open_search(tuning, create=False)
+    except Exception as exc:  # noqa: BLE001 - no search yet: the table says so
+        return f"no search yet ({exc})\n"
+    record = search.confirmed() or {}
+    trials = {t.number: t for t in search.trials()}
+    for number, value in record.get("ranking", []):
+        t = trials[number]
+        label = f"trial {number}: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                                                 for k, v in t.values.items())
+        for seed in seeds:
+            lines.append(_row(label, tuning.out / "confirm" / str(number) / task / f"seed{seed}", objective))
+    defaults = tuning.out.parent / f"{tuning.name}-defaults"
+    for seed in seeds:
+        lines.append(_row("defaults (eight-tasks recipe)", defaults / task / tuning.method / f"seed{seed}", objective))
+    if record.get("ranking"):
+        lines += ["", "Ranked on the fresh seeds by the objective (mean steps to solved; unsolved: twice the budget): "
+                  + ", ".join(f"trial {n}: {v:.0f}" for n, v in record["ranking"])]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2, one per core)")
+    parser.add_argument("--confirm", type=int, default=2, help="fresh seeds per confirmed trial (default: 2)")
+    parser.add_argument("--top", type=int, default=3, help="trials confirmed (default: 3)")
+    parser.add_argument("--table", action="store_true", help="only print the table of the runs on disk")
+    args = parser.parse_args()
+    tuning = load_tuning(TUNING)
+    seeds = list(range(max(tuning.seeds) + 1, max(tuning.seeds) + 1 + args.confirm))
+    if not args.table:
+        for step in (("tune", str(TUNING), "--workers", str(args.workers)),
+                     ("tune", str(TUNING), "--confirm", str(args.confirm), "--top", str(args.top), "--workers", str(args.workers)),
+                     ("sweep", str(defaults_study(tuning, seeds)), "--workers", str(args.workers), "--no-progress")):
+            code = _rmc(*step)
+            if code != 0:
+                return code
+        _rmc("tune", str(TUNING), "--status")
+    print(table(tuning, seeds), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -16,12 +16,13 @@ set:
   tau: 0.02
   learning_starts: 300
   buffer_size: 20000
+  batch_size: 64                # below CRM's default (100 per machine state): cheaper updates on a tiny task
   max_episode_steps: 150        # also the evaluation episodes: 3 round trips fit in 150 steps
   eval_every: 500
   eval_episodes: 2
   checkpoint_every: 500
 space:
-  learning_rate: {log_uniform: [1e-6, 1e-2]}
+  learning_rate: {log_uniform: [1e-5, 3e-2]}
 objective: solved              # steps to the first evaluation where every episode makes >= 3 round trips
 steps: 3000
 trials: 6

@@ -316,3 +316,13 @@ def test_failing_trials_are_told_failed_and_the_search_stops_after_three_in_a_ro
     assert all("batch_size" in t.error for t in found), [t.error for t in found]
     assert main(["tune", str(path), "--status"]) == 0
     assert "failed trial 0: " in capsys.readouterr().out
+
+
+def test_without_optuna_rmc_tune_names_the_extra_and_writes_nothing(tmp_path):
+    path = write_tuning(tmp_path, set=dict(COLLECT), steps=1000)
+    code = ("import sys; sys.modules['optuna'] = None\n"  # as if it were not installed: importing it fails
+            "from rmdsl.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.run([sys.executable, "-c", code, "tune", str(path)], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert 'comes with the \'tune\' extra: pip install "rmdsl[tune]"' in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "search").exists()

@@ -298,9 +298,9 @@ def test_start_along_an_axis_the_env_lacks_is_refused(tmp_path):
     from rmdsl.envs import make_env
 
     path = _task(tmp_path, "start y ~ uniform(-1, 1)\nprop p = x >= 3\nspec F p", env="Ant-v5")
-    with pytest.raises(RmdslError, match="can only be placed along x"):
+    with pytest.raises(RmdslError, match="PointMass1D-v0 does not provide quantity y; available: x, x_velocity"):
         make_env(path, env_id="rmdsl/PointMass1D-v0")
-    with pytest.raises(RmdslError, match="HalfCheetah-v5 can only be placed along x"):
+    with pytest.raises(RmdslError, match="HalfCheetah-v5 does not provide quantity y; available: x, x_velocity"):
         make_env(path, env_id="HalfCheetah-v5")  # qpos[1] is the cheetah's height, not y
 
 

@@ -31,6 +31,13 @@ EXPECTED_OPTIONS = {
     "ant/task1.rm": 2,
     "ant/task2.rm": 5,
     "ant/task3.rm": 8,
+    # The MuJoCo suite's example tasks: marks or targets in order, one option per step of the order.
+    "hopper/task1.rm": 3,
+    "humanoid/task1.rm": 2,
+    "pusher/task1.rm": 2,
+    "reacher/task1.rm": 3,
+    "swimmer/task1.rm": 2,
+    "walker2d/task1.rm": 3,
 }
 ENV_DIM = 3
 POINT5 = "rmdsl/Point1D-Task5-v0"
@@ -58,8 +65,9 @@ def test_option_edges_are_the_state_changing_edges(rel):
     # From the edge list (several edges between one pair count once) ...
     assert options == sorted({(e.source, e.target) for e in m.edges if e.source != e.target})
     # ... and from stepping the machine on every possible valuation (BDD guards, no tables).
+    terms = {name: 0.0 for e in m.edges for name in e.reward.term_names}  # the values do not matter here
     stepped = {
-        (u, m.step(u, labels, {"reward_ctrl": 0.0})[0])
+        (u, m.step(u, labels, terms)[0])
         for u in m.states
         if u not in m.terminal
         for labels in _possible_label_sets(m)

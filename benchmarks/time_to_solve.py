@@ -60,6 +60,7 @@ from rmdsl.compiler.task import load_task  # noqa: E402
 from rmdsl.errors import RmdslError  # noqa: E402
 from rmdsl.fileio import write_text_atomic  # noqa: E402
 from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir  # noqa: E402
+from rmdsl.runs.solved import is_solved as criterion  # noqa: E402
 from rmdsl.report.curves import read_reference  # noqa: E402
 from rmdsl.report.runs import find_runs, read_run  # noqa: E402
 from rmdsl.sweep.study import load_study  # noqa: E402
@@ -67,8 +68,6 @@ from rmdsl.sweep.study import load_study  # noqa: E402
 DEFAULT_STUDY = ROOT / "examples" / "studies" / "eight-tasks.yaml"
 DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 REFERENCE_TASK, REFERENCE_METHOD = "half_cheetah_task1", "ddpg-crm"
-COMPLETIONS_GOAL = 3
-SUCCESS_SHARE = 0.8
 RETURN_GOAL = 8000.0
 DEFAULT_MILESTONES = (100_000, 150_000, 300_000)
 #: The files of a run that are evidence (small); everything else (models, buffers, tb/) is not copied.
@@ -128,9 +127,7 @@ def read_evaluations(run: Path) -> list[Evaluation]:
 
 def is_solved(e: Evaluation, repeating: bool, episodes: int) -> bool:
     """The solved criterion of the module docstring for one evaluation of ``episodes`` episodes."""
-    if repeating:
-        return e.min_completions >= COMPLETIONS_GOAL
-    return e.successes >= math.ceil(SUCCESS_SHARE * episodes - 1e-9)
+    return criterion(e.min_completions, e.successes, repeating, episodes)
 
 
 def outcome(path: Path, milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> Outcome:

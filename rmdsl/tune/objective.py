@@ -36,16 +36,14 @@ from pathlib import Path
 
 from rmdsl.runs.csv_log import check_log, log_dicts
 from rmdsl.runs.run_dir import EVAL
+from rmdsl.runs.solved import COMPLETIONS_GOAL, SUCCESS_SHARE, is_solved
 
 __all__ = [
-    "COMPLETIONS_GOAL", "OBJECTIVES", "SUCCESS_SHARE", "Evaluation", "Objective", "RunEvaluations", "read_evaluations",
+    "OBJECTIVES", "Evaluation", "Objective", "RunEvaluations", "read_evaluations",
     "trial_value",
 ]
 
 OBJECTIVES = ("final", "auc", "solved")
-#: The solved criterion's defaults (benchmarks/time_to_solve.py's).
-COMPLETIONS_GOAL = 3
-SUCCESS_SHARE = 0.8
 #: An unsolved run's ``solved`` value, in multiples of its budget.
 UNSOLVED_FACTOR = 2
 
@@ -109,9 +107,7 @@ class Objective:
 
     def is_solved(self, e: Evaluation, repeating: bool, episodes: int) -> bool:
         """The solved criterion for one evaluation of ``episodes`` episodes."""
-        if repeating:
-            return e.min_completions >= self.completions
-        return e.successes >= math.ceil(self.success_share * episodes - 1e-9)
+        return is_solved(e.min_completions, e.successes, repeating, episodes, self.completions, self.success_share)
 
     def run_value(self, run: RunEvaluations, upto: int | None = None) -> float | None:
         """A run's value from its evaluations at or before ``upto`` (default: all); ``None`` without any."""

@@ -71,7 +71,8 @@ from rmdsl.sweep.study import (
     read_settings, read_tasks, read_text,
 )
 from rmdsl.tune.layout import TuneLayout
-from rmdsl.tune.objective import COMPLETIONS_GOAL, OBJECTIVES, SUCCESS_SHARE, Objective
+from rmdsl.runs.solved import COMPLETIONS_GOAL, SUCCESS_SHARE
+from rmdsl.tune.objective import OBJECTIVES, Objective
 from rmdsl.tune.space import Dimension, read_space
 
 __all__ = ["PRUNERS", "SAMPLERS", "PrunerSpec", "SamplerSpec", "Tuning", "TuningTask", "load_tuning", "parse_tuning"]

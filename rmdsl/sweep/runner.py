@@ -28,14 +28,11 @@ from __future__ import annotations
 
 import os
 import secrets
-import signal
 import socket
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text
@@ -47,6 +44,7 @@ from rmdsl.sweep.plan import SKIP, plan_study
 from rmdsl.sweep.progress import StepRates, SweepProgress
 from rmdsl.sweep.status import DONE, FAILED, PENDING, RUNNING, heartbeat_alive
 from rmdsl.sweep.worker import CRASH, ERROR, INTERRUPTED, SKIPPED, Job, Outcome, log_tail, read_json, write_json
+from rmdsl.sweep.interrupts import InterruptCounter
 
 #: Lines of a failed run's log shown with its failure.
 TAIL_LINES = 15
@@ -106,28 +104,6 @@ def _locked(layout: SweepLayout):
     layout.meta.mkdir(parents=True, exist_ok=True)
     return exclusive_lock(layout.lock, lambda holder: (
         f"a sweep is already running in {layout.out} ({holder}); watch it with rmc sweep STUDY --status, or stop it first"))
-
-
-class _Interrupts:
-    """Counts SIGINTs while installed (main thread only: elsewhere signals cannot be caught)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self._previous = None
-
-    def __enter__(self) -> Self:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        self.count += 1
-        if self.count >= 3:
-            raise KeyboardInterrupt
-
-    def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
 
 
 def make_backend(name: str, *, workers: int, address: str | None, gpus_per_run: float | None, retries: int):
@@ -232,7 +208,7 @@ def run_sweep(
         except BaseException:
             progress.close()
             raise
-        with _Interrupts() as interrupts:
+        with InterruptCounter() as interrupts:
             try:
                 seen_interrupts = 0
                 last_look = 0.0

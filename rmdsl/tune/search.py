@@ -43,13 +43,10 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Self
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text
@@ -62,6 +59,7 @@ from rmdsl.sweep.worker import CRASH, DONE, INTERRUPTED, SKIPPED, Job, Outcome, 
 from rmdsl.tune.objective import RunEvaluations, read_evaluations, trial_value
 from rmdsl.tune.optuna_study import OWNER_BEAT, RUNNING, Search, TrialInfo, open_search
 from rmdsl.tune.tuning_file import Tuning
+from rmdsl.sweep.interrupts import InterruptCounter
 
 __all__ = ["TuneResult", "format_values", "run_tuning"]
 
@@ -122,28 +120,6 @@ class _Trial:
     prune_step: int | None = None
     failed: str = ""
     beat: float = 0.0
-
-
-class _Interrupts:
-    """Counts SIGINTs while installed (main thread only), as ``rmc sweep`` does: the loop acts on the count."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self._previous = None
-
-    def __enter__(self) -> Self:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        self.count += 1
-        if self.count >= 3:
-            raise KeyboardInterrupt
-
-    def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
 
 
 def format_values(values: dict) -> str:
@@ -436,7 +412,7 @@ class _Driver:
         self.search.release(t.trial)  # stopped by Ctrl-C: the next driver resumes it
         self.result.left.append(t.number)
 
-    def run(self, interrupts: _Interrupts) -> None:
+    def run(self, interrupts: InterruptCounter) -> None:
         seen = 0
         last_look = 0.0
         while True:
@@ -500,7 +476,7 @@ def run_tuning(tuning: Tuning, *, backend: str = "local", workers: int | None = 
     driver.say(f"search {tuning.name!r} in {tuning.out}: {done} of {tuning.trials} trials finished; "
                f"objective {tuning.objective.name} ({tuning.objective.direction}), pruner {tuning.pruner.name}, "
                f"sampler {tuning.sampler.name}; backend {backend}, {workers} worker{'s' if workers != 1 else ''}")
-    with _Interrupts() as interrupts:
+    with InterruptCounter() as interrupts:
         try:
             driver.run(interrupts)
         finally:

@@ -41,6 +41,9 @@ def test_ctrl_c_early_is_an_interruption(tmp_path, delay):
     proc = subprocess.Popen(
         [sys.executable, "-c", code, "env", str(task), "--steps", "100000", "--quiet"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # As from a terminal: a suite started in the background (nohup, `cmd &`) ignores SIGINT, and a
+        # child inherits that, so Python would never see the Ctrl-C this test sends.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)

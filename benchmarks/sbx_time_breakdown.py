@@ -29,9 +29,9 @@ thread; every learner past ``learning_starts`` and SBX's JIT compilation done):
    Blocks of that loop alternate with blocks of plain ``model.learn`` (the
    whole loop's µs per step); "rest of the learn loop" is the difference
    (callbacks, ``collect_rollouts``' per-call set-up, logger records). The
-   replay sampling is also split into its parts and compared with a leaner
-   equivalent (the same arrays, checked equal, with each stored array
-   gathered once and no torch copy), which rmdsl's buffer could adopt; and
+   replay sampling is also split into its parts and compared with the code
+   it replaced (the same arrays, checked equal, but each stored array
+   gathered twice and copied into its tensor); and
    SBX's action selection with one jitted call that splits the noise key and
    samples (the same actions and keys, checked equal) instead of SBX's
    un-jitted key split followed by the jitted sample.
@@ -265,61 +265,58 @@ def component_block(model, batch: int, steps: int) -> dict[str, float]:
     return out
 
 
-def lean_sample(buffer, batch: int, env=None):
-    """What ``CRMReplayBuffer.sample`` returns, computed the lean way (the proposed change).
+def previous_sample(buffer, batch: int, env=None):
+    """What ``CRMReplayBuffer.sample`` returned before it gathered once (the code it replaced, kept to measure it).
 
-    Same random draws and the same arrays (:func:`check_lean_sample`), but
-    each stored array is gathered once (``CRMReplayBuffer._expand`` gathers
-    ``env_obs[t, e]`` and ``next_env_obs[t, e]`` twice: for the machine step's
-    geometry arguments and for the concatenation), with ``np.take`` on the
-    flattened (time, env) axis, and the fresh arrays become tensors without a
-    copy (``to_torch(x, copy=False)``, i.e. ``th.as_tensor``).
+    Same random draws and the same arrays (:func:`check_previous_sample`),
+    but ``env_obs[t, e]`` and ``next_env_obs[t, e]`` are gathered twice (for
+    the machine step's geometry arguments and for the concatenation) with
+    two-index fancy indexing, and every fresh array is copied once more into
+    its tensor (``to_torch(x)``). The buffer now gathers each stored array
+    once with ``np.take`` on the flattened (time, env) axis and makes tensors
+    without a copy.
     """
     from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
     t, e, j = buffer._pairs(batch)
     u = buffer.machine.states[j]
-    flat = t * buffer.n_envs + e
-    d = buffer.env_dim
-    env_obs = np.take(buffer.env_obs.reshape(-1, d), flat, axis=0)
-    next_env_obs = np.take(buffer.next_env_obs.reshape(-1, d), flat, axis=0)
     u2, r, done = buffer.machine.step(u, buffer.valuations[t, e], buffer.terms[t, e].astype(np.float64),
-                                      buffer.env_terminated[t, e], env_obs, next_env_obs)
-    obs = np.concatenate((env_obs, buffer._eye[u]), axis=1)
-    next_obs = np.concatenate((next_env_obs, buffer._eye[u2]), axis=1)
+                                      buffer.env_terminated[t, e], buffer.env_obs[t, e], buffer.next_env_obs[t, e])
+    obs = np.concatenate((buffer.env_obs[t, e], buffer._eye[u]), axis=1)
+    next_obs = np.concatenate((buffer.next_env_obs[t, e], buffer._eye[u2]), axis=1)
     data = (
         buffer._normalize_obs(obs, env),
-        np.take(buffer.actions.reshape(-1, buffer.action_dim), flat, axis=0),
+        buffer.actions[t, e],
         buffer._normalize_obs(next_obs, env),
         done.astype(np.float32).reshape(-1, 1),
         buffer._normalize_reward(r.astype(np.float32).reshape(-1, 1), env),
     )
-    return ReplayBufferSamples(*(buffer.to_torch(x, copy=False) for x in data))
+    return ReplayBufferSamples(*(buffer.to_torch(x) for x in data))
 
 
-def check_lean_sample(buffer, batch: int) -> None:
-    """Fails unless :func:`lean_sample` returns exactly what ``buffer.sample`` does for the same draws."""
+def check_previous_sample(buffer, batch: int) -> None:
+    """Fails unless :func:`previous_sample` returns exactly what ``buffer.sample`` does for the same draws."""
     state = np.random.get_state()
     expected = buffer.sample(batch)
     np.random.set_state(state)
-    got = lean_sample(buffer, batch)
+    got = previous_sample(buffer, batch)
     for name, a, b in zip(expected._fields, expected, got):
         if a is None and b is None:
             continue
         if a.dtype != b.dtype or a.shape != b.shape or not th.equal(a, b):
-            raise AssertionError(f"lean sample differs from CRMReplayBuffer.sample in {name}")
+            raise AssertionError(f"the previous sample differs from CRMReplayBuffer.sample in {name}")
 
 
 def sample_block(model, batch: int, calls: int) -> dict[str, float]:
-    """µs per call of the replay sample's parts (:data:`SAMPLE_PARTS`), as is and the lean way.
+    """µs per call of the replay sample's parts (:data:`SAMPLE_PARTS`), as is and the previous way.
 
-    ``as is`` and ``lean`` are ``buffer.sample`` and :func:`lean_sample` (for
+    ``as is`` and ``previous`` are ``buffer.sample`` and :func:`previous_sample` (for
     SBX both followed by the ``.numpy()`` conversion), timed in alternating
     halves of the block; the parts come from the buffer's own methods, with
     its ``_samples`` (the tensor conversion) timed apart from the expansion.
     """
     buffer, sbx, env = model.replay_buffer, is_sbx(model), model._vec_normalize_env
-    out = dict.fromkeys([k for k, _ in SAMPLE_PARTS] + ["as is", "lean"], 0.0)
+    out = dict.fromkeys([k for k, _ in SAMPLE_PARTS] + ["as is", "previous"], 0.0)
     clock = time.perf_counter
     raw_samples = type(buffer)._samples
     for _ in range(calls):
@@ -339,9 +336,9 @@ def sample_block(model, batch: int, calls: int) -> dict[str, float]:
         t4 = clock()
         for key, dt in zip(("pairs", "expand", "tensors", "numpy"), (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
             out[key] += dt
-    for half in (("as is", "lean"), ("lean", "as is")):
+    for half in (("as is", "previous"), ("previous", "as is")):
         for key in half:
-            fn: Callable = buffer.sample if key == "as is" else (lambda b, env=None: lean_sample(buffer, b, env))
+            fn: Callable = buffer.sample if key == "as is" else (lambda b, env=None: previous_sample(buffer, b, env))
             t0 = clock()
             for _ in range(calls // 2):
                 data = fn(batch, env=env)
@@ -453,7 +450,7 @@ def in_process(labels: list[str], rounds: int, comp_steps: int, learn_steps: int
         setups[label] = make(backend, **extra)
     batches = {label: s.batch_size for label, s in setups.items()}
     for label in BASELINES:
-        check_lean_sample(setups[label].model.replay_buffer, batches[label])
+        check_previous_sample(setups[label].model.replay_buffer, batches[label])
     check_fused_predict(setups["SBX SAC-CRM"].model)
     timings = {label: Timings() for label in labels}
     samples: dict[str, list[dict[str, float]]] = {label: [] for label in BASELINES}
@@ -500,12 +497,12 @@ def report_breakdown(timings: dict[str, Timings], samples, batches) -> None:
     print(f"\n   the replay sample's parts (wall µs per call, medians of {len(samples['SBX SAC-CRM'])} blocks)")
     print(f"   {'part':<50} {'SB3':>8} {'SBX':>8}")
     med = {label: {k: statistics.median(b[k] for b in samples[label]) for k in samples[label][0]} for label in BASELINES}
-    for key, label in SAMPLE_PARTS + (("as is", "sample as is (CRMReplayBuffer.sample)"),
-                                      ("lean", "lean sample: gather once, np.take, no copy")):
+    for key, label in SAMPLE_PARTS + (("as is", "sample as is (gathered once, no copy)"),
+                                      ("previous", "previous sample: two gathers, copied")):
         print(f"   {label:<50} {med['SB3 SAC-CRM'][key]:>8.0f} {med['SBX SAC-CRM'][key]:>8.0f}")
     for label in BASELINES:
-        saved = med[label]["as is"] - med[label]["lean"]
-        print(f"   {label}: the lean sample saves {saved:.0f} µs per step ({med[label]['lean'] / med[label]['as is']:.2f}x "
+        saved = med[label]["previous"] - med[label]["as is"]
+        print(f"   {label}: gathering once saves {saved:.0f} µs per step ({med[label]['as is'] / med[label]['previous']:.2f}x "
               f"the time), {saved / timings[label].median('learn'):.1%} of the whole step")
     sbx_med = med["SBX SAC-CRM"]
     saved = sbx_med["action as is"] - sbx_med["action fused"]

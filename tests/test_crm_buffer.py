@@ -202,3 +202,14 @@ def test_reachable_after_matches_its_definition():
                 if table[u, k] >= 0:
                     want[k, table[u, k]] = True
         assert np.array_equal(got, want)
+
+
+def test_samples_own_their_memory():
+    """The tensors of a sample share no memory with the buffer: writing to them leaves the stored steps as they were."""
+    task, m, buf, stored, _ = _setup(n_envs=2, size=16)
+    before = (buf.env_obs.copy(), buf.next_env_obs.copy(), buf.actions.copy())
+    s = buf.sample(32)
+    for tensor in (s.observations, s.actions, s.next_observations, s.dones, s.rewards):
+        tensor.fill_(123.0)
+    for kept, now in zip(before, (buf.env_obs, buf.next_env_obs, buf.actions)):
+        np.testing.assert_array_equal(kept, now)

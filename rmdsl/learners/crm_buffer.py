@@ -142,9 +142,9 @@ class CRMReplayBuffer(ExpandingReplayBuffer):
 
     def _expand(self, t: np.ndarray, e: np.ndarray, u: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         """The counterfactual experiences of stored transitions ``(t, e)`` for machine states ``u``."""
-        vid = self.valuations[t, e]
-        u2, r, done = self.machine.step(u, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e],
-                                        self.env_obs[t, e], self.next_env_obs[t, e])
-        obs = np.concatenate((self.env_obs[t, e], self._eye[u]), axis=1)
-        next_obs = np.concatenate((self.next_env_obs[t, e], self._eye[u2]), axis=1)
-        return self._samples(obs, self.actions[t, e], next_obs, done, r, env)
+        env_obs, next_env_obs, actions = self._gather(t, e)
+        u2, r, done = self.machine.step(u, self.valuations[t, e], self.terms[t, e].astype(np.float64),
+                                        self.env_terminated[t, e], env_obs, next_env_obs)
+        obs = np.concatenate((env_obs, self._eye[u]), axis=1)
+        next_obs = np.concatenate((next_env_obs, self._eye[u2]), axis=1)
+        return self._samples(obs, actions, next_obs, done, r, env)

@@ -225,7 +225,23 @@ class ExpandingReplayBuffer(ReplayBuffer):
             j[bad] = np.random.randint(0, self.num_choices, size=int(bad.sum()))
         return self.expand(batch_inds, e, j, env)
 
+    def _gather(self, t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The env observations, next env observations and actions of stored steps ``(t, e)``, each gathered once.
+
+        ``np.take`` on the flattened (time, env) axis costs about half of
+        two-index fancy indexing, and the arrays are fresh copies, which
+        :meth:`_samples` relies on.
+        """
+        flat = t * self.n_envs + e
+        return (
+            np.take(self.env_obs.reshape(-1, self.env_dim), flat, axis=0),
+            np.take(self.next_env_obs.reshape(-1, self.env_dim), flat, axis=0),
+            np.take(self.actions.reshape(-1, self.action_dim), flat, axis=0),
+        )
+
     def _samples(self, obs, actions, next_obs, dones, rewards, env: VecNormalize | None) -> ReplayBufferSamples:
+        # Every array here is fresh (gathered, concatenated or computed for this batch), so the
+        # tensors may share its memory: SB3's to_torch would copy each once more.
         data = (
             self._normalize_obs(obs, env),
             actions,
@@ -233,7 +249,7 @@ class ExpandingReplayBuffer(ReplayBuffer):
             dones.astype(np.float32).reshape(-1, 1),
             self._normalize_reward(rewards.astype(np.float32).reshape(-1, 1), env),
         )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        return ReplayBufferSamples(*(self.to_torch(x, copy=False) for x in data))
 
     def expand(self, t: np.ndarray, e: np.ndarray, j: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         """The experiences of stored steps ``(t, e)`` for choice indices ``j`` (subclasses)."""

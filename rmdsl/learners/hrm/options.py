@@ -196,6 +196,7 @@ class OptionReplayBuffer(ExpandingReplayBuffer):
         vid = self.valuations[t, e]
         r, done = self.machine.step(o, vid, self.terms[t, e].astype(np.float64), self.env_terminated[t, e])
         onehot = self._eye[o]
-        obs = np.concatenate((self.env_obs[t, e], onehot), axis=1)
-        next_obs = np.concatenate((self.next_env_obs[t, e], onehot), axis=1)
-        return self._samples(obs, self.actions[t, e], next_obs, done, r, env)
+        env_obs, next_env_obs, actions = self._gather(t, e)
+        obs = np.concatenate((env_obs, onehot), axis=1)
+        next_obs = np.concatenate((next_env_obs, onehot), axis=1)
+        return self._samples(obs, actions, next_obs, done, r, env)

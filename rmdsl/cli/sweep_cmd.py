@@ -40,6 +40,9 @@ def register(sub) -> None:
                         "default: start a local Ray instance")
     p.add_argument("--gpus-per-run", metavar="G", help="with --backend ray: GPUs per run (default: 1 for runs "
                                                         "with device cuda, else 0)")
+    p.add_argument("--cpus", type=nonempty, metavar="LIST",
+                   help="pin each local worker to one of these CPUs, e.g. 0,1 or 0-3 (SBX/JAX runs otherwise "
+                        "spread over every core; see rmdsl.sweep.cpus)")
     p.add_argument("--retries", help="attempts after a crash, per run (default: the study's retries, else 2)")
     p.add_argument("--out", type=nonempty, help="the sweep directory (default: the study's out)")
     p.add_argument("--only", type=nonempty, action="append", metavar="PATTERN",
@@ -87,6 +90,13 @@ def run(args: argparse.Namespace) -> int:
         given = [f for f, v in (("--address", args.address), ("--gpus-per-run", args.gpus_per_run)) if v is not None]
         if given:
             raise RmdslError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} to --backend ray only")
+    cpus = None
+    if args.cpus is not None:
+        if args.backend != "local":
+            raise RmdslError("--cpus applies to --backend local only (Ray places its own tasks)")
+        from rmdsl.sweep.cpus import parse_cpus
+
+        cpus = parse_cpus(args.cpus)
     study = load_study(args.study, out=args.out)
     if args.status:
         from rmdsl.sweep.status import format_table, sweep_status
@@ -112,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
     live = False if args.no_progress else None
     result = run_sweep(study, backend=args.backend, workers=workers, address=args.address, gpus_per_run=gpus,
-                       retries=retries, live=live)
+                       retries=retries, live=live, cpus=cpus)
     total = len(study.runs)  # of the runs selected by --only, if given
     finished = len(result.done) + len(result.skipped)
     print(f"rmc sweep: {finished}/{total} runs finished ({len(result.done)} by this sweep), {len(result.failed)} failed, "

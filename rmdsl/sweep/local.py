@@ -4,7 +4,8 @@ Workers are started with the ``spawn`` method (a fresh interpreter: forking
 a process that has imported torch can deadlock on its thread pools) and
 live for the whole sweep, so each pays torch's import once, not once per
 run. Each trains with one torch thread (``OMP_NUM_THREADS=1`` and the run's
-``torch_threads``), so ``--workers N`` uses N cores.
+``torch_threads``), so ``--workers N`` uses N cores; with ``cpus`` (``rmc sweep
+--cpus``, :mod:`rmdsl.sweep.cpus`) each worker is also pinned to one of them.
 
 A job goes to a worker over its own pipe and the :class:`Outcome` comes
 back the same way. A worker that dies (killed, out of memory, a segfault)
@@ -28,14 +29,17 @@ import time
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 
+from rmdsl.sweep.cpus import least_used, pin
 from rmdsl.sweep.worker import CRASH, Job, Outcome, execute
 
 #: Environment of the worker processes: one thread per BLAS/OpenMP pool.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
-def worker_main(conn) -> None:
+def worker_main(conn, cpu: int | None = None) -> None:
     """A worker process: runs the jobs it receives until told to stop (``None``) or the sweep is gone."""
+    if cpu is not None:
+        pin(0, cpu)  # before torch or JAX start their threads, which inherit it
     if hasattr(os, "setpgrp"):
         os.setpgrp()  # the terminal's Ctrl-C is for the sweep, which forwards one request per run
     os.environ.update(WORKER_ENV)
@@ -60,6 +64,7 @@ class _Worker:
     process: multiprocessing.process.BaseProcess
     conn: object
     job: Job | None = None
+    cpu: int | None = None
 
 
 def _death(code: int | None) -> str:
@@ -77,12 +82,16 @@ class LocalPool:
 
     Args:
         workers: The most runs at once.
+        cpus: CPUs to pin the workers to, one each (shared round-robin when
+            there are more workers; :func:`rmdsl.sweep.cpus.least_used`);
+            ``None``: not pinned.
     """
 
     name = "local"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, cpus: tuple[int, ...] | None = None) -> None:
         self.workers = workers
+        self.cpus = tuple(cpus) if cpus else None
         self._ctx = multiprocessing.get_context("spawn")
         self._pool: list[_Worker] = []
 
@@ -97,6 +106,10 @@ class LocalPool:
         """Run id -> pid of the worker running it."""
         return {w.job.run_id: w.process.pid for w in self._pool if w.job is not None}
 
+    def worker_cpus(self) -> dict[int, int | None]:
+        """Pid -> CPU of every live worker (``None`` where not pinned)."""
+        return {w.process.pid: w.cpu for w in self._pool if w.process.is_alive()}
+
     def submit(self, job: Job) -> None:
         """Starts ``job`` on an idle worker (a new one if all are busy and there is room)."""
         idle = next((w for w in self._pool if w.job is None and w.process.is_alive()), None)
@@ -104,10 +117,13 @@ class LocalPool:
             if len(self._pool) >= self.workers:
                 raise RuntimeError("no free worker")  # the driver asks free() first
             parent, child = self._ctx.Pipe()
-            process = self._ctx.Process(target=worker_main, args=(child,), name="rmc-sweep-worker", daemon=True)
+            cpu = None if self.cpus is None else least_used(self.cpus, (w.cpu for w in self._pool))
+            process = self._ctx.Process(target=worker_main, args=(child, cpu), name="rmc-sweep-worker", daemon=True)
             process.start()
+            if cpu is not None:
+                pin(process.pid, cpu)  # at once, as well as in the worker: pinned before it does anything
             child.close()
-            idle = _Worker(process, parent)
+            idle = _Worker(process, parent, cpu=cpu)
             self._pool.append(idle)
         idle.conn.send(job)
         idle.job = job

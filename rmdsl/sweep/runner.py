@@ -106,8 +106,9 @@ def _locked(layout: SweepLayout):
         f"a sweep is already running in {layout.out} ({holder}); watch it with rmc sweep STUDY --status, or stop it first"))
 
 
-def make_backend(name: str, *, workers: int, address: str | None, gpus_per_run: float | None, retries: int):
-    """The backend called ``name`` (``local`` or ``ray``).
+def make_backend(name: str, *, workers: int, address: str | None, gpus_per_run: float | None, retries: int,
+                 cpus: tuple[int, ...] | None = None):
+    """The backend called ``name`` (``local`` or ``ray``); ``cpus`` pins the local workers (:mod:`rmdsl.sweep.cpus`).
 
     Raises:
         ModuleNotFoundError: ``ray`` without the ``ray`` extra (the CLI names the pip command).
@@ -116,7 +117,9 @@ def make_backend(name: str, *, workers: int, address: str | None, gpus_per_run: 
     if name == "local":
         from rmdsl.sweep.local import LocalPool
 
-        return LocalPool(workers)
+        return LocalPool(workers, cpus)
+    if cpus:
+        raise RmdslError("--cpus applies to the local backend only (Ray places its own tasks)")
     if name == "ray":
         from rmdsl.sweep.ray_backend import RayPool
 
@@ -134,6 +137,7 @@ def run_sweep(
     retries: int | None = None,
     stream=None,
     live: bool | None = None,
+    cpus: tuple[int, ...] | None = None,
 ) -> SweepResult:
     """Makes every run of ``study`` that is not finished (see the module docstring).
 
@@ -147,6 +151,7 @@ def run_sweep(
         retries: Attempts after a crash (default: the study's ``retries``).
         stream: Where progress goes (default: stderr).
         live: Draw a live bar (default: when ``stream`` is a terminal).
+        cpus: Pin the local workers to these CPUs (:mod:`rmdsl.sweep.cpus`).
 
     Raises:
         RmdslError: Existing runs that do not match the study, another
@@ -204,7 +209,8 @@ def run_sweep(
         active: dict[str, Job] = {}
         try:
             # A Ctrl-C while the backend starts (ray.init can wait long for a cluster) ends the sweep at once.
-            pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=retries)
+            pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=retries,
+                                cpus=cpus)
         except BaseException:
             progress.close()
             raise

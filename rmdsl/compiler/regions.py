@@ -27,6 +27,11 @@ to a cube is the largest distance to one of its regions (exact for one
 region, a lower bound for an intersection); to an edge, the smallest over
 its cubes. A cube with no region (all its true propositions non-geometric,
 or none true) is at distance 0: nothing is known that the robot must reach.
+
+For steering a robot *into* a region (composing skills, :mod:`rmdsl.learners.skill_plan`),
+:func:`nearest_point` gives the point of an intersection of regions, less the
+complements of others, nearest to a position and a margin inside: the goal
+handed to a goal-conditioned skill.
 """
 
 from __future__ import annotations
@@ -38,7 +43,10 @@ import numpy as np
 
 from rmdsl.compiler.label_plan import Disc, LabelPlan, Threshold
 
-__all__ = ["Ball", "Interval", "Region", "cube_distance", "edge_cubes", "proposition_regions", "region_distance", "regions_scale"]
+__all__ = [
+    "Ball", "Interval", "Region", "bounding_box", "complement", "contains", "cube_distance", "edge_cubes", "nearest_point",
+    "proposition_regions", "region_distance", "regions_scale",
+]
 
 
 @dataclass(frozen=True)
@@ -96,19 +104,23 @@ def regions_scale(regions: tuple[Region | None, ...]) -> float:
     lows: dict[int, float] = {}
     highs: dict[int, float] = {}
     largest = 1.0
+    for axis, b in _finite_bounds(regions):
+        lows[axis] = min(lows.get(axis, b), b)
+        highs[axis] = max(highs.get(axis, b), b)
+        largest = max(largest, abs(b))
+    spread = max((highs[a] - lows[a] for a in lows), default=0.0)
+    return max(spread, largest)
+
+
+def _finite_bounds(regions: tuple[Region | None, ...]):
+    """``(axis, bound)`` for each finite bound of each region (a ball: its centre ± radius on each axis)."""
     for r in regions:
         if r is None:
             continue
         if isinstance(r, Interval):
-            bounds = [(r.axis, b) for b in (r.low, r.high) if math.isfinite(b)]
+            yield from ((r.axis, b) for b in (r.low, r.high) if math.isfinite(b))
         else:
-            bounds = [(k, c + sign * r.radius) for k, c in enumerate(r.centre) for sign in (-1, 1)]
-        for axis, b in bounds:
-            lows[axis] = min(lows.get(axis, b), b)
-            highs[axis] = max(highs.get(axis, b), b)
-            largest = max(largest, abs(b))
-    spread = max((highs[a] - lows[a] for a in lows), default=0.0)
-    return max(spread, largest)
+            yield from ((k, c + sign * r.radius) for k, c in enumerate(r.centre) for sign in (-1, 1))
 
 
 def edge_cubes(next_state: np.ndarray, possible: np.ndarray, source: int, target: int) -> list[tuple[int, ...]]:
@@ -132,3 +144,115 @@ def cube_distance(cube: tuple[int, ...], regions: tuple[Region | None, ...], pos
         if regions[p] is not None:
             d = np.maximum(d, region_distance(regions[p], positions))
     return d
+
+
+def complement(region: Region) -> Region | None:
+    """The closure of an interval's complement (a half-space, also an :class:`Interval`); ``None`` for a ball (not convex)."""
+    if isinstance(region, Ball):
+        return None
+    if math.isinf(region.high):
+        return Interval(region.axis, -math.inf, region.low)
+    if math.isinf(region.low):
+        return Interval(region.axis, region.high, math.inf)
+    return None  # a bounded interval's complement is two half-spaces: not one region
+
+
+def contains(region: Region, point: np.ndarray, margin: float = 0.0) -> bool:
+    """Whether ``point`` lies in ``region`` at least ``margin`` inside it (a negative margin: at most that far out)."""
+    if isinstance(region, Interval):
+        q = float(point[region.axis])
+        return region.low + margin <= q + 1e-9 and q <= region.high - margin + 1e-9
+    return float(np.linalg.norm(np.asarray(point, dtype=float) - np.asarray(region.centre))) <= region.radius - margin + 1e-9
+
+
+def _shrunk(region: Region, margin: float) -> Region:
+    """``region`` less a band of ``margin`` along its border; a ball keeps at least half its radius."""
+    if isinstance(region, Interval):
+        return Interval(region.axis, region.low + margin, region.high - margin)
+    return Ball(region.centre, region.radius - min(margin, region.radius / 2))
+
+
+def _project(region: Region, point: np.ndarray) -> np.ndarray:
+    out = point.copy()
+    if isinstance(region, Interval):
+        out[region.axis] = min(max(out[region.axis], region.low), region.high)
+        return out
+    centre = np.asarray(region.centre, dtype=float)
+    offset = out - centre
+    norm = float(np.linalg.norm(offset))
+    if norm <= region.radius:
+        return out
+    return centre + offset * (region.radius / norm)
+
+
+def nearest_point(inside: tuple[Region, ...], outside: tuple[Region, ...], point: np.ndarray,
+                  margin: float = 0.0) -> np.ndarray | None:
+    """The point nearest ``point`` that lies ``margin`` deep in every region of ``inside`` and out of every one of ``outside``.
+
+    The convex part (each region of ``inside``, and the complement of each
+    half-space of ``outside``, all shrunk by ``margin``) is projected onto
+    exactly: clamping when it holds only intervals, else Dykstra's
+    alternating projections (which converge to the nearest point of an
+    intersection of convex sets). A ball of ``outside`` is not convex: the
+    point found must simply lie ``margin`` outside it, else there is no
+    answer. So ``None`` means the convex part is empty or the nearest point
+    of it falls in an excluded ball (a lower bound of the geometry: the set
+    may still have other points, which this does not look for).
+
+    Args:
+        inside: Regions the point must lie in (none: the point itself, if allowed).
+        outside: Regions the point must lie out of.
+        point: The position, ``[dim]``.
+        margin: How deep inside (and how far outside) the point must lie.
+    """
+    point = np.asarray(point, dtype=float)
+    convex: list[Region] = [_shrunk(r, margin) for r in inside]
+    balls_out: list[Ball] = []
+    for r in outside:
+        c = complement(r)
+        if c is None:
+            if isinstance(r, Ball):
+                balls_out.append(r)
+                continue
+            return None  # a bounded interval to avoid: not expressible as one region here
+        convex.append(_shrunk(c, margin))
+    for r in convex:
+        if isinstance(r, Interval) and r.low > r.high:
+            return None
+    if all(isinstance(r, Interval) for r in convex):
+        x = point.copy()
+        for r in convex:
+            x = _project(r, x)
+        # Intervals on one axis: their bounds intersect, and clamping once per interval can overshoot; redo per axis.
+        for axis in {r.axis for r in convex}:
+            lo = max((r.low for r in convex if r.axis == axis), default=-math.inf)
+            hi = min((r.high for r in convex if r.axis == axis), default=math.inf)
+            x[axis] = min(max(point[axis], lo), hi)
+    else:
+        x = point.copy()
+        increments = [np.zeros_like(x) for _ in convex]
+        for _ in range(500):
+            before = x.copy()
+            for k, r in enumerate(convex):
+                y = _project(r, x + increments[k])
+                increments[k] = x + increments[k] - y
+                x = y
+            if float(np.max(np.abs(x - before))) < 1e-10:
+                break
+    if not all(contains(r, x, -1e-6) for r in convex):
+        return None  # empty intersection: the projections did not meet
+    if any(contains(b, x, -margin) for b in balls_out):
+        return None  # the nearest point of the convex part is too close to (or in) a ball to avoid
+    return x
+
+
+def bounding_box(regions: tuple[Region | None, ...], dim: int) -> tuple[tuple[float, float], ...] | None:
+    """Per axis, the smallest and largest finite bound of the regions (``None`` when no axis has one)."""
+    lows = [math.inf] * dim
+    highs = [-math.inf] * dim
+    for axis, b in _finite_bounds(regions):
+        lows[axis] = min(lows[axis], b)
+        highs[axis] = max(highs[axis], b)
+    if all(math.isinf(lo) for lo in lows):
+        return None
+    return tuple((lo, hi) if math.isfinite(lo) else (0.0, 0.0) for lo, hi in zip(lows, highs))

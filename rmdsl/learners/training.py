@@ -44,7 +44,7 @@ class TrainResult:
     interrupted: bool
 
 
-def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
+def evaluate(model, env, episodes: int, seed: int | None = None, visits=None) -> dict:
     """Deterministic evaluation episodes: mean/min/max return, completions and successes.
 
     ``successes`` counts the episodes that ended in a terminal accepting
@@ -55,12 +55,16 @@ def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
     Returns are the machine's unshaped rewards. Episodes are independent:
     the first step of each tells the model so (``episode_start``), which
     makes a stateful controller (HRM's running option) start afresh.
+    ``visits``, a :class:`rmdsl.learners.visits.VisitCounter`, counts every
+    episode's machine states and arrows.
     """
     returns, completions, successes = [], [], 0
     const = _constant_table(env)
     accepting_end = _accepting_terminal(env)
     for k in range(episodes):
-        obs, _ = env.reset(seed=None if seed is None else seed + k)
+        obs, reset_info = env.reset(seed=None if seed is None else seed + k)
+        if visits is not None:
+            visits.start(reset_info["rm_state"])
         done = False
         total, count = 0.0, 0
         start = True
@@ -69,6 +73,8 @@ def evaluate(model, env, episodes: int, seed: int | None = None) -> dict:
             start = False
             obs, _, terminated, truncated, info = env.step(action)
             total += info["rm_reward"]
+            if visits is not None:
+                visits.step(info["rm_state"], info["rm_next_state"])
             if const[info["rm_state"], info["rm_valuation"]] > 0:
                 count += 1
             done = terminated or truncated
@@ -105,7 +111,7 @@ def _accepting_terminal(env) -> np.ndarray:
 
 
 @contextlib.contextmanager
-def _graceful_interrupt(callback: TrainingCallback):
+def graceful_interrupt(callback: TrainingCallback):
     """First Ctrl-C: stop at the end of the current rollout (a consistent state); second: abort."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -223,7 +229,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
     callback.log_interrupted(in_progress, model.num_timesteps)
     remaining = config.total_steps - model.num_timesteps
     interrupted = False
-    with _graceful_interrupt(callback):
+    with graceful_interrupt(callback):
         try:
             callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else callback
             model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not resume, log_interval=None)

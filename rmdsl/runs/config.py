@@ -49,7 +49,7 @@ from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
     "ALGOS", "BACKENDS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig", "check_key", "coerce",
-    "load_yaml", "make_config", "parse_set", "setting",
+    "load_yaml", "make_config", "parse_set", "rule_of", "setting",
 ]
 
 #: The ``algo`` names, from the registry (:mod:`rmdsl.runs.algorithms`), which
@@ -290,7 +290,7 @@ class TrainConfig:
 _KINDS = {int: "int", float: "float", bool: "bool", str: "str"}
 
 
-def _rule_of(annotation: Any, constraints: Mapping[str, Any]) -> Rule:
+def rule_of(annotation: Any, constraints: Mapping[str, Any]) -> Rule:
     """A key's rule: the kind and optionality its annotation says, with its declared constraints."""
     args = typing.get_args(annotation)
     optional = type(None) in args
@@ -305,7 +305,7 @@ def _rule_of(annotation: Any, constraints: Mapping[str, Any]) -> Rule:
 
 _HINTS = typing.get_type_hints(TrainConfig)
 #: The rule of every config key, derived from :class:`TrainConfig`'s fields.
-RULES: Mapping[str, Rule] = {f.name: _rule_of(_HINTS[f.name], f.metadata["rule"]) for f in fields(TrainConfig)}
+RULES: Mapping[str, Rule] = {f.name: rule_of(_HINTS[f.name], f.metadata["rule"]) for f in fields(TrainConfig)}
 _DEFAULTS = {k: v for k, v in TrainConfig(task="").to_dict().items()}
 
 KEYS = tuple(f.name for f in fields(TrainConfig))

@@ -1,0 +1,138 @@
+"""A domain's environment as a goal-reaching task, in the form hindsight relabelling needs.
+
+Observations are GoalEnv-style dicts: ``observation`` (the environment's own
+observation, positions included), ``achieved_goal`` (the robot's position,
+read from the observation's position columns) and ``desired_goal`` (the
+goal). Each episode draws a goal uniformly from the domain's goal box
+(:class:`rmdsl.compiler.skill_domains.SkillDomain`; on the point masses,
+within their walls); on the point masses the
+start is drawn from the same box too (they can be placed anywhere; a MuJoCo
+robot starts where its environment puts it, and is carried away from there
+by its own episodes).
+
+Reward per step::
+
+    r = reward_ctrl + success_reward · [‖achieved − goal‖ <= tolerance]
+
+the environment's control cost (``info["reward_ctrl"]``, every domain here
+has one) kept as the step cost, and a success reward; the episode ends
+(``terminated``) on reaching the goal, else at the time limit (truncated).
+:meth:`GoalReachEnv.compute_reward` and :meth:`GoalReachEnv.compute_terminated`
+compute both for relabelled goals, vectorised, from the stored ``info``.
+
+So that the run layer logs skill episodes as it logs a task's
+(:class:`rmdsl.learners.callbacks.TrainingCallback`: ``episodes.csv`` with
+returns, completions and visits), each step's ``info`` also carries the
+reward-machine keys of a two-state machine: ``u0`` on the way, ``u1`` the
+goal reached; valuation 1 is "within tolerance", so a completion is a
+success (:data:`REACH_REWARD_CONSTANT`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rmdsl.compiler.skill_domains import SkillDomain
+from rmdsl.envs.factory import make_base_env
+
+__all__ = ["REACH_REWARD_CONSTANT", "GoalReachEnv", "skill_observation"]
+
+#: The constant rewards of the two-state machine the episodes are logged as: reaching (valuation 1 in ``u0``) pays.
+REACH_REWARD_CONSTANT = np.array([[0.0, 1.0], [0.0, 0.0]])
+
+
+def skill_observation(env_obs: np.ndarray, columns: tuple[int, ...], goal: np.ndarray) -> dict[str, np.ndarray]:
+    """The skill's observation of an environment observation and a goal (also how a composed policy asks it)."""
+    env_obs = np.asarray(env_obs, dtype=np.float32)
+    return {
+        "achieved_goal": env_obs[list(columns)].copy(),
+        "desired_goal": np.asarray(goal, dtype=np.float32).copy(),
+        "observation": env_obs,
+    }
+
+
+class GoalReachEnv(gym.Env):
+    """The goal-reaching task of a domain (see the module docstring).
+
+    Args:
+        domain: The domain.
+        tolerance: How near counts as reached.
+        success_reward: The reward on reaching the goal.
+        max_episode_steps: The time limit.
+        render_mode: Passed to the environment.
+    """
+
+    def __init__(self, domain: SkillDomain, tolerance: float, success_reward: float, max_episode_steps: int,
+                 render_mode: str | None = None) -> None:
+        super().__init__()
+        kwargs = dict(domain.env_kwargs)
+        if render_mode is not None:
+            kwargs["render_mode"] = render_mode
+        self.env = make_base_env(domain.env_id, max_episode_steps, kwargs)
+        self.domain = domain
+        self.columns = domain.position_columns
+        self.tolerance = float(tolerance)
+        self.success_reward = float(success_reward)
+        self.box = np.asarray(domain.goal_box, dtype=np.float64)
+        walls = getattr(self.env.unwrapped, "bounds", None)
+        if walls is not None:
+            # The point masses stop at walls: a goal beyond one could never be reached.
+            self.box = np.clip(self.box, -(walls - self.tolerance), walls - self.tolerance)
+        inner = self.env.observation_space
+        dim = domain.dim
+        goal_space = spaces.Box(low=self.box[:, 0].astype(np.float32), high=self.box[:, 1].astype(np.float32), dtype=np.float32)
+        self.observation_space = spaces.Dict({
+            "achieved_goal": spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32),
+            "desired_goal": goal_space,
+            "observation": spaces.Box(-np.inf, np.inf, shape=inner.shape, dtype=np.float32),
+        })
+        self.action_space = self.env.action_space
+        self.render_mode = render_mode
+        # Placing the start needs the environment's own reset option; only the point masses have one.
+        self._placeable = domain.env_id.startswith("rmdsl/PointMass")
+        self.goal = self.box.mean(axis=1)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        goal = options.pop("goal", None)
+        self.goal = self.np_random.uniform(self.box[:, 0], self.box[:, 1]) if goal is None else np.asarray(goal, dtype=np.float64)
+        inner = {}
+        if self._placeable and "position" not in options:
+            inner["position"] = self.np_random.uniform(self.box[:, 0], self.box[:, 1])
+        inner.update(options)
+        obs, info = self.env.reset(seed=int(self.np_random.integers(2**31 - 1)), options=inner or None)
+        return skill_observation(obs, self.columns, self.goal), info
+
+    def step(self, action):
+        obs, _, env_terminated, truncated, info = self.env.step(action)
+        out = skill_observation(obs, self.columns, self.goal)
+        reached = bool(self.compute_terminated(out["achieved_goal"], out["desired_goal"], info))
+        reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
+        info = dict(info, is_success=reached, rm_reward=reward, rm_state=0, rm_valuation=int(reached),
+                    rm_next_state=int(reached))
+        return out, reward, reached or env_terminated, truncated and not reached, info
+
+    def compute_terminated(self, achieved_goal, desired_goal, info=None) -> np.ndarray | bool:
+        """Whether each achieved goal lies within the tolerance of its desired goal."""
+        d = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64), axis=-1)
+        return d <= self.tolerance
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
+        """``reward_ctrl + success_reward · reached`` for each row (``info``: one dict or a sequence of them)."""
+        reached = self.compute_terminated(achieved_goal, desired_goal)
+        if isinstance(info, dict):
+            ctrl = float(info.get("reward_ctrl", 0.0))
+        else:
+            ctrl = np.array([float(i.get("reward_ctrl", 0.0)) for i in info])
+        return ctrl + self.success_reward * reached
+
+    def render(self):
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()

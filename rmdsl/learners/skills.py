@@ -1,0 +1,268 @@
+"""Training goal-conditioned skills (``rmc skills DOMAIN``): SAC with hindsight relabelling of goals.
+
+The learner is stable-baselines3's SAC on the GoalEnv-style task of
+:mod:`rmdsl.envs.goal_env`, with SB3's HER buffer (goals relabelled at
+sample time with goals achieved later in the same episode, ``future``).
+Deliberate departure from SB3's buffer (:class:`ReachHerBuffer`): a
+relabelled transition that reaches its new goal is *terminal*, as the real
+episode would have been; SB3 keeps the stored flag, which lets the critic
+bootstrap past a goal the episode ends on.
+
+The run is an ordinary run directory, written by the run layer
+(:class:`rmdsl.runs.run_dir.RunDir`: ``config.yaml``, checkpoints with
+manifests and replay buffers, resume, ``episodes.csv`` by
+:class:`rmdsl.learners.callbacks.TrainingCallback`, ``eval.csv``). Its
+``task.rm`` holds a comment only: a skill has no task.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from rmdsl.compiler.skill_domains import SkillDomain, skill_domain
+from rmdsl.envs.goal_env import REACH_REWARD_CONSTANT, GoalReachEnv
+from rmdsl.errors import RmdslError
+from rmdsl.learners.callbacks import TrainingCallback
+from rmdsl.learners.subnormals import flushing_subnormals
+from rmdsl.learners.training import TrainResult, graceful_interrupt
+from rmdsl.runs import checkpoint_manifest
+from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
+from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, WRITER_LOCK, RunDir
+from rmdsl.runs.skill_config import RESUMABLE, SkillConfig, is_skill_config, make_skill_config
+
+__all__ = ["ReachHerBuffer", "Skill", "evaluate_skill", "load_skill", "make_goal_env", "train_skill"]
+
+
+class ReachHerBuffer(HerReplayBuffer):
+    """SB3's HER buffer whose relabelled transitions end where they reach their goal (see the module docstring)."""
+
+    def _sample_goals(self, batch_indices, env_indices):
+        goals = super()._sample_goals(batch_indices, env_indices)
+        self._relabelled = goals  # the goals of the virtual samples being built (read just below)
+        return goals
+
+    def _get_virtual_samples(self, batch_indices, env_indices, env=None):
+        samples = super()._get_virtual_samples(batch_indices, env_indices, env)
+        achieved = self.next_observations["achieved_goal"][batch_indices, env_indices]
+        reached = self.env.env_method("compute_terminated", achieved, self._relabelled, None, indices=[0])[0]
+        return samples._replace(dones=self.to_torch(np.asarray(reached, dtype=np.float32).reshape(-1, 1)))
+
+
+def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalReachEnv:
+    """The goal-reaching environment of a skill configuration (the domain's tolerance and time limit unless set)."""
+    domain = skill_domain(config.skill)
+    return GoalReachEnv(
+        domain,
+        config.tolerance if config.tolerance is not None else domain.tolerance,
+        config.success_reward,
+        config.max_episode_steps or domain.max_episode_steps,
+        render_mode=render_mode,
+    )
+
+
+def _build(config: SkillConfig, env) -> SAC:
+    return SAC(
+        "MultiInputPolicy", env,
+        replay_buffer_class=ReachHerBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": config.her_goals, "goal_selection_strategy": "future"},
+        learning_rate=config.learning_rate, buffer_size=config.buffer_size, learning_starts=config.learning_starts,
+        batch_size=config.batch_size, tau=config.tau, gamma=config.gamma, gradient_steps=config.gradient_steps,
+        policy_kwargs={"net_arch": list(config.net_arch)}, seed=config.seed, device=config.device, verbose=0,
+    )
+
+
+def evaluate_skill(model, env: GoalReachEnv, episodes: int, seed: int) -> dict:
+    """Deterministic episodes towards goals drawn from the domain's box (seeded): returns, successes, distances.
+
+    The keys of :func:`rmdsl.learners.training.evaluate` (a completion is a
+    success), and ``mean_final_distance``: how far from its goal each
+    episode ended.
+    """
+    returns, reached, distances = [], [], []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        total, done, success = 0.0, False, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            success = bool(info["is_success"])
+            done = terminated or truncated
+        returns.append(total)
+        reached.append(success)
+        distances.append(float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
+    return {
+        "mean_return": float(np.mean(returns)),
+        "min_return": float(np.min(returns)),
+        "max_return": float(np.max(returns)),
+        "mean_completions": float(np.mean(reached)),
+        "min_completions": int(np.min(reached)),
+        "successes": int(np.sum(reached)),
+        "mean_final_distance": round(float(np.mean(distances)), 4),
+    }
+
+
+def _task_text(config: SkillConfig) -> str:
+    return (f"# rmc skills: a goal-conditioned skill for the domain {config.skill}; it has no task.\n"
+            f"# Use it with: rmc solve TASK --skills RUN\n")
+
+
+@flushing_subnormals()
+def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = False,
+                total_steps: int | None = None, progress: bool | None = None) -> TrainResult:
+    """Trains (or resumes, with ``config`` ``None``) the skill run in ``out``.
+
+    Args:
+        config: The configuration of a new run (``None`` to resume).
+        out: The run directory.
+        resume: Continue from the newest intact checkpoint in ``out``.
+        total_steps: On resume, a larger budget (``None`` keeps it).
+        progress: On resume, show the progress bar or not.
+
+    Raises:
+        RmdslError: An existing run without ``resume``, nothing to resume,
+            a run directory that is not a skill run's, or another process
+            training it.
+    """
+    rundir = RunDir(out)
+    if resume:
+        stored = rundir.read_config()
+        if not is_skill_config(stored):
+            raise RmdslError(f"{rundir.path} is a task's run, not a skill run; resume it with rmc train --resume {rundir.path}")
+        changes = {k: v for k, v in (("total_steps", total_steps), ("progress", progress)) if v is not None}
+        config = make_skill_config(stored, changes)
+        if config.total_steps < int(stored["total_steps"]):
+            raise RmdslError(f"{rundir.path} trains to {stored['total_steps']} steps; a resume may train longer, not shorter")
+    assert config is not None
+    made = not rundir.path.exists()
+    rundir.path.mkdir(parents=True, exist_ok=True)
+    try:
+        with rundir.writer_lock():
+            return _train(config, rundir, resume, stored_steps=int(stored["total_steps"]) if resume else None)
+    except BaseException:
+        if not (rundir.path / CONFIG).exists():
+            (rundir.path / WRITER_LOCK).unlink(missing_ok=True)
+            if made and not any(rundir.path.iterdir()):
+                rundir.path.rmdir()
+        raise
+
+
+def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int | None) -> TrainResult:
+    if config.torch_threads:
+        th.set_num_threads(config.torch_threads)
+    env = Monitor(make_goal_env(config))
+    episodes_done, hours = 0, 0.0
+    if resume:
+        model, state = _restore(rundir, env)
+        rundir.extend(config.to_yaml(), config.total_steps, stored_steps)
+        episodes_done, hours = state["episodes"], state["hours"]
+        rundir.truncate_log(EPISODES, state["step"], max_episode=episodes_done)
+        rundir.truncate_log(EVAL, state["step"])
+    else:
+        rundir.create(config.to_yaml(), _task_text(config), config.seed)
+        model = _build(config, env)
+    if model.num_timesteps >= config.total_steps:
+        rundir.save_final(model)
+        env.close()
+        return TrainResult(rundir.path, model.num_timesteps, episodes_done, False)
+    model.set_logger(configure(str(rundir.path / "tb"), ["tensorboard"]))
+    eval_env = make_goal_env(config)
+    callback = TrainingCallback(
+        rundir, 2, REACH_REWARD_CONSTANT, config.total_steps, config.checkpoint_every, config.eval_every,
+        lambda m: evaluate_skill(m, eval_env, config.eval_episodes, config.seed + 10_000),
+        config.progress, episodes_done, config.log_every, hours,
+    )
+    interrupted = False
+    with graceful_interrupt(callback):
+        try:
+            model.learn(total_timesteps=config.total_steps - model.num_timesteps, callback=callback,
+                        reset_num_timesteps=not resume, log_interval=None)
+        except KeyboardInterrupt:
+            interrupted = True
+    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
+    if not interrupted:
+        rundir.save_final(model)
+    env.close()
+    eval_env.close()
+    return TrainResult(rundir.path, model.num_timesteps, callback.episodes, interrupted)
+
+
+def _restore(rundir: RunDir, env) -> tuple[SAC, dict]:
+    """The model (with its replay buffer) and ``state.json`` of the newest checkpoint that verifies and loads."""
+    problems = []
+    for ckpt in rundir.checkpoint_dirs():
+        try:
+            checkpoint_manifest.verify(ckpt)
+            state = rundir.read_state(ckpt)
+            try:
+                model = SAC.load(ckpt / "model.zip", env=env)
+                model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+            except Exception as exc:  # bad bytes fail in zipfile, torch, pickle or SB3 with many types
+                raise CheckpointDamaged(ckpt, [("model.zip", f"cannot be loaded ({type(exc).__name__}: {exc})")]) from exc
+        except CheckpointDamaged as exc:
+            problems.append(str(exc))
+            print(f"rmc skills: checkpoint {ckpt.name} is damaged: {exc}", file=sys.stderr)
+            continue
+        print(f"rmc skills: resuming from checkpoint {ckpt.name} (step {state['step']})", file=sys.stderr)
+        return model, state
+    if not problems:
+        raise RmdslError(f"{rundir.path} has no complete checkpoint to resume from")
+    raise RmdslError(f"{rundir.path}: every checkpoint is damaged, nothing to resume from:\n  " + "\n  ".join(problems))
+
+
+class Skill:
+    """A trained skill, loaded for use: ``predict(skill observation) -> action``.
+
+    Attributes:
+        config: The run's configuration.
+        domain: Its domain.
+        tolerance: How near its goals count as reached.
+        model: The SAC model.
+    """
+
+    def __init__(self, config: SkillConfig, model) -> None:
+        self.config = config
+        self.domain: SkillDomain = skill_domain(config.skill)
+        self.tolerance = config.tolerance if config.tolerance is not None else self.domain.tolerance
+        self.model = model
+
+    def predict(self, obs: dict, deterministic: bool = True) -> np.ndarray:
+        return self.model.predict(obs, deterministic=deterministic)[0]
+
+
+def load_skill(path: str | Path) -> Skill:
+    """The skill stored in a run directory: its final model, else its newest intact checkpoint's.
+
+    Raises:
+        RmdslError: Not a run directory, a task's run (not a skill's), or no usable model.
+    """
+    rundir = RunDir(path)
+    stored = rundir.read_config()
+    if not is_skill_config(stored):
+        raise RmdslError(f"{rundir.path} is a task's run, not a skill run (made by rmc skills DOMAIN)")
+    config = replace(make_skill_config(stored), progress=False)
+    final = rundir.path / FINAL_MODEL
+    candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in rundir.checkpoint_dirs()]
+    problems = []
+    for model_path in candidates:
+        try:
+            if model_path != final:
+                checkpoint_manifest.verify(model_path.parent, only=[model_path.name])
+            # SB3 insists on an env for a model saved with a HER buffer, though only the policy is used.
+            return Skill(config, SAC.load(model_path, env=make_goal_env(config), device=config.device))
+        except CheckpointDamaged as exc:
+            problems.append(str(exc))
+        except Exception as exc:  # noqa: BLE001 - bad bytes fail in zipfile, torch or SB3 with many types
+            problems.append(f"{model_path}: cannot be loaded ({type(exc).__name__}: {exc})")
+    if not candidates:
+        raise RmdslError(f"{rundir.path} has no final model and no checkpoint")
+    raise RmdslError(f"{rundir.path}: no usable model:\n  " + "\n  ".join(problems))

@@ -1,0 +1,104 @@
+"""The configuration of a skill run (``rmc skills``): one goal-conditioned policy for a domain.
+
+A skill run is an ordinary run directory (:mod:`rmdsl.runs.run_dir`:
+``config.yaml``, checkpoints, resume, ``eval.csv``, ``episodes.csv``); only
+its configuration differs from a task's, because it has no task: its
+``config.yaml`` holds a :class:`SkillConfig`, marked by the key ``skill``
+(the domain's name), which no :class:`~rmdsl.runs.config.TrainConfig` has.
+Each key is declared once, as a field, with the same rules and the same one
+coercion as the training configuration (:func:`rmdsl.runs.config.setting`,
+:func:`rmdsl.runs.rules.check_value`).
+
+The learner is SAC with hindsight relabelling of goals
+(:mod:`rmdsl.learners.skills`); its settings mirror the training
+configuration's, with defaults suited to reaching goals (a 256 batch, as
+HER's usual setups, and 1000 steps before learning).
+"""
+
+from __future__ import annotations
+
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import yaml
+
+from rmdsl.errors import RmdslError, did_you_mean
+from rmdsl.runs.config import MAX_SEED, MAX_STEPS, MAX_TIME_LIMIT, rule_of, setting
+from rmdsl.runs.rules import Rule, check_value, shown
+
+__all__ = ["SKILL_KEY", "SKILL_RULES", "SkillConfig", "is_skill_config", "make_skill_config"]
+
+#: The key that marks a stored configuration as a skill run's.
+SKILL_KEY = "skill"
+#: Keys a resumed skill run may change.
+RESUMABLE = ("total_steps", "progress")
+
+
+@dataclass(frozen=True)
+class SkillConfig:
+    """Everything that defines a skill run.
+
+    ``None`` means "the domain's": ``tolerance`` and ``max_episode_steps``
+    (:class:`rmdsl.compiler.skill_domains.SkillDomain`).
+    """
+
+    skill: str = setting("", shown="a domain: point1d, point2d, half_cheetah or ant")
+    total_steps: int = setting(100_000, low=1, high=MAX_STEPS)
+    seed: int = setting(0, low=0, high=MAX_SEED)
+    # the reward on reaching the goal; the tasks' completion reward, so the control cost stays small beside it
+    success_reward: float = setting(1000.0, low=0.0, high=1e9, low_open=True)
+    tolerance: float | None = setting(None, low=0.0, high=1e6, low_open=True, why="null: the domain's")
+    max_episode_steps: int | None = setting(None, low=1, high=MAX_TIME_LIMIT, why="null: the domain's")
+    # hindsight relabelling: virtual goals per real one, drawn from the rest of the episode ("future")
+    her_goals: int = setting(4, low=0, high=64)
+    gamma: float = setting(0.98, low=0.0, high=1.0, low_open=True)
+    learning_rate: float = setting(1e-3, low=0.0, high=1.0, low_open=True)
+    batch_size: int = setting(256, low=1, high=MAX_STEPS)
+    buffer_size: int = setting(1_000_000, low=1, high=MAX_STEPS)
+    learning_starts: int = setting(1000, low=0, high=MAX_STEPS)
+    tau: float = setting(0.005, low=0.0, high=1.0, low_open=True)
+    gradient_steps: int = setting(1, low=1, high=1024)
+    net_arch: list[int] = setting(factory=lambda: [256, 256], low=1, high=65_536, max_len=64)
+    device: str = setting("cpu", choices=("cpu", "auto", "cuda"))
+    torch_threads: int = setting(1, low=0, high=1024, why="0 keeps torch's own choice")
+    checkpoint_every: int = setting(50_000, low=0, high=MAX_STEPS, why="0 never checkpoints before the end")
+    eval_every: int = setting(10_000, low=0, high=MAX_STEPS, why="0 never evaluates")
+    eval_episodes: int = setting(10, low=1, high=10**6)
+    log_every: int = setting(1000, low=1, high=MAX_STEPS)
+    progress: bool = setting(True)
+
+    def to_yaml(self) -> str:
+        """The configuration as YAML text (``config.yaml``)."""
+        return yaml.safe_dump({f.name: getattr(self, f.name) for f in fields(self)}, sort_keys=False)
+
+
+_HINTS = typing.get_type_hints(SkillConfig)
+#: The rule of every key, derived from :class:`SkillConfig`'s fields.
+SKILL_RULES: Mapping[str, Rule] = {f.name: rule_of(_HINTS[f.name], f.metadata["rule"]) for f in fields(SkillConfig)}
+
+
+def is_skill_config(stored: Mapping[str, Any]) -> bool:
+    """Whether a stored ``config.yaml`` is a skill run's (it has the key ``skill``)."""
+    return SKILL_KEY in stored
+
+
+def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
+    """A validated skill configuration from layers applied in order (later wins), each value coerced once.
+
+    Raises:
+        RmdslError: An unknown key (naming the nearest), a value outside its
+            rule, or an unknown domain.
+    """
+    from rmdsl.compiler.skill_domains import skill_domain
+
+    values: dict[str, Any] = {}
+    for layer in layers:
+        for key, value in layer.items():
+            if key not in SKILL_RULES:
+                raise RmdslError(f"unknown skill setting {shown(key)}{did_you_mean(str(key), SKILL_RULES, '; ')}")
+            values[key] = check_value(value, SKILL_RULES[key], key)
+    config = SkillConfig(**values)
+    skill_domain(config.skill)
+    return config

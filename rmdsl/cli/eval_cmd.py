@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -21,23 +20,39 @@ def register(sub) -> None:
     p.add_argument("run_dir", type=nonempty, metavar="RUN", help="a run directory written by rmc train")
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode, 0 to 2147483647 (default: 12345)")
-    p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
+    p.add_argument(
+        "--video", type=nonempty, metavar="OUT.mp4",
+        help="record the first episode to an MP4 file: the camera follows the robot, the task's points and "
+             "regions are drawn, a caption shows the machine state, the true propositions, reward and return",
+    )
+    p.add_argument(
+        "--trace", type=nonempty, metavar="OUT",
+        help="draw the machine with how often the episodes visited each state and edge "
+             "(.dot, .svg, .png or .pdf; all but .dot need Graphviz)",
+    )
     p.set_defaults(run=run)
 
 
-def _prepare_offscreen() -> None:
-    # MuJoCo picks its GL backend when first imported: EGL (GPU driver, or
-    # Mesa's software EGL) or OSMesa. Choose one that exists before that.
-    if "MUJOCO_GL" in os.environ:
-        return
-    import ctypes.util
+def check_trace_path(text: str) -> Path:
+    """The ``--trace`` target: a diagram file that can be written, checked before any episode runs.
 
-    for backend, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
-        if ctypes.util.find_library(lib):
-            os.environ["MUJOCO_GL"] = backend
-            if backend == "osmesa":
-                os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-            return
+    Raises:
+        RmdslError: A suffix that names no diagram format, a directory, a
+            missing folder, or a format that needs Graphviz's ``dot`` when it
+            is not installed.
+    """
+    from rmdsl.cli.render_cmd import check_output
+    from rmdsl.render.graphviz_render import DOT_NOT_FOUND, have_dot
+
+    path = Path(text)
+    if path.is_dir():
+        raise RmdslError(f"--trace {text} is a directory; name a diagram file")
+    check_output(path, "--trace")
+    if not path.parent.is_dir():
+        raise RmdslError(f"--trace {text}: no folder {path.parent}")
+    if path.suffix.lower() not in (".dot", ".gv") and not have_dot():
+        raise RmdslError(f"--trace {text}: {DOT_NOT_FOUND}")
+    return path
 
 
 def check_video_path(text: str) -> Path:
@@ -68,16 +83,22 @@ def run(args: argparse.Namespace) -> int:
 
     args.episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
+    if args.trace:
+        check_trace_path(args.trace)
     if args.video:
         check_video_path(args.video)
-        _prepare_offscreen()
+        from rmdsl.envs.offscreen import choose_gl_backend
+
+        choose_gl_backend()  # before anything imports MuJoCo, which reads MUJOCO_GL once
     from rmdsl.learners.evaluation import evaluate_run
 
-    report = evaluate_run(Path(args.run_dir), args.episodes, seed=args.seed, video=args.video)
+    report = evaluate_run(Path(args.run_dir), args.episodes, seed=args.seed, video=args.video, trace=args.trace)
     print(f"run {args.run_dir}: {report['model']}")
     print(f"  episodes:    {args.episodes}")
     print(f"  return:      mean {report['mean_return']:.1f}, min {report['min_return']:.1f}, max {report['max_return']:.1f}")
     print(f"  completions: mean {report['mean_completions']:.2f} per episode")
     if args.video:
-        print(f"  video:       {args.video}", file=sys.stderr)
+        print(f"  video:       {args.video} ({report['frames']} frames)", file=sys.stderr)
+    if args.trace:
+        print(f"  trace:       {args.trace}", file=sys.stderr)
     return 0

@@ -24,8 +24,10 @@ def register(sub) -> None:
     p.set_defaults(run=run)
 
 
-def check_output(out: Path) -> None:
+def check_output(out: Path, flag: str = "-o") -> None:
     """Fails unless ``out``'s suffix names a format ``rmc render`` writes (before any work is done).
+
+    ``flag`` is the option that named ``out``, for the message.
 
     Raises:
         RmdslError: An unknown suffix or none, listing the supported ones.
@@ -36,7 +38,7 @@ def check_output(out: Path) -> None:
     if out.suffix.lower() not in suffixes:
         shown = f"suffix {out.suffix!r}" if out.suffix else "no suffix"
         raise RmdslError(
-            f"-o {out}: cannot tell the diagram format ({shown}); "
+            f"{flag} {out}: cannot tell the diagram format ({shown}); "
             f"name a file ending in {', '.join(suffixes)} (.gv is DOT too)"
         )
 

@@ -200,6 +200,10 @@ class PointMassEnv(gymnasium.Env):
 
         self._background: np.ndarray | None = None
         self._disk_offsets: tuple[np.ndarray, np.ndarray] | None = None
+        # What show_task() asked to draw, and the half-width of the square shown (the arena by default).
+        self._points: list[tuple[float, ...]] = []
+        self._regions: list[tuple[tuple[int, int, int], Any]] = []
+        self._view = self.bounds
 
     # ------------------------------------------------------------------ state
 
@@ -420,19 +424,84 @@ class PointMassEnv(gymnasium.Env):
         img[rows, cols] = (220, 40, 40)
         return img
 
+    def show_task(self, points, regions) -> None:
+        """Draws a task's points and regions in every later frame, zoomed to them.
+
+        Args:
+            points: ``(name, coordinates)`` pairs (names are not drawn: the
+                frames are too small for text).
+            regions: ``(rgb, region)`` pairs, each region a
+                :class:`rmdsl.compiler.regions.Interval` or
+                :class:`~rmdsl.compiler.regions.Ball` over the position axes;
+                drawn as a tint with its boundary in ``rgb``.
+
+        The frame shows the square (or segment) that holds every finite
+        bound with a margin of half their spread, at most the arena; the
+        mass is drawn at the frame's edge while it is outside.
+        """
+        from rmdsl.compiler.regions import Ball
+
+        self._points = [tuple(float(c) for c in coords) for _, coords in points]
+        self._regions = list(regions)
+        finite = [abs(c) for p in self._points for c in p]
+        for _, r in self._regions:
+            if isinstance(r, Ball):
+                finite += [abs(c) + r.radius for c in r.centre]
+            else:
+                finite += [abs(b) for b in (r.low, r.high) if math.isfinite(b)]
+        reach = max(finite, default=0.0)
+        self._view = self.bounds if reach == 0 else min(self.bounds, 1.5 * reach + 1.0)
+        self._background = None
+
     def _to_pixel(self, coord: float, extent: int) -> int:
-        """Map a coordinate in ``[-bounds, bounds]`` to a pixel index."""
-        frac = (coord + self.bounds) / (2.0 * self.bounds)
+        """Map a coordinate in the shown ``[-view, view]`` to a pixel index."""
+        frac = (coord + self._view) / (2.0 * self._view)
         return int(round(frac * (extent - 1)))
 
     def _make_background(self) -> np.ndarray:
-        """White canvas with grey axes through the origin."""
+        """White canvas with grey axes through the origin, and the task's regions and points."""
+        from rmdsl.compiler.regions import Ball
+
         height, width = self._RENDER_SIZE_1D if self.dim == 1 else self._RENDER_SIZE_2D
         img = np.full((height, width, 3), 255, dtype=np.uint8)
+        # Pixel centres in world coordinates (rows grow downwards, so y is flipped).
+        xs = (np.arange(width) / (width - 1) * 2 - 1) * self._view
+        ys = (1 - np.arange(height) / (height - 1) * 2) * self._view
+        for rgb, region in self._regions:
+            colour = np.asarray(rgb, dtype=np.float64)
+            if isinstance(region, Ball):
+                cx = region.centre[0]
+                cy = region.centre[1] if self.dim == 2 else 0.0
+                gy, gx = (ys[:, None] - cy if self.dim == 2 else np.zeros((height, 1))), xs[None, :] - cx
+                d = np.sqrt(gx * gx + gy * gy)
+                inside = d <= region.radius
+                edge = np.abs(d - region.radius) <= self._view / width * 1.5
+            else:
+                q = np.broadcast_to(xs[None, :] if region.axis == 0 else ys[:, None], (height, width))
+                inside = (q >= region.low) & (q <= region.high)
+                step = 2 * self._view / (width if region.axis == 0 else height)
+                edge = np.zeros_like(inside)
+                for b in (region.low, region.high):
+                    if math.isfinite(b):
+                        edge |= np.abs(q - b) <= step * 0.75
+            img[inside] = (0.75 * img[inside] + 0.25 * colour).astype(np.uint8)
+            img[edge] = rgb
         grey = (180, 180, 180)
         if self.dim == 1:
             img[height // 2, :] = grey
         else:
             img[height - 1 - self._to_pixel(0.0, height), :] = grey
         img[:, self._to_pixel(0.0, width)] = grey
+        ink = (60, 60, 60)
+        for p in self._points:
+            col = self._to_pixel(p[0], width)
+            if not 0 <= col < width:
+                continue
+            if self.dim == 1:
+                img[height // 2 - 12 : height // 2 + 13, max(col - 1, 0) : col + 2] = ink
+            else:
+                row = height - 1 - self._to_pixel(p[1], height)
+                if 0 <= row < height:
+                    img[max(row - 4, 0) : row + 5, col] = ink
+                    img[row, max(col - 4, 0) : col + 5] = ink
         return img

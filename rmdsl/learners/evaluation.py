@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from rmdsl.errors import RmdslError
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
@@ -15,13 +13,9 @@ from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.run_dir import FINAL_MODEL, RunDir
 from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.training import evaluate
-
-
-OFFSCREEN_HINT = (
-    "MuJoCo videos need an offscreen renderer: EGL (an EGL-capable GPU driver, or Mesa's libegl1 with "
-    "libgl1-mesa-dri) or OSMesa (apt-get install libosmesa6); rmc eval picks whichever is installed, "
-    "or set MUJOCO_GL=egl|osmesa yourself."
-)
+from rmdsl.learners.video import record_video
+from rmdsl.learners.visits import VisitCounter
+from rmdsl.render import graphviz_render
 
 
 def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, Path]:
@@ -55,8 +49,17 @@ def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, P
 
 
 @flushing_subnormals()
-def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None) -> dict:
-    """Loads a run's model and evaluates it; optionally records the first episode.
+def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None, trace: str | None = None) -> dict:
+    """Loads a run's model and evaluates it; optionally records the first episode and draws a trace.
+
+    Args:
+        path: The run directory.
+        episodes: How many deterministic episodes.
+        seed: The first episode's reset seed (episode ``k`` gets ``seed + k``).
+        video: An MP4 file for the first episode (:func:`rmdsl.learners.video.record_video`).
+        trace: A diagram file (``.dot``, ``.svg``, ``.png``, ``.pdf``): the
+            machine with how often every episode visited each state and arrow
+            (:class:`rmdsl.render.dot.Visits`).
 
     Runs with subnormals flushed, as training did (:mod:`rmdsl.learners.subnormals`).
     """
@@ -64,41 +67,13 @@ def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = N
     resolved = ResolvedRun.stored(path, progress=False)  # the task text stored with the run, not the task file
     env = build_env(resolved, shaped=False)
     model, model_path = _load_best_model(run, resolved, env)
-    report = evaluate(model, env, episodes, seed=seed)
+    counter = VisitCounter() if trace else None
+    report = evaluate(model, env, episodes, seed=seed, visits=counter)
     report["model"] = str(model_path)
     env.close()
+    if counter is not None:
+        graphviz_render.render(resolved.task.machine, trace, visits=counter.visits())
     if video:
-        record_video(resolved, model, video, seed)
+        report["frames"] = record_video(resolved, model, video, seed)
     return report
 
-
-def record_video(run: ResolvedRun, model, out: str, seed: int) -> None:
-    """Records one deterministic episode to an MP4 file."""
-    import imageio.v2 as imageio
-
-    env = run.make_env(render_mode="rgb_array")
-    frames = []
-    obs, _ = env.reset(seed=seed)
-    done = False
-    start = True  # a new episode for stateful controllers (HRM's option), as in evaluate()
-    try:
-        while not done:
-            action, _ = model.predict(obs, episode_start=np.array([start]), deterministic=True)
-            start = False
-            obs, _, terminated, truncated, _ = env.step(action)
-            frame = env.render()
-            if frame is None:
-                raise RmdslError("the environment returned no frame")
-            frames.append(np.asarray(frame))
-            done = terminated or truncated
-    except RmdslError:
-        raise
-    except Exception as exc:  # GL errors differ by backend
-        raise RmdslError(f"offscreen rendering failed ({type(exc).__name__}: {exc}). {OFFSCREEN_HINT}") from None
-    finally:
-        env.close()
-    fps = env.metadata.get("render_fps", 30)
-    try:
-        imageio.mimsave(out, frames, fps=fps)
-    except Exception as exc:  # imageio raises several types when ffmpeg is missing
-        raise RmdslError(f"cannot write {out}: {exc} (pip install imageio-ffmpeg)") from None

@@ -25,6 +25,14 @@ without a legend:
 Guards are simplified using the machine's domain as don't-cares, so an edge
 label may omit literals that the domain makes redundant.
 
+With ``visits`` (:class:`Visits`, e.g. counted by ``rmc eval --trace``) the
+diagram is a trace: every state and arrow carries its count (``×12``), an
+arrow's width grows with the logarithm of its count (1 to 5 points), and
+states and arrows never visited are drawn in light grey. A state's count is
+how often the machine entered it (each episode enters its initial state
+once); an arrow's is how many steps took it, self-loops included, so a
+self-loop's count is the time spent in its state.
+
 Render the text with :func:`rmdsl.render.render` or any Graphviz tool.
 
 Escaping: ``graphviz`` quotes values that are not DOT identifiers and escapes
@@ -38,8 +46,11 @@ have no helper in ``graphviz``; :func:`escape_html` escapes their text.
 
 from __future__ import annotations
 
+import math
 import re
 import textwrap
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import graphviz
@@ -50,7 +61,7 @@ from rmdsl.automaton.machine import Reward
 if TYPE_CHECKING:  # pragma: no cover
     from rmdsl.automaton.machine import RewardMachine
 
-__all__ = ["RANKDIRS", "to_digraph", "to_dot", "escape_string", "escape_html"]
+__all__ = ["RANKDIRS", "Visits", "to_digraph", "to_dot", "escape_string", "escape_html"]
 
 #: The Graphviz ``rankdir`` values.
 RANKDIRS = ("LR", "RL", "TB", "BT")
@@ -65,6 +76,8 @@ _END = ("#e6e6e6", "#555555", "#333333")
 _ACCEPTING_BORDER = "#2e7d32"
 _REWARD_EDGE = "#2e7d32"
 _FAIL_EDGE = "#c0504d"
+_UNVISITED = "#bbbbbb"
+_MAX_PEN = 5.0  # points: the width of the most used arrow of a trace
 
 #: Name :mod:`rmdsl.automaton.raw` gives the sink of legacy machines.
 _FALL_OFF = "fall-off"
@@ -160,6 +173,25 @@ def _wrap_guard(formula: str) -> list[str]:
     return lines
 
 
+@dataclass(frozen=True)
+class Visits:
+    """How often each state and arrow of a machine was visited (see the module docstring).
+
+    Attributes:
+        states: State index -> how often the machine entered it.
+        edges: ``(source, target)`` -> how many steps took that arrow.
+        episodes: How many episodes were counted (shown in the title).
+    """
+
+    states: Mapping[int, int] = field(default_factory=dict)
+    edges: Mapping[tuple[int, int], int] = field(default_factory=dict)
+    episodes: int = 0
+
+
+def _times(n: int) -> str:
+    return f"\u00d7{n}"
+
+
 def _state_kind(machine: "RewardMachine", u: int) -> str | None:
     """``success``/``fail``/``end`` for terminal states, else ``None``."""
     if u not in machine.terminal:
@@ -177,6 +209,7 @@ def to_digraph(
     title: str | None = None,
     rankdir: str = "LR",
     show_state_names: bool = True,
+    visits: Visits | None = None,
 ) -> graphviz.Digraph:
     """The machine as a :class:`graphviz.Digraph` (see :func:`to_dot` for the arguments).
 
@@ -190,6 +223,9 @@ def to_digraph(
     if rankdir not in RANKDIRS:
         raise ValueError(f"rankdir must be one of {', '.join(RANKDIRS)}, not {rankdir!r}")
     caption = machine.name if title is None else title
+    if visits is not None:
+        counted = f"visits in {visits.episodes} episode{'' if visits.episodes == 1 else 's'}"
+        caption = f"{caption}: {counted}" if caption else counted
     labels = [machine.state_label(u) if show_state_names else f"u{u}" for u in machine.states]
     boxes = any(len(label) > _LONG_STATE_LABEL for label in labels)
     kinds = [_state_kind(machine, u) for u in machine.states]
@@ -288,6 +324,9 @@ def to_digraph(
         attrs: list[tuple[str, str]] = []
         if kind is not None and kind != labels[u]:
             text += f'<BR/><FONT POINT-SIZE="9">{kind}</FONT>'
+        entered = visits.states.get(u, 0) if visits is not None else None
+        if entered is not None:
+            text += f'<BR/><FONT POINT-SIZE="9">{escape_html(_times(entered))}</FONT>'
         attrs.append(("label", f"<{text}>"))  # graphviz passes <...> through as an HTML-like label
         loop = edge_labels.get((u, u))
         if sideways and loop is not None:
@@ -303,12 +342,18 @@ def to_digraph(
             attrs += [("fillcolor", fill), ("color", border), ("fontcolor", ink), ("penwidth", "1.6")]
         elif u in machine.accepting:
             attrs.append(("color", _ACCEPTING_BORDER))
+        if entered == 0:
+            attrs += [("color", _UNVISITED), ("fontcolor", _UNVISITED)]
         if u in machine.accepting:
             attrs.append(("peripheries", "2"))
         attrs.append(("tooltip", escape_string(labels[u] + (f" ({kind})" if kind else ""))))
         dot.node(f"s{u}", _attributes=attrs)
 
+    most = max((visits.edges.get(k, 0) for k in edge_labels), default=0) if visits is not None else 0
     for (s, t), (label_lines, pays) in edge_labels.items():
+        taken = visits.edges.get((s, t), 0) if visits is not None else None
+        if taken is not None:
+            label_lines = label_lines + [_times(taken)]
         if s == t and not sideways:
             label_lines = [" " + line for line in label_lines]  # keep clear of the loop's arrowhead
         attrs = [("label", _label(label_lines))]
@@ -316,6 +361,12 @@ def to_digraph(
             attrs += [("color", _FAIL_EDGE), ("fontcolor", _FAIL_EDGE), ("style", "dashed")]
         elif pays:
             attrs += [("color", _REWARD_EDGE), ("fontcolor", _REWARD_EDGE), ("penwidth", "1.5")]
+        if taken == 0:
+            attrs += [("color", _UNVISITED), ("fontcolor", _UNVISITED), ("penwidth", "1.0")]
+        elif taken is not None:
+            # Logarithmic: a loop taken a thousand times a step would dwarf an edge taken once.
+            width = 1.0 + (_MAX_PEN - 1.0) * math.log1p(taken) / math.log1p(most)
+            attrs.append(("penwidth", f"{width:.2f}"))
         attrs.append(("tooltip", escape_string(f"{labels[s]} -> {labels[t]}")))
         dot.edge(f"s{s}", f"s{t}", _attributes=attrs)
     return dot
@@ -327,6 +378,7 @@ def to_dot(
     title: str | None = None,
     rankdir: str = "LR",
     show_state_names: bool = True,
+    visits: Visits | None = None,
 ) -> str:
     """The machine as Graphviz DOT text.
 
@@ -341,8 +393,10 @@ def to_dot(
         show_state_names: Label states with their descriptive names
             (:meth:`~rmdsl.automaton.machine.RewardMachine.state_label`); when
             false, states are labelled ``u0``, ``u1``, ... by index.
+        visits: Draw a trace: visit counts on states and arrows (see the
+            module docstring).
 
     Raises:
         ValueError: ``rankdir`` is not a Graphviz layout direction.
     """
-    return to_digraph(machine, title=title, rankdir=rankdir, show_state_names=show_state_names).source
+    return to_digraph(machine, title=title, rankdir=rankdir, show_state_names=show_state_names, visits=visits).source

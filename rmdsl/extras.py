@@ -19,6 +19,7 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "tqdm": "rl",
     "imageio_ffmpeg": "rl",
     "sb3_contrib": "rl",
+    "minigrid": "rl",
     "jax": "jax",
     "jaxlib": "jax",
     "sbx": "jax",

@@ -38,6 +38,8 @@ EXPECTED_OPTIONS = {
     "reacher/task1.rm": 3,
     "swimmer/task1.rm": 2,
     "walker2d/task1.rm": 3,
+    # MiniGrid's office: coffee or mail first (2), the other (2), the office (1), and a plant from each of those 4.
+    "minigrid/office.rm": 9,
 }
 ENV_DIM = 3
 POINT5 = "rmdsl/Point1D-Task5-v0"

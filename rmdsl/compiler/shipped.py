@@ -43,7 +43,7 @@ class ShippedTask:
 
 
 #: Registered id -> shipped task: the eight of ``TASKS.md``, on their envs and on the point masses, then one per
-#: further MuJoCo domain.
+#: further MuJoCo domain, then MiniGrid's office.
 SHIPPED_TASKS: dict[str, ShippedTask] = {
     **{f"rmdsl/HalfCheetah-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm") for i in range(1, 6)},
     **{f"rmdsl/Ant-Task{i}-v0": ShippedTask(f"ant/task{i}.rm") for i in range(1, 4)},
@@ -54,6 +54,8 @@ SHIPPED_TASKS: dict[str, ShippedTask] = {
         ("Hopper", "hopper"), ("Walker2d", "walker2d"), ("Swimmer", "swimmer"),
         ("Humanoid", "humanoid"), ("Reacher", "reacher"), ("Pusher", "pusher"),
     )},
+    # MiniGrid (issue 19): the office world on a small room (tasks/domains/minigrid.domain).
+    "rmdsl/MiniGrid-Office-Task1-v0": ShippedTask("minigrid/office.rm"),
 }
 
 

@@ -12,6 +12,7 @@ from rmdsl.compiler.task import Task
 from rmdsl.envs.mujoco_warnings import route_mujoco_warnings
 from rmdsl.envs.wrapper import RewardMachineEnv
 from rmdsl.errors import RmdslError
+from rmdsl.extras import missing_extra
 
 
 def make_base_env(
@@ -26,6 +27,9 @@ def make_base_env(
         return gym.make(target, max_episode_steps=max_episode_steps, **kwargs)
     except RmdslError:
         raise
+    except ModuleNotFoundError as exc:
+        # An environment of an optional package (MiniGrid's): name the extra that brings it.
+        raise RmdslError(f"cannot make environment {target!r}: {missing_extra(exc) or exc}") from None
     except gym.error.Error as exc:
         raise RmdslError(f"cannot make environment {target!r}: {exc}") from None
     except TypeError as exc:

@@ -1,4 +1,4 @@
-"""Gymnasium ids for the benchmark tasks and the toy point-mass domain.
+"""Gymnasium ids for the benchmark tasks, the toy point-mass domain and MiniGrid's rooms.
 
 ``import rmdsl`` registers them, so ``gymnasium.make("rmdsl/HalfCheetah-Task1-v0")``
 works. The task ids build their environments from the task files shipped with
@@ -26,6 +26,13 @@ DISCRETE_POINT_MASS_IDS = {"rmdsl/PointMass1DDiscrete-v0": 1, "rmdsl/PointMass2D
 #: The toy domain moves 0.25 per step at full speed: the benchmark tasks'
 #: points (2 apart) are then a few steps apart, which keeps learner tests short.
 POINT_MASS_KWARGS = {"max_speed": 2.5, "dt": 0.1, "bounds": 12.0}
+#: MiniGrid environments with flat observations and their facts in ``info`` (:mod:`rmdsl.envs.minigrid`;
+#: ``tasks/domains/minigrid.domain``): id -> (entry point, keyword arguments). Made only when ``minigrid`` is installed.
+MINIGRID_IDS: dict[str, tuple[str, dict]] = {
+    "rmdsl/MiniGrid-Office-v0": ("rmdsl.envs.minigrid_office:make_office", {}),
+    **{f"rmdsl/MiniGrid-{name}-v0": ("rmdsl.envs.minigrid:make_minigrid", {"minigrid_id": f"MiniGrid-{name}-v0"})
+       for name in ("Empty-5x5", "DoorKey-5x5", "LavaGapS5")},
+}
 
 #: Registered id -> (task file under tasks/, environment override or None).
 TASK_IDS: dict[str, tuple[str, str | None]] = {k: (v.task_file, v.env_id) for k, v in SHIPPED_TASKS.items()}
@@ -67,6 +74,9 @@ def register_envs() -> None:
             gym.register(
                 env_id, entry_point="rmdsl.envs.discrete:make_discrete_point_mass", kwargs={"dim": dim, **POINT_MASS_KWARGS}
             )
+    for env_id, (entry, kwargs) in MINIGRID_IDS.items():
+        if env_id not in registry:
+            gym.register(env_id, entry_point=entry, kwargs=kwargs)
     for env_id in SHIPPED_TASKS:
         if env_id not in registry:
             # make_env applies the task's time limit inside the machine wrapper.

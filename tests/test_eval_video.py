@@ -306,3 +306,17 @@ def test_eval_writes_a_trace_and_a_video(tmp_path, capsys):
     assert sum(edges) == 120 and states[0] >= 2, text
     assert b"ftyp" in video_path.read_bytes()[:64]
     assert "61 frames" in capsys.readouterr().err
+
+
+def test_no_offscreen_backend_is_a_clear_error(monkeypatch):
+    from rmdsl.envs import offscreen
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delitem(sys.modules, "mujoco", raising=False)
+    monkeypatch.setattr(offscreen.ctypes.util, "find_library", lambda name: "libEGL.so.1" if name == "EGL" else None)
+    monkeypatch.setattr(offscreen, "_works", lambda backend: (False, "eglInitialize failed"))
+    with pytest.raises(RmdslError) as info:
+        offscreen.choose_gl_backend()
+    text = str(info.value)
+    assert "egl: eglInitialize failed" in text and "osmesa: libOSMesa not installed" in text
+    assert "apt-get install libosmesa6" in text and "MUJOCO_GL" not in __import__("os").environ

@@ -36,8 +36,8 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    from rmdsl.cli import (check_cmd, compile_cmd, env_cmd, eval_cmd, render_cmd, report_cmd, sweep_cmd, train_cmd,
-                           tune_cmd)
+    from rmdsl.cli import (check_cmd, compile_cmd, env_cmd, eval_cmd, render_cmd, report_cmd, skills_cmd, solve_cmd,
+                           sweep_cmd, train_cmd, tune_cmd)
 
     parser = argparse.ArgumentParser(
         prog="rmc",
@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rmc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (compile_cmd, check_cmd, render_cmd, env_cmd, train_cmd, eval_cmd, sweep_cmd, tune_cmd, report_cmd):
+    for module in (compile_cmd, check_cmd, render_cmd, env_cmd, train_cmd, eval_cmd, skills_cmd, solve_cmd, sweep_cmd,
+                   tune_cmd, report_cmd):
         module.register(sub)
     return parser
 

@@ -1,0 +1,55 @@
+"""``rmc solve``: run a task with a trained skill composed by its machine, with no training."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from rmdsl.cli.argtypes import nonempty
+
+
+def register(sub) -> None:
+    """Adds the ``solve`` subcommand."""
+    p = sub.add_parser(
+        "solve",
+        help="solve a task zero-shot with a skill run",
+        description=(
+            "Run deterministic episodes of a task with the goal-conditioned skill of RUN (rmc skills), "
+            "its goals picked by a planner over the compiled machine and the regions of its guards; "
+            "report returns and completions as rmc eval does. Guards the geometry cannot express are refused."
+        ),
+    )
+    p.add_argument("task", type=nonempty, help="task file (.rm) or registered id of the skill's domain")
+    p.add_argument("--skills", required=True, type=nonempty, metavar="RUN", help="a skill run written by rmc skills")
+    p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
+    p.add_argument("--seed", default="12345", help="seed of the first episode (default: 12345)")
+    p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rmdsl.cli.eval_cmd import check_video_path
+    from rmdsl.runs.config import MAX_SEED
+    from rmdsl.runs.rules import Rule, check_value
+    from rmdsl.runs.solved import is_solved
+
+    episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
+    seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
+    if args.video:
+        check_video_path(args.video)
+    from rmdsl.learners.composed import solve
+    from rmdsl.learners.skills import load_skill
+
+    skill = load_skill(args.skills)
+    report = solve(args.task, skill, skill.domain, episodes, seed, video=args.video)
+    solved = is_solved(report["min_completions"], report["successes"], report["repeating"], episodes)
+    print(f"task {args.task}: zero-shot with the {skill.domain.name} skill of {args.skills}")
+    print(f"  episodes:    {episodes}")
+    print(f"  return:      mean {report['mean_return']:.1f}, min {report['min_return']:.1f}, max {report['max_return']:.1f}")
+    print(f"  completions: mean {report['mean_completions']:.2f}, min {report['min_completions']} per episode")
+    if not report["repeating"]:
+        print(f"  successes:   {report['successes']} of {episodes}")
+    print(f"  solved:      {'yes' if solved else 'no'} (rmdsl.runs.solved)")
+    if args.video:
+        print(f"  video:       {args.video}", file=sys.stderr)
+    return 0

@@ -1,0 +1,309 @@
+"""Goal-conditioned skills composed by the compiled machine (issue 21): ``rmc skills``, ``rmc solve``.
+
+The composition is checked with a scripted skill ("go straight to the goal",
+an independent reference for what a perfect skill does), the planner against
+brute force over region sequences, the geometry against a grid search; the
+learned skill with a short run per point-mass domain (the run layer's files,
+resume, ``rmc solve`` on it), and a slow test that it solves every toy task.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from rmdsl.cli import main
+from rmdsl.compiler.regions import Ball, Interval, contains, nearest_point, proposition_regions
+from rmdsl.compiler.shipped import SHIPPED_TASKS, load_shipped
+from rmdsl.compiler.skill_domains import SKILL_DOMAINS
+from rmdsl.compiler.task import parse_and_compile
+from rmdsl.errors import RmdslError
+from rmdsl.learners.composed import MARGIN_FACTOR, solve
+from rmdsl.learners.shaping import value_iteration
+from rmdsl.learners.skill_plan import SkillPlanner
+from rmdsl.runs.solved import is_solved
+
+TOY = [t for t in SHIPPED_TASKS if t.startswith(("rmdsl/Point1D", "rmdsl/Point2D"))]
+STEP = 0.25  # the toy point mass's full-speed step (registration.POINT_MASS_KWARGS)
+
+NEW_TASK = """
+task zigzag "Touch 5, then -4, then 7, then back below 1: a route no shipped task takes."
+env "rmdsl/PointMass1D-v0" {
+    exclude_current_positions_from_observation = false
+}
+max_steps 500
+prop far_right = x >= 5
+prop far_left  = x <= -4
+prop farther   = x >= 7
+prop home      = x <= 1
+spec far_right then far_left then farther then home
+reward complete 1000
+reward step reward_ctrl
+"""
+
+HEADER = """env "rmdsl/PointMass1D-v0" {
+    exclude_current_positions_from_observation = false
+}
+max_steps 300
+reward complete 1000
+reward step reward_ctrl
+"""
+
+
+class Oracle:
+    """A perfect skill for the point mass: the velocity command straight at the goal."""
+
+    def __init__(self, tolerance: float) -> None:
+        self.tolerance = tolerance
+
+    def predict(self, obs, deterministic=True):
+        return np.clip((obs["desired_goal"] - obs["achieved_goal"]) / STEP, -1, 1).astype(np.float32)
+
+
+def _domain(task_id: str):
+    return SKILL_DOMAINS["point1d" if "Point1D" in task_id else "point2d"]
+
+
+def _solved(report: dict, episodes: int) -> bool:
+    return is_solved(report["min_completions"], report["successes"], report["repeating"], episodes)
+
+
+# -- geometry --------------------------------------------------------------------------------------------------------
+
+
+def test_nearest_point_matches_a_grid_search():
+    rng = np.random.default_rng(0)
+    grid = np.stack(np.meshgrid(np.linspace(-4, 4, 401), np.linspace(-4, 4, 401)), -1).reshape(-1, 2)
+    cases = [
+        ((Ball((0.0, 2.0), 0.8),), (Ball((2.0, 0.0), 0.8),)),
+        ((Ball((0.0, 2.0), 1.0), Interval(0, 0.5, math.inf)), ()),
+        ((Interval(0, -math.inf, 1.0), Interval(1, 0.5, math.inf)), (Interval(0, -math.inf, -1.0),)),
+    ]
+    for inside, outside in cases:
+        ok = np.array([all(contains(r, g, 0.1) for r in inside) and not any(contains(r, g, -0.1) for r in outside)
+                       for g in grid])
+        for _ in range(5):
+            p = rng.uniform(-3, 3, size=2)
+            got = nearest_point(inside, outside, p, 0.1)
+            want = grid[ok][np.argmin(np.linalg.norm(grid[ok] - p, axis=1))]
+            assert got is not None
+            assert np.linalg.norm(got - p) <= np.linalg.norm(want - p) + 1e-9  # nothing on the grid is nearer
+            assert np.linalg.norm(got - p) >= np.linalg.norm(want - p) - 0.03  # and it is as near (grid step 0.02)
+            assert all(contains(r, got, 0.1 - 1e-6) for r in inside)
+    assert nearest_point((Interval(0, 4, math.inf),), (Interval(0, 4, math.inf),), np.zeros(1), 0.2) is None
+
+
+# -- the planner against brute force ---------------------------------------------------------------------------------
+
+
+def _brute_force(task, regions, margin, u, p):
+    """The cheapest cost to the next payment over every region sequence, from the definitions (not the planner)."""
+    tables = task.machine.tables
+    values = value_iteration(tables, 0.9)
+    k = len(task.machine.propositions)
+    vids = np.flatnonzero(tables.possible)
+
+    def progress(state):
+        stay = max([tables.reward_constant[state, v] for v in vids if tables.next_state[state, v] == state], default=0.0)
+        stay += 0.9 * values[state]
+        for v in vids:
+            t = int(tables.next_state[state, v])
+            if t != state and tables.reward_constant[state, v] + 0.9 * values[t] > stay + 1e-9:
+                yield int(v), t, bool(tables.reward_constant[state, v] > 0 or tables.terminal[t])
+
+    # Every sequence of progress valuations up to a payment, as explicit lists.
+    sequences, stack = [], [(u, [])]
+    while stack:
+        state, seq = stack.pop()
+        for v, t, pays in progress(state):
+            (sequences if pays else stack).append((t, seq + [v]) if not pays else seq + [v])
+    best = math.inf
+    for seq in sequences:
+        pos, cost = np.asarray(p, float), 0.0
+        for v in seq:
+            inside = tuple(regions[i] for i in range(k) if regions[i] is not None and (v >> i) & 1)
+            outside = tuple(regions[i] for i in range(k) if regions[i] is not None and not (v >> i) & 1)
+            g = nearest_point(inside, outside, pos, margin)
+            if g is None:
+                cost = math.inf
+                break
+            cost, pos = cost + float(np.linalg.norm(g - pos)), g
+        best = min(best, cost)
+    return best
+
+
+@pytest.mark.parametrize("task_id", TOY)
+def test_planner_matches_brute_force(task_id):
+    task = load_shipped(task_id)
+    domain = _domain(task_id)
+    regions = proposition_regions(task.label_plan, domain.quantities.position)
+    margin = 0.3
+    planner = SkillPlanner(task.machine, regions, margin)
+    rng = np.random.default_rng(1)
+    for u in range(task.machine.num_states):
+        if task.machine.tables.terminal[u] or not planner.options[u]:
+            continue
+        for _ in range(4):
+            p = rng.uniform(-5, 5, size=domain.dim)
+            choice = planner.choose(u, p)
+            assert choice is not None
+            assert choice.cost == pytest.approx(_brute_force(task, regions, margin, u, p), abs=1e-6)
+
+
+def test_either_branch_takes_the_cheaper_way_to_the_payment():
+    """Half-Cheetah task 4 from x = -1.5: A is nearer, but B is on the way to C and D (7.5 + m against 8.5 + 3m)."""
+    task = load_shipped("rmdsl/Point1D-Task4-v0")
+    m = 0.3
+    planner = SkillPlanner(task.machine, proposition_regions(task.label_plan, ("x",)), m)
+    choice = planner.choose(task.machine.initial, np.array([-1.5]))
+    assert choice.goal == pytest.approx([2 + m]) and choice.cost == pytest.approx(7.5 + m)
+    # When the rest of the way lies beyond A, A wins although B is nearer: from 0.5, A then -3 costs
+    # (2.5 + m) + 1 against (1.5 + m) + (5 + 2m) through B.
+    props = "prop at_a = x <= -2\nprop at_b = x >= 2\nprop at_m = x <= -3\n"
+    task = parse_and_compile(f'task t "t"\n{HEADER}{props}spec either(at_a, at_b) then at_m\n', "t.rm")
+    planner = SkillPlanner(task.machine, proposition_regions(task.label_plan, ("x",)), m)
+    choice = planner.choose(task.machine.initial, np.array([0.5]))
+    assert choice.goal == pytest.approx([-2 - m]) and choice.cost == pytest.approx(3.5 + m)
+
+
+# -- zero-shot with a perfect skill ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("task_id", TOY)
+def test_every_toy_task_is_solved_zero_shot_by_the_composed_oracle(task_id):
+    domain = _domain(task_id)
+    report = solve(task_id, Oracle(domain.tolerance), domain, 5, 0)
+    assert _solved(report, 5), report
+
+
+def test_a_task_written_only_here_is_solved_zero_shot(tmp_path):
+    path = tmp_path / "zigzag.rm"
+    path.write_text(NEW_TASK)
+    report = solve(str(path), Oracle(0.15), SKILL_DOMAINS["point1d"], 3, 0)
+    assert report["successes"] == 3
+
+
+@pytest.mark.parametrize("props, spec, needle", [
+    ("prop at_a = x <= -2\nprop at_b = x >= 2\nprop fast = x_velocity > 1\n", "(at_b & fast) then at_a",
+     "edge u0 -> u1 [at_b & fast]: it depends on fast"),
+    ("prop at_b = x >= 2\nprop at_c = x <= -3\n", "!at_c U at_b", "[at_c]: it leads somewhere worse than staying"),
+])
+def test_guards_the_geometry_cannot_express_are_refused(tmp_path, capsys, props, spec, needle):
+    task = parse_and_compile(f'task t "t"\n{HEADER}{props}spec {spec}\n', "t.rm")
+    with pytest.raises(RmdslError, match=r"cannot compose the task from skills"):
+        SkillPlanner(task.machine, proposition_regions(task.label_plan, ("x",)), 0.3)
+    path = tmp_path / "t.rm"
+    path.write_text(f'task t "t"\n{HEADER}{props}spec {spec}\n')
+    assert main(["solve", str(path), "--skills", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert "not a run directory" in err and "Traceback" not in err
+
+
+def test_goal_box_covers_every_shipped_region():
+    for domain in SKILL_DOMAINS.values():
+        box = np.asarray(domain.goal_box)
+        for t in domain.task_ids:
+            for r in proposition_regions(load_shipped(t).label_plan, domain.quantities.position):
+                if isinstance(r, Interval):
+                    for b in (r.low, r.high):
+                        if math.isfinite(b):
+                            assert box[r.axis, 0] < b < box[r.axis, 1]
+                elif isinstance(r, Ball):
+                    assert np.all(box[:, 0] < np.asarray(r.centre) - r.radius)
+                    assert np.all(np.asarray(r.centre) + r.radius < box[:, 1])
+
+
+def test_relabelled_transitions_end_where_they_reach_their_goal():
+    from stable_baselines3.common.monitor import Monitor
+
+    from rmdsl.learners.skills import _build, make_goal_env  # noqa: PLC2701 - the module's own builder
+    from rmdsl.runs.skill_config import make_skill_config
+
+    config = make_skill_config({"skill": "point1d", "learning_starts": 10_000, "net_arch": [8], "her_goals": 8})
+    env = Monitor(make_goal_env(config))
+    model = _build(config, env)
+    model.learn(600)
+    buffer = model.replay_buffer
+    batch = np.random.default_rng(0).integers(0, buffer.pos, size=256)
+    samples = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - the method under test
+    reached = np.linalg.norm(samples.next_observations["achieved_goal"].numpy()
+                             - samples.next_observations["desired_goal"].numpy(), axis=1) <= 0.15
+    assert reached.any() and not reached.all()
+    assert np.array_equal(samples.dones.numpy().ravel() > 0.5, reached)
+    rewards = samples.rewards.numpy().ravel()
+    assert np.all((rewards > 900) == reached)
+
+
+# -- learned skills: one short run per point-mass domain -------------------------------------------------------------
+
+
+def _skill_run(tmp_path_factory, domain: str, steps: int):
+    out = tmp_path_factory.mktemp(f"skills-{domain}") / "run"
+    args = ["skills", domain, "--steps", str(steps), "--out", str(out), "--no-progress",
+            "--set", "learning_starts=200", "--set", "net_arch=[64,64]", "--set", "batch_size=64",
+            "--set", "eval_every=400", "--set", "eval_episodes=2", "--set", "checkpoint_every=400"]
+    assert main(args) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def skill1d(tmp_path_factory):
+    return _skill_run(tmp_path_factory, "point1d", 500)
+
+
+@pytest.fixture(scope="module")
+def skill2d(tmp_path_factory):
+    return _skill_run(tmp_path_factory, "point2d", 500)
+
+
+@pytest.mark.parametrize("which", ["skill1d", "skill2d"])
+def test_a_skill_run_is_an_ordinary_run_directory(request, which):
+    from rmdsl.runs.run_dir import RunDir, read_progress
+
+    run = request.getfixturevalue(which)
+    for name in ("config.yaml", "episodes.csv", "eval.csv", "final_model.zip", "versions.yaml"):
+        assert (run / name).is_file(), name
+    assert read_progress(RunDir(run)).steps == 500
+    rows = RunDir(run).read_rows("eval.csv")
+    assert [int(r["step"]) for r in rows] == [400]
+
+
+def test_a_skill_run_resumes_longer(skill1d, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(skill1d, copy)
+    assert main(["skills", "--resume", str(copy), "--steps", "800", "--no-progress"]) == 0
+    assert "resuming from checkpoint step-000000500" in capsys.readouterr().err
+    from rmdsl.runs.run_dir import RunDir
+
+    assert [int(r["step"]) for r in RunDir(copy).read_rows("eval.csv")] == [400, 800]
+    assert main(["skills", "--resume", str(copy), "--seed", "3"]) == 2
+
+
+@pytest.mark.parametrize("which, task", [("skill1d", "rmdsl/Point1D-Task4-v0"), ("skill2d", "rmdsl/Point2D-Task1-v0")])
+def test_rmc_solve_runs_a_task_with_a_learned_skill(request, capsys, which, task):
+    run = request.getfixturevalue(which)
+    assert main(["solve", task, "--skills", str(run), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert f"task {task}: zero-shot with the" in out and "solved:" in out
+    # The other domain's task is refused, naming both environments.
+    other = "rmdsl/Point2D-Task1-v0" if which == "skill1d" else "rmdsl/Point1D-Task1-v0"
+    assert main(["solve", other, "--skills", str(run)]) == 2
+    assert "the skill was trained on" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("domain", ["point1d", "point2d"])
+def test_a_learned_skill_solves_every_toy_task_zero_shot(tmp_path_factory, domain):
+    from rmdsl.learners.skills import load_skill
+
+    run = _skill_run(tmp_path_factory, domain, 15_000)
+    skill = load_skill(run)
+    for task_id in (t for t in TOY if _domain(t).name == domain):
+        report = solve(task_id, skill, skill.domain, 5, 0)
+        assert _solved(report, 5), (task_id, report)
+    assert MARGIN_FACTOR * skill.tolerance > skill.tolerance

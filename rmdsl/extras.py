@@ -20,6 +20,7 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "imageio_ffmpeg": "rl",
     "sb3_contrib": "rl",
     "minigrid": "rl",
+    "gymnasium_robotics": "rl",
     "jax": "jax",
     "jaxlib": "jax",
     "sbx": "jax",

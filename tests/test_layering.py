@@ -78,10 +78,10 @@ CONFINED = {
 #: Violations in the tree that are known, each with the reason it stays for now.
 #: An entry that no longer matches fails the test too, so the list only shrinks.
 KNOWN = {
-    "rmdsl.envs.adapters reads ._get_obs, private to rmdsl.envs.point_mass":
+    "rmdsl.envs.adapters reads ._get_obs, private to rmdsl.envs.maze, rmdsl.envs.point_mass":
         "Gymnasium's MuJoCo envs give the observation of a state set by set_state only through their "
-        "private _get_obs, and the point mass mirrors that name so that one call serves both",
-    "rmdsl.envs.adapters reads ._get_reset_info, private to rmdsl.envs.point_mass":
+        "private _get_obs, and the point mass and the mazes mirror that name so that one call serves all",
+    "rmdsl.envs.adapters reads ._get_reset_info, private to rmdsl.envs.maze, rmdsl.envs.point_mass":
         "as _get_obs: Gymnasium's MuJoCo envs name it so",
 }
 

@@ -43,7 +43,7 @@ class ShippedTask:
 
 
 #: Registered id -> shipped task: the eight of ``TASKS.md``, on their envs and on the point masses, then one per
-#: further MuJoCo domain, then MiniGrid's office.
+#: further MuJoCo domain, then MiniGrid's office and PointMaze's rooms.
 SHIPPED_TASKS: dict[str, ShippedTask] = {
     **{f"rmdsl/HalfCheetah-Task{i}-v0": ShippedTask(f"half_cheetah/task{i}.rm") for i in range(1, 6)},
     **{f"rmdsl/Ant-Task{i}-v0": ShippedTask(f"ant/task{i}.rm") for i in range(1, 4)},
@@ -56,6 +56,8 @@ SHIPPED_TASKS: dict[str, ShippedTask] = {
     )},
     # MiniGrid (issue 19): the office world on a small room (tasks/domains/minigrid.domain).
     "rmdsl/MiniGrid-Office-Task1-v0": ShippedTask("minigrid/office.rm"),
+    # Gymnasium-Robotics' PointMaze (issue 19): rooms visited in order (tasks/domains/point_maze.domain).
+    "rmdsl/PointMaze-Rooms-Task1-v0": ShippedTask("point_maze/task1.rm"),
 }
 
 

@@ -1,4 +1,4 @@
-"""Gymnasium ids for the benchmark tasks, the toy point-mass domain and MiniGrid's rooms.
+"""Gymnasium ids for the benchmark tasks, the toy point-mass domain, MiniGrid's rooms and Gymnasium-Robotics' mazes.
 
 ``import rmdsl`` registers them, so ``gymnasium.make("rmdsl/HalfCheetah-Task1-v0")``
 works. The task ids build their environments from the task files shipped with
@@ -32,6 +32,15 @@ MINIGRID_IDS: dict[str, tuple[str, dict]] = {
     "rmdsl/MiniGrid-Office-v0": ("rmdsl.envs.minigrid_office:make_office", {}),
     **{f"rmdsl/MiniGrid-{name}-v0": ("rmdsl.envs.minigrid:make_minigrid", {"minigrid_id": f"MiniGrid-{name}-v0"})
        for name in ("Empty-5x5", "DoorKey-5x5", "LavaGapS5")},
+}
+#: Gymnasium-Robotics' mazes with flat observations and the robot's simulation exposed (:mod:`rmdsl.envs.maze`;
+#: ``tasks/domains/point_maze.domain``, ``ant_maze.domain``): id -> (entry point, keyword arguments). Made only
+#: when ``gymnasium-robotics`` is installed.
+MAZE_IDS: dict[str, tuple[str, dict]] = {
+    **{f"rmdsl/PointMaze-{name}-v0": ("rmdsl.envs.maze:make_point_maze", {"maze_map": name.lower()})
+       for name in ("Rooms", "UMaze", "Open", "Medium", "Large")},
+    **{f"rmdsl/AntMaze-{name}-v0": ("rmdsl.envs.maze:make_ant_maze", {"maze_map": name.lower()})
+       for name in ("Rooms", "UMaze")},
 }
 
 #: Registered id -> (task file under tasks/, environment override or None).
@@ -74,7 +83,7 @@ def register_envs() -> None:
             gym.register(
                 env_id, entry_point="rmdsl.envs.discrete:make_discrete_point_mass", kwargs={"dim": dim, **POINT_MASS_KWARGS}
             )
-    for env_id, (entry, kwargs) in MINIGRID_IDS.items():
+    for env_id, (entry, kwargs) in {**MINIGRID_IDS, **MAZE_IDS}.items():
         if env_id not in registry:
             gym.register(env_id, entry_point=entry, kwargs=kwargs)
     for env_id in SHIPPED_TASKS:

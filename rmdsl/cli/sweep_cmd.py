@@ -14,6 +14,7 @@ import sys
 
 from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.cli.argtypes import nonempty
+from rmdsl.cli.backend_flags import add_backend_flags, backend_from, int_flag, require_backend
 from rmdsl.errors import RmdslError
 
 
@@ -31,18 +32,7 @@ def register(sub) -> None:
     p.add_argument("study", type=nonempty, help="the study file (YAML: tasks, methods, seeds, steps, set, out)")
     p.add_argument("--status", action="store_true",
                    help="print each run's state, steps, last return and steps/s, and exit (works while a sweep runs)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local worker processes (default) or Ray tasks (pip install \"rmdsl[ray]\")")
-    p.add_argument("--workers", help="runs at once: local worker processes, or CPUs of a local Ray instance "
-                                     "(default: the number of cores)")
-    p.add_argument("--address", type=nonempty, metavar="ADDR",
-                   help="with --backend ray: the cluster to use (auto: the one this node is in); "
-                        "default: start a local Ray instance")
-    p.add_argument("--gpus-per-run", metavar="G", help="with --backend ray: GPUs per run (default: 1 for runs "
-                                                        "with device cuda, else 0)")
-    p.add_argument("--cpus", type=nonempty, metavar="LIST",
-                   help="pin each local worker to one of these CPUs, e.g. 0,1 or 0-3 (SBX/JAX runs otherwise "
-                        "spread over every core; see rmdsl.sweep.cpus)")
+    add_backend_flags(p)
     p.add_argument("--retries", help="attempts after a crash, per run (default: the study's retries, else 2)")
     p.add_argument("--out", type=nonempty, help="the sweep directory (default: the study's out)")
     p.add_argument("--only", type=nonempty, action="append", metavar="PATTERN",
@@ -50,14 +40,6 @@ def register(sub) -> None:
                         "e.g. '*/sbx-crossq-crm/seed0' (repeatable; --status still shows every run)")
     p.add_argument("--no-progress", action="store_true", help="no live progress bar (plain lines)")
     p.set_defaults(run=run)
-
-
-def _int(text: str | None, flag: str, low: int, high: int) -> int | None:
-    from rmdsl.runs.rules import Rule, check_value
-
-    if text is None:
-        return None
-    return check_value(text, Rule("int", low=low, high=high), flag)
 
 
 def _selected(study, patterns: list[str]):
@@ -78,25 +60,10 @@ def _selected(study, patterns: list[str]):
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.rules import Rule, check_value
     from rmdsl.sweep.study import MAX_RETRIES, load_study
 
-    workers = _int(args.workers, "--workers", 1, 4096)
-    retries = _int(args.retries, "--retries", 0, MAX_RETRIES)
-    gpus = None
-    if args.gpus_per_run is not None:
-        gpus = check_value(args.gpus_per_run, Rule("float", low=0.0, high=1024.0), "--gpus-per-run")
-    if args.backend != "ray":
-        given = [f for f, v in (("--address", args.address), ("--gpus-per-run", args.gpus_per_run)) if v is not None]
-        if given:
-            raise RmdslError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} to --backend ray only")
-    cpus = None
-    if args.cpus is not None:
-        if args.backend != "local":
-            raise RmdslError("--cpus applies to --backend local only (Ray places its own tasks)")
-        from rmdsl.sweep.cpus import parse_cpus
-
-        cpus = parse_cpus(args.cpus)
+    backend = backend_from(args)
+    retries = int_flag(args.retries, "--retries", 0, MAX_RETRIES)
     study = load_study(args.study, out=args.out)
     if args.status:
         from rmdsl.sweep.status import format_table, sweep_status
@@ -110,19 +77,13 @@ def run(args: argparse.Namespace) -> int:
 
     if any(r.config.backend == "sbx" for r in study.runs):
         import rmdsl.learners.sbx_backend  # noqa: F401 - imports SBX and JAX (the jax extra)
-    if args.backend == "ray":
-        from rmdsl.sweep.ray_backend import check_reachable, require_ray
-
-        require_ray()
-        if args.address is not None:
-            check_reachable(args.address)  # before anything is written: a dead address is a usage mistake
+    require_backend(backend)
     if args.only:
         study = _selected(study, args.only)
     from rmdsl.sweep.runner import run_sweep
 
     live = False if args.no_progress else None
-    result = run_sweep(study, backend=args.backend, workers=workers, address=args.address, gpus_per_run=gpus,
-                       retries=retries, live=live, cpus=cpus)
+    result = run_sweep(study, **backend.kwargs(), retries=retries, live=live)
     total = len(study.runs)  # of the runs selected by --only, if given
     finished = len(result.done) + len(result.skipped)
     print(f"rmc sweep: {finished}/{total} runs finished ({len(result.done)} by this sweep), {len(result.failed)} failed, "

@@ -15,6 +15,7 @@ import sys
 
 from rmdsl.cli import EXIT_INTERRUPTED
 from rmdsl.cli.argtypes import nonempty
+from rmdsl.cli.backend_flags import Backend, add_backend_flags, backend_from, int_flag, require_backend
 from rmdsl.errors import RmdslError
 
 #: The most trials --confirm re-runs, and the most fresh seeds.
@@ -44,25 +45,9 @@ def register(sub) -> None:
                    help="write the trials table (md, csv), best.yaml and figures (history, importances) into DIR")
     p.add_argument("--confirm", metavar="K", help="train the top trials again on K fresh seeds and rank them by that")
     p.add_argument("--top", metavar="N", help="with --confirm: how many of the best trials (default 3)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local worker processes (default) or Ray tasks (pip install \"rmdsl[ray]\")")
-    p.add_argument("--workers", help="runs at once (trials x their seeds): local worker processes, or CPUs of a "
-                                     "local Ray instance (default: the number of cores)")
-    p.add_argument("--address", type=nonempty, metavar="ADDR",
-                   help="with --backend ray: the cluster to use (auto: the one this node is in); "
-                        "default: start a local Ray instance")
-    p.add_argument("--gpus-per-run", metavar="G", help="with --backend ray: GPUs per run (default: 1 for runs "
-                                                        "with device cuda, else 0)")
+    add_backend_flags(p, "runs at once (trials x their seeds)")
     p.add_argument("--out", type=nonempty, help="the search directory (default: the tuning file's out)")
     p.set_defaults(run=run)
-
-
-def _int(text: str | None, flag: str, low: int, high: int) -> int | None:
-    from rmdsl.runs.rules import Rule, check_value
-
-    if text is None:
-        return None
-    return check_value(text, Rule("int", low=low, high=high), flag)
 
 
 def _check_flags(args: argparse.Namespace) -> None:
@@ -70,16 +55,12 @@ def _check_flags(args: argparse.Namespace) -> None:
         raise RmdslError("-o/--output applies to --best (the config file it writes)")
     if args.top is not None and args.confirm is None:
         raise RmdslError("--top applies to --confirm")
-    if args.backend != "ray":
-        given = [f for f, v in (("--address", args.address), ("--gpus-per-run", args.gpus_per_run)) if v is not None]
-        if given:
-            raise RmdslError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} to --backend ray only")
     reading = [f for f, v in (("--status", args.status), ("--best", args.best), ("--report", args.report)) if v]
     if reading and args.confirm is not None:
         raise RmdslError(f"--confirm trains runs; {', '.join(reading)} only read the search: give them separately")
 
 
-def _require_training(tuning, backend: str, address: str | None) -> None:
+def _require_training(tuning, backend: Backend) -> None:
     """A missing extra or a dead cluster is reported before anything runs: never a failure in every trial."""
     import gymnasium  # noqa: F401
     import stable_baselines3  # noqa: F401
@@ -87,25 +68,16 @@ def _require_training(tuning, backend: str, address: str | None) -> None:
 
     if any(tuning.config(t, tuning.seeds[0], {}).backend == "sbx" for t in tuning.tasks):
         import rmdsl.learners.sbx_backend  # noqa: F401 - imports SBX and JAX (the jax extra)
-    if backend == "ray":
-        from rmdsl.sweep.ray_backend import check_reachable, require_ray
-
-        require_ray()
-        if address is not None:
-            check_reachable(address)
+    require_backend(backend)
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.runs.rules import Rule, check_value
     from rmdsl.tune.tuning_file import load_tuning
 
     _check_flags(args)
-    workers = _int(args.workers, "--workers", 1, 4096)
-    confirm = _int(args.confirm, "--confirm", 1, MAX_CONFIRM_SEEDS)
-    top = _int(args.top, "--top", 1, MAX_TOP)
-    gpus = None
-    if args.gpus_per_run is not None:
-        gpus = check_value(args.gpus_per_run, Rule("float", low=0.0, high=1024.0), "--gpus-per-run")
+    backend = backend_from(args)
+    confirm = int_flag(args.confirm, "--confirm", 1, MAX_CONFIRM_SEEDS)
+    top = int_flag(args.top, "--top", 1, MAX_TOP)
     tuning = load_tuning(args.tuning, out=args.out)
     from rmdsl.tune.optuna_study import open_search  # imports Optuna: without the tune extra, main names the pip command
 
@@ -135,13 +107,12 @@ def run(args: argparse.Namespace) -> int:
                 sys.stdout.write(text)
         return 0
 
-    _require_training(tuning, args.backend, args.address)
+    _require_training(tuning, backend)
     if confirm is not None:
         from rmdsl.tune.confirm import format_confirmation, run_confirm
 
         search = open_search(tuning, create=False)
-        result = run_confirm(tuning, search, confirm, top or 3, backend=args.backend, workers=workers,
-                             address=args.address, gpus_per_run=gpus)
+        result = run_confirm(tuning, search, confirm, top or 3, **backend.kwargs())
         if result.sweep.interrupted:
             print(f"rmc tune: confirmation interrupted; resume with: {again} --confirm {confirm}"
                   + (f" --top {top}" if top else ""), file=sys.stderr)
@@ -155,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rmdsl.tune.search import run_tuning
 
-    result = run_tuning(tuning, backend=args.backend, workers=workers, address=args.address, gpus_per_run=gpus)
+    result = run_tuning(tuning, **backend.kwargs())
     print(f"rmc tune: {result.finished}/{tuning.trials} trials finished ({len(result.complete)} complete and "
           f"{len(result.pruned)} pruned by this run), {len(result.failed)} failed, {len(result.left)} left; "
           f"{result.seconds:.1f} s; search in {tuning.out}", file=sys.stderr)

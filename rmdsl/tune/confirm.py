@@ -60,7 +60,8 @@ def top_trials(search: Search, top: int) -> list:
 
 
 def run_confirm(tuning: Tuning, search: Search, k: int, top: int, *, backend: str = "local", workers: int | None = None,
-                address: str | None = None, gpus_per_run: float | None = None, stream=None) -> Confirmation:
+                address: str | None = None, gpus_per_run: float | None = None, cpus: tuple[int, ...] | None = None,
+                stream=None) -> Confirmation:
     """Trains the ``top`` best trials on ``k`` fresh seeds and ranks them (see the module docstring).
 
     Raises:
@@ -71,7 +72,7 @@ def run_confirm(tuning: Tuning, search: Search, k: int, top: int, *, backend: st
     runs = tuple(r for t in trials for r in tuning.runs(str(t.number), t.values, seeds))
     study = Study(tuning.path, f"{tuning.name}-confirm", tuning.layout.confirm, tuning.retries, runs, tuning.text)
     result = run_sweep(study, backend=backend, workers=workers, address=address, gpus_per_run=gpus_per_run,
-                       stream=stream, live=False)
+                       cpus=cpus, stream=stream, live=False)
     ranking = []
     if not (result.interrupted or result.failed or result.pending):
         for t in trials:

@@ -447,7 +447,7 @@ class _Driver:
 
 
 def run_tuning(tuning: Tuning, *, backend: str = "local", workers: int | None = None, address: str | None = None,
-               gpus_per_run: float | None = None, stream=None) -> TuneResult:
+               gpus_per_run: float | None = None, cpus: tuple[int, ...] | None = None, stream=None) -> TuneResult:
     """Runs the search of ``tuning`` until ``trials`` trials are finished (see the module docstring).
 
     Args:
@@ -456,6 +456,7 @@ def run_tuning(tuning: Tuning, *, backend: str = "local", workers: int | None = 
         workers: Runs at once (default: the number of cores); also the CPUs of a local Ray instance.
         address: A Ray cluster's address, or ``auto``; ``None`` starts a local instance.
         gpus_per_run: GPUs per Ray task.
+        cpus: Pin the local workers to these CPUs (:mod:`rmdsl.sweep.cpus`).
         stream: Where progress lines go (default: stderr).
 
     Raises:
@@ -470,7 +471,8 @@ def run_tuning(tuning: Tuning, *, backend: str = "local", workers: int | None = 
     layout.meta.mkdir(parents=True, exist_ok=True)
     write_text(layout.tuning_copy, tuning.text)
     workers = workers or os.cpu_count() or 1
-    pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=tuning.retries)
+    pool = make_backend(backend, workers=workers, address=address, gpus_per_run=gpus_per_run, retries=tuning.retries,
+                        cpus=cpus)
     driver = _Driver(tuning, search, pool, workers, backend, stream)
     done = sum(t.state in ("complete", "pruned") for t in search.trials())
     driver.say(f"search {tuning.name!r} in {tuning.out}: {done} of {tuning.trials} trials finished; "

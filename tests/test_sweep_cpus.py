@@ -102,3 +102,10 @@ def test_cli_refuses_bad_cpus_before_running(tmp_path, capsys):
     assert main(["sweep", str(study), "--cpus", "0", "--backend", "ray"]) == 2
     assert "--cpus applies to --backend local only" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_tune_takes_the_same_backend_flags(tmp_path, capsys):
+    assert main(["tune", str(tmp_path / "any.yaml"), "--cpus", "9999"]) == 2
+    assert "CPU 9999 is not one this process may use" in capsys.readouterr().err
+    assert main(["tune", str(tmp_path / "any.yaml"), "--cpus", "0", "--backend", "ray"]) == 2
+    assert "--cpus applies to --backend local only" in capsys.readouterr().err

@@ -18,7 +18,7 @@ import pytest
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.td3.policies import TD3Policy
 
-from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, import_path, names
+from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, import_path, listing, names
 from rmdsl.runs.config import KEYS, make_config
 
 SPACES = {
@@ -59,8 +59,10 @@ def test_the_facts_of_each_algorithm_are_its_classes(name):
     assert algorithm.action_noise == issubclass(cls.policy_aliases["MlpPolicy"], TD3Policy)
     for key in algorithm.own_settings:
         assert key in KEYS and key in params, key
+    # HRM's option learners: off-policy with target networks, soft-updated or (DQN) copied every
+    # target_update_interval steps; CrossQ has none.
     assert algorithm.hrm_option == (
-        algorithm.off_policy and algorithm.soft_updates and algorithm.action_spaces == ("box",)
+        algorithm.off_policy and (algorithm.soft_updates or "target_update_interval" in params)
     )
 
 
@@ -109,7 +111,8 @@ def test_activations_name_the_same_function_in_both_backends():
 
 
 def test_config_validation_reads_the_registry():
-    assert names(hrm_option=True) == ("sac", "td3", "ddpg", "tqc")
+    assert names(hrm_option=True) == ("sac", "td3", "ddpg", "dqn", "tqc")
+    assert listing(hrm_option=True) == "ddpg, sac, td3, tqc (Box actions); dqn (Discrete actions)"
     for name, algorithm in ALGORITHMS.items():
         method = "crm"
         if algorithm.sbx:

@@ -43,6 +43,8 @@ EXPECTED_OPTIONS = {
 }
 ENV_DIM = 3
 POINT5 = "rmdsl/Point1D-Task5-v0"
+#: The point mass with actions left, stay, right: HRM's options are then learned with DQN.
+DISCRETE = "rmdsl/PointMass1DDiscrete-v0"
 
 
 def _machine(rel):
@@ -96,14 +98,14 @@ def test_dead_ends_get_their_self_loop():
 
 
 # -- the option buffer ------------------------------------------------------------
-def _fill(rel, size=60, shaping=False, r_min=-5.0, r_max=7.0, seed=0, prune=True):
+def _fill(rel, size=60, shaping=False, r_min=-5.0, r_max=7.0, seed=0, prune=True, act_space=None):
     task = rmdsl.load_task(TASKS / rel)
     m = task.machine
     options = hrm_options(m)
     phi = potentials(m.tables, 0.9) if shaping else None
     om = OptionMachine(m.tables, options, r_min, r_max, phi, gamma=0.99)
     obs_space = spaces.Box(-10, 10, shape=(ENV_DIM + len(options),), dtype=np.float32)
-    act_space = spaces.Box(-1, 1, shape=(2,), dtype=np.float32)
+    act_space = act_space or spaces.Box(-1, 1, shape=(2,), dtype=np.float32)
     buf = OptionReplayBuffer(size, obs_space, act_space, device="cpu", machine=om, prune=prune)
     rng = np.random.default_rng(seed)
     possible = np.flatnonzero(m.tables.possible)
@@ -112,7 +114,10 @@ def _fill(rel, size=60, shaping=False, r_min=-5.0, r_max=7.0, seed=0, prune=True
         # Wrapped observations: env part, then a one-hot machine state (ignored by the buffer).
         obs = np.concatenate([rng.normal(size=ENV_DIM), np.eye(m.num_states)[0]]).astype(np.float32)
         nxt = np.concatenate([rng.normal(size=ENV_DIM), np.eye(m.num_states)[0]]).astype(np.float32)
-        act = rng.uniform(-1, 1, size=2).astype(np.float32)
+        if isinstance(act_space, spaces.Discrete):
+            act = np.array([rng.integers(act_space.n)])
+        else:
+            act = rng.uniform(-1, 1, size=2).astype(np.float32)
         vid = int(rng.choice(possible))
         term = float(rng.normal(-0.3, 0.1))
         env_term = bool(rng.random() < 0.05)
@@ -172,6 +177,28 @@ def test_expansion_matches_machine(rel, shaping):
             reached += option[0] != option[1] and m.transition(option[0], m.tables.labels_of(vid))[0] == option[1]
             ended += done
     assert reached > 0 and ended > reached  # both the r_max and the r_min branches were exercised
+
+
+@pytest.mark.parametrize("rel", ["half_cheetah/task3.rm", "minigrid/office.rm"])
+def test_expansion_with_discrete_actions_matches_machine(rel):
+    # DQN options: the action is stored as an integer and comes back as SB3's DQN gathers it,
+    # a [batch, 1] tensor that .long() turns into indices of the Q-values.
+    m, options, _, buf, stored = _fill(rel, act_space=spaces.Discrete(7))
+    assert np.issubdtype(buf.actions.dtype, np.integer)
+    t = np.repeat(np.arange(len(stored)), len(options))
+    o = np.tile(np.arange(len(options)), len(stored))
+    s = buf._expand(t, np.zeros_like(t), o)
+    assert s.actions.shape == (len(t), 1)
+    q = th.arange(7.0).repeat(len(t), 1)
+    gathered = th.gather(q, dim=1, index=s.actions.long()).numpy()[:, 0]
+    np.testing.assert_array_equal(gathered, [stored[i][2][0] for i in t])
+    for row, (ti, oi) in enumerate(zip(t, o)):
+        obs, nxt, _, vid, term, env_term, _ = stored[ti]
+        r, done = _reference(m, options[oi], m.tables.labels_of(vid), term, env_term, None, -5.0, 7.0)
+        np.testing.assert_allclose(s.observations.numpy()[row], np.concatenate([obs[:ENV_DIM], np.eye(len(options))[oi]]))
+        np.testing.assert_allclose(s.next_observations.numpy()[row], np.concatenate([nxt[:ENV_DIM], np.eye(len(options))[oi]]))
+        assert s.rewards[row].item() == pytest.approx(r, rel=1e-5, abs=1e-4)
+        assert bool(s.dones[row].item()) == done
 
 
 @pytest.mark.parametrize("rel", ["half_cheetah/task5.rm", "ant/task3.rm"])
@@ -295,9 +322,11 @@ FAST = {
 
 
 def _hrm(steps_env=200, **overrides):
+    if overrides.get("algo") == "dqn":
+        overrides.setdefault("env_id", DISCRETE)
     cfg = make_config(FAST, overrides)
     task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
-    env = Monitor(make_env(POINT5, max_episode_steps=steps_env))
+    env = Monitor(make_env(POINT5, max_episode_steps=steps_env, env_id=cfg.env_id))
     return HRM_METHOD.from_config(cfg, task, env, batch_size=cfg.batch_size, controller_learning_starts=2), env, task, cfg
 
 
@@ -326,7 +355,7 @@ class _Recorder(BaseCallback):
         self.ended = True
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "sac", "td3", "tqc"])
+@pytest.mark.parametrize("algo", ["ddpg", "sac", "td3", "tqc", "dqn"])
 def test_learn_save_load_predict(tmp_path, algo):
     model, env, task, cfg = _hrm(algo=algo)
     assert model.options == [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5)]
@@ -363,6 +392,32 @@ def test_learn_save_load_predict(tmp_path, algo):
     # Loaded models keep learning (on a fresh episode).
     loaded.learn(total_timesteps=20, reset_num_timesteps=False)
     assert loaded.num_timesteps == 370
+
+
+def test_dqn_options_copy_their_target_and_anneal_epsilon_as_sb3s_own_loop_does():
+    # HRM steps the env itself, so DQN's per-step hook (target copy, ε schedule) must run once per step.
+    interval, fraction, starts, total = 40, 0.5, 50, 200
+    model, _, _, _ = _hrm(algo="dqn", target_update_interval=interval, exploration_fraction=fraction,
+                          learning_starts=starts)
+    dqn = model.option_model
+    seen = []
+
+    class Check(BaseCallback):
+        def _on_step(self):
+            same = all(th.equal(p, q) for p, q in zip(dqn.q_net.parameters(), dqn.q_net_target.parameters()))
+            seen.append((model.num_timesteps, same, dqn.exploration_rate))
+            return True
+
+    model.learn(total, callback=Check())
+    assert [n for n, _, _ in seen] == list(range(1, total + 1))
+    for n, same, eps in seen:
+        # The first update runs at the end of step starts + 1; from then on the target equals
+        # the online network exactly at the copies.
+        assert same == (n <= starts + 1 or n % interval == 0), n
+        # SB3's LinearSchedule(1.0, final, fraction) at progress n / total.
+        expected = 1.0 + (dqn.exploration_final_eps - 1.0) * min(n / total / fraction, 1.0)
+        assert eps == pytest.approx(expected), n
+    assert dqn._n_calls == total
 
 
 def test_predict_rechooses_the_option_when_the_machine_state_changes():
@@ -464,6 +519,23 @@ def test_hrm_solves_point_task5(seed):
     model = HRM_METHOD.from_config(cfg, task, Monitor(make_env(POINT5)))
     model.learn(LEARN_STEPS)
     stats = evaluate(model, Monitor(make_env(POINT5)), episodes=3, seed=100 + seed)
+    assert stats["mean_return"] >= 900, stats
+
+
+# DQN options on the point mass with actions left, stay, right (about 45 s on a loaded 2-core machine).
+LEARN_DQN = dict(LEARN, algo="dqn", env_id=DISCRETE, learning_starts=300, learning_rate=1e-3,
+                 exploration_fraction=0.2, target_update_interval=250)
+
+
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
+def test_hrm_with_dqn_options_solves_discrete_point_task5(seed):
+    from rmdsl.learners.training import evaluate
+
+    cfg = make_config(LEARN_DQN, {"seed": seed})
+    task = rmdsl.load_task(TASKS / "half_cheetah/task5.rm")
+    model = HRM_METHOD.from_config(cfg, task, Monitor(make_env(POINT5, env_id=DISCRETE)))
+    model.learn(3000)
+    stats = evaluate(model, Monitor(make_env(POINT5, env_id=DISCRETE)), episodes=3, seed=100 + seed)
     assert stats["mean_return"] >= 900, stats
 
 

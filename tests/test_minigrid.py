@@ -250,6 +250,27 @@ def test_the_office_trains_briefly_from_the_cli(algo, method, tmp_path):
     assert main(["eval", str(out), "--episodes", "1"]) == 0
 
 
+def test_hrm_with_dqn_options_trains_evaluates_and_resumes_from_the_cli(tmp_path, capsys):
+    out = tmp_path / "run"
+    small = ["--no-progress", "--set", "net_arch=[32, 32]", "--set", "learning_starts=50", "--set", "batch_size=64",
+             "--set", "buffer_size=1000", "--set", "eval_every=0", "--set", "checkpoint_every=100"]
+    code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--method", "hrm", "--algo", "dqn", "--steps", "200",
+                 "--out", str(out), *small])
+    assert code == 0
+    run = RunDir(out)
+    assert (out / "final_model.zip").exists() and run.latest_checkpoint().name == "step-000000200"
+    assert main(["eval", str(out), "--episodes", "1"]) == 0
+    assert main(["train", "--resume", str(out), "--steps", "260", "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "resuming from checkpoint step-000000200" in err and "done at step 260" in err
+    assert run.latest_checkpoint().name == "step-000000260"
+    # The continuous option learners are refused on MiniGrid's discrete actions, naming the one that fits.
+    assert main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--method", "hrm", "--algo", "ddpg", "--steps", "10",
+                 "--out", str(tmp_path / "ddpg"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "ddpg needs a continuous (Box) action space" in err and "(use --algo dqn)" in err
+
+
 @pytest.mark.slow
 def test_dqn_crm_learns_the_office_on_a_small_room(tmp_path):
     out = tmp_path / "run"

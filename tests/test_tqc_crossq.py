@@ -74,7 +74,7 @@ def test_crm_uses_the_counterfactual_buffer_with_shaping():
 def test_hrm_learns_options_with_tqc_not_crossq():
     from rmdsl.runs.algorithms import names
 
-    assert names(hrm_option=True) == ("sac", "td3", "ddpg", "tqc")
+    assert names(hrm_option=True) == ("sac", "td3", "ddpg", "dqn", "tqc")
     assert make_config({"task": TOY, "method": "hrm", "algo": "tqc"}).algo == "tqc"
     with pytest.raises(RmdslError, match="HRM's option policies are learned with ddpg, sac, td3, tqc"):
         make_config({"task": TOY, "method": "hrm", "algo": "crossq"})

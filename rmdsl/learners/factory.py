@@ -67,19 +67,27 @@ def build_env(run: ResolvedRun, shaped: bool) -> gym.Env:
 def check_action_space(config: TrainConfig, env: gym.Env) -> None:
     """Fails when the algorithm cannot act in the environment's action space.
 
+    The message names the algorithms that can, with the run's method (for
+    HRM only its option learners, :meth:`~rmdsl.learners.methods.Method.accepts`).
+
     Raises:
-        RmdslError: dqn on continuous actions, sac/td3/ddpg (or HRM's options)
-            on discrete ones, or an action space no algorithm here handles.
+        RmdslError: dqn on continuous actions, sac/td3/ddpg (or HRM's Box
+            option learners) on discrete ones, or an action space no
+            algorithm here handles.
     """
     space = env.action_space
     name = getattr(getattr(env, "adapter", None), "env_id", None) or "the environment"
     accepted = ALGORITHMS[config.algo].action_spaces
     if isinstance(space, tuple(_SPACES[k] for k in accepted)):
         return
+    kinds = {k for k, cls in _SPACES.items() if isinstance(space, cls)}
+    method = method_of(config)
+    fits = [a.name for a in ALGORITHMS.values() if kinds & set(a.action_spaces) and method.accepts(a)]
+    use = f" (use --algo {' or '.join(fits)})" if fits else ""
     if accepted == ("discrete",):
-        raise RmdslError(f"{config.algo} needs a discrete action space; {name} has {space}")
+        raise RmdslError(f"{config.algo} needs a discrete action space; {name} has {space}{use}")
     if accepted == ("box",):
-        raise RmdslError(f"{config.algo} needs a continuous (Box) action space; {name} has {space} (use --algo dqn or ppo)")
+        raise RmdslError(f"{config.algo} needs a continuous (Box) action space; {name} has {space}{use}")
     raise RmdslError(f"{config.algo} supports Box and Discrete action spaces; {name} has {space}")
 
 

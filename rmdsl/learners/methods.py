@@ -38,7 +38,7 @@ from rmdsl.learners.crm_buffer import CounterfactualMachine, CRMReplayBuffer
 from rmdsl.learners.crm_ppo import CRMPPO, counterfactual_copies
 from rmdsl.learners.hrm import HRM, default_option_batch, option_edges
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.runs.algorithms import ALGORITHMS
+from rmdsl.runs.algorithms import ALGORITHMS, Algorithm
 from rmdsl.runs.config import FIXED_CRM_BATCH, TrainConfig
 
 __all__ = ["CRM", "CROSS", "HRM_METHOD", "PPO_CRM", "Method", "hrm_arguments", "method_of", "off_policy_kwargs"]
@@ -99,6 +99,10 @@ class Method:
     def expansion(self, config: TrainConfig, task: Task) -> int:
         """Experiences per stored step: 1 for the cross-product baseline."""
         return 1
+
+    def accepts(self, algorithm: Algorithm) -> bool:
+        """Whether the method runs with ``algorithm`` (every one of the registry; HRM only its option learners)."""
+        return True
 
     def replays(self, config: TrainConfig) -> bool:
         """Whether the learner draws its batches from a replay buffer (else from a rollout)."""
@@ -248,6 +252,10 @@ class _HRM(Method):
     def expansion(self, config: TrainConfig, task: Task) -> int:
         """One experience per option (machine edge)."""
         return max(1, len(option_edges(task.machine, config.hrm_self_loops)))
+
+    def accepts(self, algorithm: Algorithm) -> bool:
+        """The registry's ``hrm_option`` learners (DQN on Discrete actions, the rest on Box)."""
+        return algorithm.hrm_option
 
     def replays(self, config: TrainConfig) -> bool:
         return True

@@ -26,6 +26,7 @@ __all__ = [
     "Algorithm",
     "BACKENDS",
     "import_path",
+    "listing",
     "names",
 ]
 
@@ -60,8 +61,11 @@ class Algorithm:
         action_noise: Explores with Gaussian action noise (``action_noise``
             is its standard deviation); SAC-like learners explore with their
             own stochastic policy.
-        hrm_option: Usable as HRM's option learner (continuous, off-policy,
-            with target networks: the option learner is built with ``tau``).
+        hrm_option: Usable as HRM's option learner: off-policy, with target
+            networks (soft-updated with ``tau``, or DQN's hard copies every
+            ``target_update_interval`` steps), in the action spaces of
+            :attr:`action_spaces` (SAC, TD3, DDPG and TQC for Box actions,
+            DQN for Discrete ones; CrossQ has no target networks).
         own_settings: The config keys only this learner takes, passed to
             its constructor under the same names.
         default_batch: Its batch (or PPO's minibatch) of one experience per
@@ -102,7 +106,7 @@ ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({
         Algorithm("ddpg", "stable_baselines3:DDPG", "sbx:DDPG", True, _BOX, True, True, True),
         Algorithm("ppo", "stable_baselines3:PPO", "", False, ("box", "discrete"), False, False, False,
                   own_settings=("n_steps", "n_epochs", "ent_coef"), default_batch=64),
-        Algorithm("dqn", "stable_baselines3:DQN", "", True, ("discrete",), False, False, False,
+        Algorithm("dqn", "stable_baselines3:DQN", "", True, ("discrete",), False, False, True,
                   own_settings=("exploration_fraction", "target_update_interval")),
         Algorithm("tqc", "sb3_contrib:TQC", "sbx:TQC", True, _BOX, True, False, True),
         Algorithm("crossq", "sb3_contrib:CrossQ", "sbx:CrossQ", True, _BOX, False, False, False),
@@ -113,6 +117,21 @@ ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({
 def names(**facts: object) -> tuple[str, ...]:
     """The algorithms with the given facts, in registry order: ``names(off_policy=True)``."""
     return tuple(a.name for a in ALGORITHMS.values() if all(getattr(a, k) == v for k, v in facts.items()))
+
+
+def listing(**facts: object) -> str:
+    """:func:`names` grouped by action space, for messages: ``"ddpg, sac (Box actions); dqn (Discrete actions)"``.
+
+    Names are sorted within a group; groups follow the first of their
+    algorithms in registry order.
+    """
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for name in names(**facts):
+        groups.setdefault(ALGORITHMS[name].action_spaces, []).append(name)
+    spaces = {"box": "Box", "discrete": "Discrete"}
+    return "; ".join(
+        f"{', '.join(sorted(group))} ({' or '.join(spaces[k] for k in kinds)} actions)" for kinds, group in groups.items()
+    )
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.fileio import read_text_file
 from rmdsl.runs import bounded_yaml
-from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, names
+from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, listing
 from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
@@ -212,8 +212,7 @@ class TrainConfig:
             raise RmdslError("no algorithm: make_config derives it (ddpg for HRM, else sac)")
         algorithm = ALGORITHMS[self.algo]
         if self.method == "hrm" and not algorithm.hrm_option:
-            raise RmdslError(f"HRM's option policies are learned with {', '.join(sorted(names(hrm_option=True)))} (--algo), "
-                             f"not {self.algo}")
+            raise RmdslError(f"HRM's option policies are learned with {listing(hrm_option=True)}, not --algo {self.algo}")
         if not self.task:
             raise RmdslError("no task given: pass a task file or an rmdsl id")
         if self.normalize_obs and self.method != "hrm" and not algorithm.off_policy:

@@ -9,9 +9,10 @@ the option acts until the machine state changes or the episode ends, and the
 controller picks again.
 
 Option policies
-    All options share ONE stable-baselines3 off-policy model (DDPG by default,
-    SAC or TD3 per ``config.algo``) over the observation ``env_obs ⊕
-    one_hot(option)``. Every real step is relevant to every option, so the
+    All options share ONE stable-baselines3 off-policy model over the
+    observation ``env_obs ⊕ one_hot(option)``, acting in the env's own action
+    space: for Box actions DDPG (the default), SAC, TD3 or TQC, for Discrete
+    ones DQN (``config.algo``; the registry's ``hrm_option`` learners). Every real step is relevant to every option, so the
     replay buffer (:class:`OptionReplayBuffer`) stores each real transition
     once and expands it at sample time to ``(transition, option)`` pairs, the
     pattern of the CRM buffer. The reward of option ``(u1, u2)`` for a step
@@ -55,8 +56,11 @@ Differences from the original code (deliberate)
       running option (and its start state) across a time-limit reset. A
       truncated option's SMDP transition bootstraps (``done = False``).
     * Option policies explore as their learner does, where the original
-      always used DDPG with adaptive parameter noise: SAC and TQC sample
-      their own stochastic policies; DDPG and TD3 add Gaussian action noise
+      always used DDPG with adaptive parameter noise on continuous actions
+      (and tabular Q-learning or DQN on its grid worlds): DQN acts
+      ε-greedily with its own annealed ε (``exploration_fraction``) and
+      copies its target network every ``target_update_interval`` steps, as
+      in SB3's loop; SAC and TQC sample their own stochastic policies; DDPG and TD3 add Gaussian action noise
       (``config.action_noise``) to the greedy action, and act greedily when
       it is 0; only DDPG as baselines ran it with ``param_noise`` > 0 keeps
       the original's scheme (a perturbed copy of the actor, redrawn every

@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from rmdsl.errors import RmdslError
 from rmdsl.learners.hrm.controller import Controller
 from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options
-from rmdsl.runs.algorithms import ALGORITHMS, names
+from rmdsl.runs.algorithms import ALGORITHMS, listing
 
 __all__ = ["FORMAT_VERSION", "HRM"]
 
@@ -65,6 +65,10 @@ class _OptionSpaceEnv(gym.Env):
 class HRM:
     """HRM with SB3 option policies and a torch DQN controller, with an SB3-like API.
 
+    The option policies act in the env's own action space: Box with DDPG,
+    SAC, TD3 or TQC, Discrete with DQN (the learners the registry marks
+    ``hrm_option``, each in its ``action_spaces``).
+
     Like SB3's algorithms it takes its hyperparameters as arguments;
     :func:`rmdsl.learners.methods.hrm_arguments` derives them from a
     training configuration.
@@ -76,7 +80,8 @@ class HRM:
         task: The compiled task (its machine defines the options).
         option_algo: The option learner's name in the registry
             (:data:`rmdsl.runs.algorithms.ALGORITHMS`; one with
-            ``hrm_option``: ddpg, sac, td3 or tqc), recorded in saves.
+            ``hrm_option``: ddpg, sac, td3 or tqc for Box actions, dqn for
+            Discrete ones), recorded in saves.
         option_class: The class that learns the options (default: the
             registry's SB3 class of ``option_algo``; e.g.
             :class:`~rmdsl.learners.baselines_ddpg.BaselinesDDPG`).
@@ -92,7 +97,8 @@ class HRM:
         train_freq: Steps between option updates.
         gradient_steps: Option updates each ``train_freq`` steps (< 0: as many as ``train_freq``).
         action_noise: The option policies' exploration noise (DDPG, TD3), or
-            ``None`` (SAC and TQC explore with their stochastic policies).
+            ``None`` (SAC and TQC explore with their stochastic policies,
+            DQN ε-greedily with its own annealed ε).
         self_loops: Also make options of self-loops.
         r_min: The option reward of a step that leaves the option's edge.
         r_max: The option reward of a step that takes it.
@@ -150,7 +156,7 @@ class HRM:
     ) -> None:
         algorithm = ALGORITHMS.get(option_algo)
         if algorithm is None or not algorithm.hrm_option:
-            raise RmdslError(f"HRM's option policies are learned with {', '.join(sorted(names(hrm_option=True)))}, not {option_algo!r}")
+            raise RmdslError(f"HRM's option policies are learned with {listing(hrm_option=True)}, not {option_algo!r}")
         space = env.observation_space
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise RmdslError("HRM needs flat Box observations (obs_mode='flat')")
@@ -281,7 +287,7 @@ class HRM:
             # One perturbation of the option policies per episode, as the original's OptionDDPG.
             scaled = self.option_model.exploration_action(opt_obs[None])[0]
             return self.option_model.policy.unscale_action(scaled).astype(self.action_space.dtype)
-        if self.action_noise is None:  # SAC: its own stochastic policy
+        if self.action_noise is None:  # SAC, TQC: their stochastic policy; DQN: ε-greedy
             action, _ = self.option_model.predict(opt_obs, deterministic=False)
             return action
         action, _ = self.option_model.predict(opt_obs, deterministic=True)
@@ -432,6 +438,7 @@ class HRM:
             self.replay_buffer.add(
                 obs[None], new_obs[None], np.asarray(action)[None], np.array([reward]), np.array([done]), [info]
             )
+            self._option_model_stepped(total)
 
             self._option_return += (self.gamma**self._option_steps) * float(reward)
             self._option_steps += 1
@@ -473,6 +480,19 @@ class HRM:
         if cb is not None:
             cb.on_training_end()
         return self
+
+    def _option_model_stepped(self, total: int) -> None:
+        """Runs the option model's per-step hooks, as SB3's ``collect_rollouts`` does after each env step.
+
+        HRM steps the env itself, so it owes the option model what SB3's loop
+        would do: the progress its schedules read, and ``_on_step``, where DQN
+        copies its target network every ``target_update_interval`` steps and
+        anneals its ε (the continuous learners' hook does nothing).
+        """
+        model = self.option_model
+        model.num_timesteps = self.num_timesteps
+        model._update_current_progress_remaining(self.num_timesteps, total)
+        model._on_step()
 
     def _end_option(self, new_obs: np.ndarray, terminated: bool, next_state: int) -> None:
         """Stores the running option's SMDP transition, trains the controller, clears the option."""

@@ -40,6 +40,8 @@ EXPECTED_OPTIONS = {
     "walker2d/task1.rm": 3,
     # MiniGrid's office: coffee or mail first (2), the other (2), the office (1), and a plant from each of those 4.
     "minigrid/office.rm": 9,
+    # The maze's rooms in order (bottom-left, top-right, bottom-left): one option per step of the order.
+    "point_maze/task1.rm": 3,
 }
 ENV_DIM = 3
 POINT5 = "rmdsl/Point1D-Task5-v0"

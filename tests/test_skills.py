@@ -233,18 +233,76 @@ def test_relabelled_transitions_end_where_they_reach_their_goal():
                              - samples.next_observations["desired_goal"].numpy(), axis=1) <= 0.15
     assert reached.any() and not reached.all()
     assert np.array_equal(samples.dones.numpy().ravel() > 0.5, reached)
+    # Scaled by 0.01: a success pays 10; a step closes at most 0.25 (progress 100 · 0.25 · 0.01) and costs
+    # at most 0.001 of control, so every reward lies in one of two disjoint bands.
     rewards = samples.rewards.numpy().ravel()
-    assert np.all((rewards > 900) == reached)
+    step = STEP * config.progress_reward * config.reward_scale + 1e-3
+    assert np.all(np.abs(rewards[reached] - 1000 * config.reward_scale) <= step + 1e-6)
+    assert np.all(np.abs(rewards[~reached]) <= step + 1e-6)
+
+
+def test_the_goal_reward_from_its_definition():
+    """Control cost, success and distance closed, step by step, against the formula in rmdsl.envs.goal_env."""
+    from rmdsl.envs.goal_env import GoalReachEnv
+
+    env = GoalReachEnv(SKILL_DOMAINS["point1d"], 0.15, 1000.0, 50, progress_reward=100.0)
+    obs, _ = env.reset(seed=0, options={"goal": np.array([1.6]), "position": np.array([1.0])})
+    position = 1.0
+    for action, want_done in ((0.4, False), (-1.0, False), (1.0, False), (1.0, False), (1.0, True)):
+        obs, reward, terminated, truncated, info = env.step(np.array([action], dtype=np.float32))
+        moved = position + STEP * action
+        reached = abs(moved - 1.6) <= 0.15
+        want = -0.1 * action**2 + 1000.0 * reached + 100.0 * (abs(position - 1.6) - abs(moved - 1.6))
+        assert reward == pytest.approx(want, abs=1e-4) and terminated == want_done == reached
+        # HER recomputes it from the stored info, for the goal the episode had and for another
+        assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(reward, abs=1e-4)
+        other = np.array([-3.0])
+        assert env.compute_reward(obs["achieved_goal"][None], other[None], [info])[0] == pytest.approx(
+            -0.1 * action**2 + 100.0 * (abs(position + 3.0) - abs(moved + 3.0)), abs=1e-4)
+        position = moved
+
+
+def test_the_networks_see_the_goal_offset():
+    import torch as th
+
+    from rmdsl.learners.skills import GoalOffsetExtractor, make_goal_env
+    from rmdsl.runs.skill_config import make_skill_config
+
+    env = make_goal_env(make_skill_config({"skill": "point2d"}))
+    extractor = GoalOffsetExtractor(env.observation_space)
+    obs = {"observation": th.tensor([[1.0, 2.0, 0.5, 0.0]]), "achieved_goal": th.tensor([[1.0, 2.0]]),
+           "desired_goal": th.tensor([[-1.0, 4.0]])}
+    assert extractor(obs).tolist() == [[1.0, 2.0, 0.5, 0.0, -1.0, 4.0, -2.0, 2.0]]
+    assert extractor.features_dim == 8
+
+
+def test_a_run_stored_before_a_setting_existed_keeps_its_learner():
+    from rmdsl.runs.skill_config import LEGACY, SkillConfig, make_skill_config
+
+    old = {k: v for k, v in yaml_config(make_skill_config({"skill": "point1d"})).items() if k not in LEGACY}
+    config = make_skill_config(LEGACY, old)
+    assert (config.reward_scale, config.progress_reward, config.goal_offset) == (1.0, 0.0, False)
+    assert make_skill_config(LEGACY, yaml_config(SkillConfig(skill="point1d"))) == SkillConfig(skill="point1d")
+
+
+def yaml_config(config) -> dict:
+    import yaml
+
+    return yaml.safe_load(config.to_yaml())
 
 
 # -- learned skills: one short run per point-mass domain -------------------------------------------------------------
 
 
-def _skill_run(tmp_path_factory, domain: str, steps: int):
+#: A budget that checks the mechanics only (files, resume, rmc solve): it learns nothing worth measuring.
+TINY = {"learning_starts": 200, "gradient_steps": 1, "eval_every": 400, "eval_episodes": 2, "checkpoint_every": 400}
+
+
+def _skill_run(tmp_path_factory, domain: str, steps: int, settings: dict = TINY):
     out = tmp_path_factory.mktemp(f"skills-{domain}") / "run"
-    args = ["skills", domain, "--steps", str(steps), "--out", str(out), "--no-progress",
-            "--set", "learning_starts=200", "--set", "net_arch=[64,64]", "--set", "batch_size=64",
-            "--set", "eval_every=400", "--set", "eval_episodes=2", "--set", "checkpoint_every=400"]
+    args = ["skills", domain, "--steps", str(steps), "--out", str(out), "--no-progress"]
+    for key, value in settings.items():
+        args += ["--set", f"{key}={value}"]
     assert main(args) == 0
     return out
 
@@ -284,6 +342,15 @@ def test_a_skill_run_resumes_longer(skill1d, tmp_path, capsys):
     assert main(["skills", "--resume", str(copy), "--seed", "3"]) == 2
 
 
+def test_rmc_eval_and_train_on_a_skill_run_point_to_rmc_solve(skill1d, capsys):
+    assert main(["eval", str(skill1d), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert f"is a skill run (rmc skills point1d)" in err and f"rmc solve TASK --skills {skill1d}" in err
+    assert "unknown config key" not in err and "Traceback" not in err
+    assert main(["train", "--resume", str(skill1d)]) == 2
+    assert "rmc solve TASK --skills" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("which, task", [("skill1d", "rmdsl/Point1D-Task4-v0"), ("skill2d", "rmdsl/Point2D-Task1-v0")])
 def test_rmc_solve_runs_a_task_with_a_learned_skill(request, capsys, which, task):
     run = request.getfixturevalue(which)
@@ -296,14 +363,46 @@ def test_rmc_solve_runs_a_task_with_a_learned_skill(request, capsys, which, task
     assert "the skill was trained on" in capsys.readouterr().err
 
 
+NEW_TASK_2D = """
+task square "The corners of a square no shipped task visits, in turn."
+env "rmdsl/PointMass2D-v0" {
+    exclude_current_positions_from_observation = false,
+    terminate_when_unhealthy = false
+}
+max_steps 500
+point NE = (3, 3)
+point NW = (-3, 3)
+point SW = (-3, -3)
+point SE = (3, -3)
+prop at_ne = near(NE, 0.6)
+prop at_nw = near(NW, 0.6)
+prop at_sw = near(SW, 0.6)
+prop at_se = near(SE, 0.6)
+spec at_ne then at_nw then at_sw then at_se
+reward complete 1000
+reward step reward_ctrl
+"""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("domain", ["point1d", "point2d"])
-def test_a_learned_skill_solves_every_toy_task_zero_shot(tmp_path_factory, domain):
+@pytest.mark.parametrize("domain, steps, new_task", [
+    ("point1d", 2500, NEW_TASK),
+    ("point2d", 4000, None),
+    pytest.param("point2d", 4000, NEW_TASK_2D, marks=pytest.mark.xfail(
+        reason="measured (README): the 4000-step 2D skill stalls 0.76 from its goal on the way to (-3, -3)", strict=False)),
+])
+def test_a_learned_skill_solves_every_toy_task_zero_shot(tmp_path_factory, domain, steps, new_task):
+    """The default settings at the budgets README reports (minutes on a loaded core: hence slow)."""
     from rmdsl.learners.skills import load_skill
 
-    run = _skill_run(tmp_path_factory, domain, 15_000)
+    run = _skill_run(tmp_path_factory, domain, steps, {"eval_every": 0})
     skill = load_skill(run)
-    for task_id in (t for t in TOY if _domain(t).name == domain):
-        report = solve(task_id, skill, skill.domain, 5, 0)
-        assert _solved(report, 5), (task_id, report)
+    tasks = [t for t in TOY if _domain(t).name == domain]
+    if new_task is not None:
+        written = tmp_path_factory.mktemp("new") / "new.rm"
+        written.write_text(new_task)
+        tasks.append(str(written))
+    for task in tasks:
+        report = solve(task, skill, skill.domain, 5, 0)
+        assert _solved(report, 5), (task, report)
     assert MARGIN_FACTOR * skill.tolerance > skill.tolerance

@@ -13,9 +13,17 @@ by its own episodes).
 Reward per step::
 
     r = reward_ctrl + success_reward · [‖achieved − goal‖ <= tolerance]
+        + progress_reward · (‖achieved_before − goal‖ − ‖achieved − goal‖)
 
 the environment's control cost (``info["reward_ctrl"]``, every domain here
-has one) kept as the step cost, and a success reward; the episode ends
+has one) kept as the step cost, a success reward, and a reward for the
+distance closed this step. The progress term is a difference of potentials
+(with γ = 1, so not exactly policy-invariant under discounting); it sums to
+the start's distance minus the end's, and it is what gives a short run's
+critic a gradient towards the goal before successes are common (measured
+in README, "New tasks without new training"). ``info`` carries the position
+before the step (``previous_achieved_goal``) so that relabelled goals get
+the same term. The episode ends
 (``terminated``) on reaching the goal, else at the time limit (truncated).
 :meth:`GoalReachEnv.compute_reward` and :meth:`GoalReachEnv.compute_terminated`
 compute both for relabelled goals, vectorised, from the stored ``info``.
@@ -55,6 +63,10 @@ def skill_observation(env_obs: np.ndarray, columns: tuple[int, ...], goal: np.nd
     }
 
 
+def _distance(a, b) -> np.ndarray:
+    return np.linalg.norm(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64), axis=-1)
+
+
 class GoalReachEnv(gym.Env):
     """The goal-reaching task of a domain (see the module docstring).
 
@@ -64,10 +76,11 @@ class GoalReachEnv(gym.Env):
         success_reward: The reward on reaching the goal.
         max_episode_steps: The time limit.
         render_mode: Passed to the environment.
+        progress_reward: The reward per unit of distance closed (0: none).
     """
 
     def __init__(self, domain: SkillDomain, tolerance: float, success_reward: float, max_episode_steps: int,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, progress_reward: float = 0.0) -> None:
         super().__init__()
         kwargs = dict(domain.env_kwargs)
         if render_mode is not None:
@@ -77,6 +90,7 @@ class GoalReachEnv(gym.Env):
         self.columns = domain.position_columns
         self.tolerance = float(tolerance)
         self.success_reward = float(success_reward)
+        self.progress_reward = float(progress_reward)
         self.box = np.asarray(domain.goal_box, dtype=np.float64)
         walls = getattr(self.env.unwrapped, "bounds", None)
         if walls is not None:
@@ -106,11 +120,16 @@ class GoalReachEnv(gym.Env):
             inner["position"] = self.np_random.uniform(self.box[:, 0], self.box[:, 1])
         inner.update(options)
         obs, info = self.env.reset(seed=int(self.np_random.integers(2**31 - 1)), options=inner or None)
-        return skill_observation(obs, self.columns, self.goal), info
+        out = skill_observation(obs, self.columns, self.goal)
+        self._position = out["achieved_goal"]
+        return out, info
 
     def step(self, action):
         obs, _, env_terminated, truncated, info = self.env.step(action)
         out = skill_observation(obs, self.columns, self.goal)
+        # The position before the step, for the progress term of relabelled goals too (HER passes the stored info).
+        info = dict(info, previous_achieved_goal=self._position)
+        self._position = out["achieved_goal"]
         reached = bool(self.compute_terminated(out["achieved_goal"], out["desired_goal"], info))
         reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
         info = dict(info, is_success=reached, rm_reward=reward, rm_state=0, rm_valuation=int(reached),
@@ -119,17 +138,22 @@ class GoalReachEnv(gym.Env):
 
     def compute_terminated(self, achieved_goal, desired_goal, info=None) -> np.ndarray | bool:
         """Whether each achieved goal lies within the tolerance of its desired goal."""
-        d = np.linalg.norm(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64), axis=-1)
-        return d <= self.tolerance
+        return _distance(achieved_goal, desired_goal) <= self.tolerance
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
         """``reward_ctrl + success_reward · reached`` for each row (``info``: one dict or a sequence of them)."""
         reached = self.compute_terminated(achieved_goal, desired_goal)
         if isinstance(info, dict):
             ctrl = float(info.get("reward_ctrl", 0.0))
+            before = info.get("previous_achieved_goal", achieved_goal)
         else:
             ctrl = np.array([float(i.get("reward_ctrl", 0.0)) for i in info])
-        return ctrl + self.success_reward * reached
+            before = np.array([i.get("previous_achieved_goal", a) for i, a in zip(info, achieved_goal)])
+        reward = ctrl + self.success_reward * reached
+        if self.progress_reward:
+            closed = _distance(before, desired_goal) - _distance(achieved_goal, desired_goal)
+            reward = reward + self.progress_reward * closed
+        return reward
 
     def render(self):
         return self.env.render()

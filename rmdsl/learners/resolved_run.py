@@ -36,6 +36,7 @@ from rmdsl.envs.factory import make_env
 from rmdsl.errors import RmdslError
 from rmdsl.runs.config import TrainConfig, coerce, make_config
 from rmdsl.runs.run_dir import RunDir
+from rmdsl.runs.skill_config import SKILL_KEY, is_skill_config
 from rmdsl.runs.stored import RESUMABLE_KEYS, another_run
 from rmdsl.learners.geometry_shaping import GeometryPotential
 from rmdsl.learners.shaping import potentials
@@ -118,6 +119,10 @@ class ResolvedRun:
             raise RmdslError(f"a stored run keeps its settings; {', '.join(bad)} cannot change (only {', '.join(RESUMABLE_KEYS)})")
         run = RunDir(path)
         stored = run.read_config()
+        if is_skill_config(stored):
+            # A skill has no task to evaluate or resume as one; say what to do instead of naming its unknown keys.
+            raise RmdslError(f"{run.path} is a skill run (rmc skills {stored.get(SKILL_KEY)}), not a task's: it has no "
+                             f"task of its own; run a task with it: rmc solve TASK --skills {run.path}")
         changes = {k: v for k, v in changes.items() if v is not None}
         config = make_config(stored, changes)
         was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))

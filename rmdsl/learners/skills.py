@@ -3,10 +3,18 @@
 The learner is stable-baselines3's SAC on the GoalEnv-style task of
 :mod:`rmdsl.envs.goal_env`, with SB3's HER buffer (goals relabelled at
 sample time with goals achieved later in the same episode, ``future``).
-Deliberate departure from SB3's buffer (:class:`ReachHerBuffer`): a
+Deliberate departures from SB3's buffer (:class:`ReachHerBuffer`): a
 relabelled transition that reaches its new goal is *terminal*, as the real
 episode would have been; SB3 keeps the stored flag, which lets the critic
-bootstrap past a goal the episode ends on.
+bootstrap past a goal the episode ends on. And the buffer scales every
+reward it hands the learner by ``reward_scale`` (the environment's rewards,
+and so the logged returns, stay as the tasks pay them).
+
+The networks see, beside the observation and the goal, the goal's offset
+``desired − achieved`` (:class:`GoalOffsetExtractor`): the one input the
+way to the goal depends on, which an MLP would otherwise have to learn to
+subtract. It is computed inside the network, so relabelled goals change it
+as they change the goal.
 
 The run is an ordinary run directory, written by the run layer
 (:class:`rmdsl.runs.run_dir.RunDir`: ``config.yaml``, checkpoints with
@@ -26,6 +34,7 @@ import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from rmdsl.compiler.skill_domains import SkillDomain, skill_domain
@@ -37,13 +46,41 @@ from rmdsl.learners.training import TrainResult, graceful_interrupt
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, WRITER_LOCK, RunDir
-from rmdsl.runs.skill_config import RESUMABLE, SkillConfig, is_skill_config, make_skill_config
+from rmdsl.runs.skill_config import LEGACY, RESUMABLE, SkillConfig, is_skill_config, make_skill_config
 
-__all__ = ["ReachHerBuffer", "Skill", "evaluate_skill", "load_skill", "make_goal_env", "train_skill"]
+__all__ = ["GoalOffsetExtractor", "ReachHerBuffer", "Skill", "evaluate_skill", "load_skill", "make_goal_env",
+           "train_skill"]
+
+
+class GoalOffsetExtractor(BaseFeaturesExtractor):
+    """The observation, the goal and ``desired − achieved``, concatenated (see the module docstring)."""
+
+    def __init__(self, observation_space) -> None:
+        width = observation_space["observation"].shape[0] + 2 * observation_space["desired_goal"].shape[0]
+        super().__init__(observation_space, width)
+
+    def forward(self, observations: dict) -> th.Tensor:
+        goal = observations["desired_goal"]
+        return th.cat([observations["observation"], goal, goal - observations["achieved_goal"]], dim=1)
 
 
 class ReachHerBuffer(HerReplayBuffer):
-    """SB3's HER buffer whose relabelled transitions end where they reach their goal (see the module docstring)."""
+    """SB3's HER buffer whose relabelled transitions end where they reach their goal, its rewards scaled.
+
+    Args:
+        *args: SB3's.
+        reward_scale: What every reward the learner samples is multiplied by.
+        **kwargs: SB3's.
+    """
+
+    reward_scale = 1.0  # what a buffer pickled before the scale existed reads
+
+    def __init__(self, *args, reward_scale: float = 1.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.reward_scale = float(reward_scale)
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        super().add(obs, next_obs, action, reward * self.reward_scale, done, infos)
 
     def _sample_goals(self, batch_indices, env_indices):
         goals = super()._sample_goals(batch_indices, env_indices)
@@ -54,7 +91,8 @@ class ReachHerBuffer(HerReplayBuffer):
         samples = super()._get_virtual_samples(batch_indices, env_indices, env)
         achieved = self.next_observations["achieved_goal"][batch_indices, env_indices]
         reached = self.env.env_method("compute_terminated", achieved, self._relabelled, None, indices=[0])[0]
-        return samples._replace(dones=self.to_torch(np.asarray(reached, dtype=np.float32).reshape(-1, 1)))
+        return samples._replace(dones=self.to_torch(np.asarray(reached, dtype=np.float32).reshape(-1, 1)),
+                                rewards=samples.rewards * self.reward_scale)
 
 
 def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalReachEnv:
@@ -66,17 +104,22 @@ def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalRe
         config.success_reward,
         config.max_episode_steps or domain.max_episode_steps,
         render_mode=render_mode,
+        progress_reward=config.progress_reward,
     )
 
 
 def _build(config: SkillConfig, env) -> SAC:
+    policy_kwargs: dict = {"net_arch": list(config.net_arch)}
+    if config.goal_offset:
+        policy_kwargs["features_extractor_class"] = GoalOffsetExtractor
     return SAC(
         "MultiInputPolicy", env,
         replay_buffer_class=ReachHerBuffer,
-        replay_buffer_kwargs={"n_sampled_goal": config.her_goals, "goal_selection_strategy": "future"},
+        replay_buffer_kwargs={"n_sampled_goal": config.her_goals, "goal_selection_strategy": "future",
+                              "reward_scale": config.reward_scale},
         learning_rate=config.learning_rate, buffer_size=config.buffer_size, learning_starts=config.learning_starts,
         batch_size=config.batch_size, tau=config.tau, gamma=config.gamma, gradient_steps=config.gradient_steps,
-        policy_kwargs={"net_arch": list(config.net_arch)}, seed=config.seed, device=config.device, verbose=0,
+        policy_kwargs=policy_kwargs, seed=config.seed, device=config.device, verbose=0,
     )
 
 
@@ -139,7 +182,7 @@ def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = Fals
         if not is_skill_config(stored):
             raise RmdslError(f"{rundir.path} is a task's run, not a skill run; resume it with rmc train --resume {rundir.path}")
         changes = {k: v for k, v in (("total_steps", total_steps), ("progress", progress)) if v is not None}
-        config = make_skill_config(stored, changes)
+        config = make_skill_config(LEGACY, stored, changes)
         if config.total_steps < int(stored["total_steps"]):
             raise RmdslError(f"{rundir.path} trains to {stored['total_steps']} steps; a resume may train longer, not shorter")
     assert config is not None
@@ -249,7 +292,7 @@ def load_skill(path: str | Path) -> Skill:
     stored = rundir.read_config()
     if not is_skill_config(stored):
         raise RmdslError(f"{rundir.path} is a task's run, not a skill run (made by rmc skills DOMAIN)")
-    config = replace(make_skill_config(stored), progress=False)
+    config = replace(make_skill_config(LEGACY, stored), progress=False)
     final = rundir.path / FINAL_MODEL
     candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in rundir.checkpoint_dirs()]
     problems = []

@@ -11,8 +11,17 @@ coercion as the training configuration (:func:`rmdsl.runs.config.setting`,
 
 The learner is SAC with hindsight relabelling of goals
 (:mod:`rmdsl.learners.skills`); its settings mirror the training
-configuration's, with defaults suited to reaching goals (a 256 batch, as
-HER's usual setups, and 1000 steps before learning).
+configuration's. The defaults are measured on the point masses (README,
+"New tasks without new training"): SB3's usual SAC + HER settings (a
+256x256 network, rewards of 1000, one gradient step per step) reached 10 of
+20 goals after 2000 steps, its deterministic policy saturated at one action
+for every goal; what made it learn within 2000 steps was 1000 random steps
+before learning, two gradient steps per step, rewards scaled to ~10 for the
+learner, a progress reward and the goal offset as an input.
+
+A run stored before a key existed keeps the behaviour it was trained with
+(:data:`LEGACY`), so that resuming or loading an older run does not change
+its learner.
 """
 
 from __future__ import annotations
@@ -28,12 +37,14 @@ from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.runs.config import MAX_SEED, MAX_STEPS, MAX_TIME_LIMIT, rule_of, setting
 from rmdsl.runs.rules import Rule, check_value, shown
 
-__all__ = ["SKILL_KEY", "SKILL_RULES", "SkillConfig", "is_skill_config", "make_skill_config"]
+__all__ = ["LEGACY", "SKILL_KEY", "SKILL_RULES", "SkillConfig", "is_skill_config", "make_skill_config"]
 
 #: The key that marks a stored configuration as a skill run's.
 SKILL_KEY = "skill"
 #: Keys a resumed skill run may change.
 RESUMABLE = ("total_steps", "progress")
+#: The values of keys added after the first skill runs, as those runs were trained (applied under a stored config).
+LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False}
 
 
 @dataclass(frozen=True)
@@ -51,16 +62,23 @@ class SkillConfig:
     success_reward: float = setting(1000.0, low=0.0, high=1e9, low_open=True)
     tolerance: float | None = setting(None, low=0.0, high=1e6, low_open=True, why="null: the domain's")
     max_episode_steps: int | None = setting(None, low=1, high=MAX_TIME_LIMIT, why="null: the domain's")
+    # the learner's rewards are the environment's times this: a critic fits values of ~10 within a few thousand
+    # steps, values of ~1000 not (logged returns stay unscaled)
+    reward_scale: float = setting(0.01, low=0.0, high=1e9, low_open=True)
+    # reward per unit of distance closed towards the goal each step (rmdsl.envs.goal_env)
+    progress_reward: float = setting(100.0, low=0.0, high=1e9)
+    # the policy and critic also see desired - achieved goal (rmdsl.learners.skills.GoalOffsetExtractor)
+    goal_offset: bool = setting(True)
     # hindsight relabelling: virtual goals per real one, drawn from the rest of the episode ("future")
     her_goals: int = setting(4, low=0, high=64)
     gamma: float = setting(0.98, low=0.0, high=1.0, low_open=True)
     learning_rate: float = setting(1e-3, low=0.0, high=1.0, low_open=True)
-    batch_size: int = setting(256, low=1, high=MAX_STEPS)
+    batch_size: int = setting(128, low=1, high=MAX_STEPS)
     buffer_size: int = setting(1_000_000, low=1, high=MAX_STEPS)
     learning_starts: int = setting(1000, low=0, high=MAX_STEPS)
     tau: float = setting(0.005, low=0.0, high=1.0, low_open=True)
-    gradient_steps: int = setting(1, low=1, high=1024)
-    net_arch: list[int] = setting(factory=lambda: [256, 256], low=1, high=65_536, max_len=64)
+    gradient_steps: int = setting(2, low=1, high=1024)
+    net_arch: list[int] = setting(factory=lambda: [64, 64], low=1, high=65_536, max_len=64)
     device: str = setting("cpu", choices=("cpu", "auto", "cuda"))
     torch_threads: int = setting(1, low=0, high=1024, why="0 keeps torch's own choice")
     checkpoint_every: int = setting(50_000, low=0, high=MAX_STEPS, why="0 never checkpoints before the end")

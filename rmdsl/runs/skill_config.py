@@ -14,10 +14,11 @@ The learner is SAC with hindsight relabelling of goals
 configuration's. The defaults are measured on the point masses (README,
 "New tasks without new training"): SB3's usual SAC + HER settings (a
 256x256 network, rewards of 1000, one gradient step per step) reached 10 of
-20 goals after 2000 steps, its deterministic policy saturated at one action
-for every goal; what made it learn within 2000 steps was 1000 random steps
-before learning, two gradient steps per step, rewards scaled to ~10 for the
-learner, a progress reward and the goal offset as an input.
+20 goals after 2000 steps (a 64x64 one 11 of 20, its deterministic policy
+saturated in one direction for every goal); what made it learn within 2000
+steps was 1000 random steps before learning, two gradient steps per step,
+rewards scaled to ~10 for the learner, a progress reward and the goal offset
+as an input.
 
 A run stored before a key existed keeps the behaviour it was trained with
 (:data:`LEGACY`), so that resuming or loading an older run does not change

@@ -345,7 +345,7 @@ def test_a_skill_run_resumes_longer(skill1d, tmp_path, capsys):
 def test_rmc_eval_and_train_on_a_skill_run_point_to_rmc_solve(skill1d, capsys):
     assert main(["eval", str(skill1d), "--episodes", "1"]) == 2
     err = capsys.readouterr().err
-    assert f"is a skill run (rmc skills point1d)" in err and f"rmc solve TASK --skills {skill1d}" in err
+    assert "is a skill run (rmc skills point1d)" in err and f"rmc solve TASK --skills {skill1d}" in err
     assert "unknown config key" not in err and "Traceback" not in err
     assert main(["train", "--resume", str(skill1d)]) == 2
     assert "rmc solve TASK --skills" in capsys.readouterr().err

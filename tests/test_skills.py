@@ -387,9 +387,7 @@ reward step reward_ctrl
 @pytest.mark.slow
 @pytest.mark.parametrize("domain, steps, new_task", [
     ("point1d", 2500, NEW_TASK),
-    ("point2d", 4000, None),
-    pytest.param("point2d", 4000, NEW_TASK_2D, marks=pytest.mark.xfail(
-        reason="measured (README): the 4000-step 2D skill stalls 0.76 from its goal on the way to (-3, -3)", strict=False)),
+    ("point2d", 6000, NEW_TASK_2D),
 ])
 def test_a_learned_skill_solves_every_toy_task_zero_shot(tmp_path_factory, domain, steps, new_task):
     """The default settings at the budgets README reports (minutes on a loaded core: hence slow)."""

@@ -1,16 +1,18 @@
 # A task of a new domain trained to solved (issue 19): MiniGrid's office
 # (tasks/minigrid/office.rm: coffee and mail, each delivered to the office,
-# never stepping on a plant; 100-step episodes), DQN-CRM with small
-# networks, a deterministic evaluation of 5 episodes every 5k steps.
+# never stepping on a plant; 100-step episodes), DQN-CRM and HRM with DQN
+# options, small networks, a deterministic evaluation of 5 episodes every
+# 5k steps.
 #   rmc sweep examples/studies/new-domains.yaml --only '*/dqn-crm/seed0'
 #   python benchmarks/time_to_solve.py --study examples/studies/new-domains.yaml --table
 # The committed evidence (small files only) is under results/new-domains.
 name: new-domains
-description: "A MiniGrid task trained to solved: DQN-CRM on the office"
+description: "A MiniGrid task trained to solved: DQN-CRM and DQN-HRM on the office"
 tasks:
   - rmdsl/MiniGrid-Office-Task1-v0
 methods:
   - dqn-crm
+  - dqn-hrm
 seeds: 2
 steps: 100000
 set:

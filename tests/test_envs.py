@@ -44,7 +44,8 @@ ACTION_RANGE_WARNINGS = ("symmetric and normalized Box action space", "symmetric
 
 
 def _is_mujoco(env_id: str) -> bool:
-    return not env_id.startswith("rmdsl/Point")
+    """The robots simulated by MuJoCo, the mazes included (the point masses and MiniGrid are not)."""
+    return not (env_id.startswith(("rmdsl/Point1D", "rmdsl/Point2D", "rmdsl/MiniGrid")))
 
 
 def _teleport(env, **position) -> None:
@@ -69,17 +70,19 @@ def _checker_warnings(fn) -> list[str]:
 @pytest.mark.parametrize("env_id", sorted(TASK_IDS))
 def test_env_checkers(env_id):
     env = make_env(env_id)
-    skip_render = _is_mujoco(env_id)  # their "human" mode would open a window
+    # The MuJoCo robots' and MiniGrid's "human" mode would open a window.
+    skip_render = not env_id.startswith(("rmdsl/Point1D", "rmdsl/Point2D"))
     allowed = [UNWRAPPED_WARNING]
-    if _is_mujoco(env_id):
+    if not env_id.startswith(("rmdsl/Point1D", "rmdsl/Point2D")):
         # Tolerated only because the bare environment draws the same warnings.
         bare = gym.make(TASK_IDS[env_id][1] or make_env(env_id).task.env_id).unwrapped
         bare_msgs = _checker_warnings(lambda: gym_check_env(bare, skip_render_check=True))
-        for text in UNBOUNDED_WARNINGS:
-            assert any(text in m for m in bare_msgs)
-        allowed += list(UNBOUNDED_WARNINGS)
-        bare_msgs += _checker_warnings(lambda: sb3_check_env(bare, warn=True))
-        allowed += [text for text in ACTION_RANGE_WARNINGS if any(text in m for m in bare_msgs)]
+        if _is_mujoco(env_id):
+            for text in UNBOUNDED_WARNINGS:
+                assert any(text in m for m in bare_msgs)
+        if isinstance(bare.observation_space, gym.spaces.Box):  # MiniGrid's own is a dict with a mission text
+            bare_msgs += _checker_warnings(lambda: sb3_check_env(bare, warn=True))
+        allowed += [text for text in UNBOUNDED_WARNINGS + ACTION_RANGE_WARNINGS if any(text in m for m in bare_msgs)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for text in allowed:

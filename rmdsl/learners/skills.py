@@ -42,7 +42,7 @@ from rmdsl.envs.goal_env import REACH_REWARD_CONSTANT, GoalReachEnv
 from rmdsl.errors import RmdslError
 from rmdsl.learners.callbacks import TrainingCallback
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.learners.training import TrainResult, graceful_interrupt
+from rmdsl.learners.training import TrainResult, evaluation_row, graceful_interrupt
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, WRITER_LOCK, RunDir
@@ -143,15 +143,8 @@ def evaluate_skill(model, env: GoalReachEnv, episodes: int, seed: int) -> dict:
         returns.append(total)
         reached.append(success)
         distances.append(float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
-    return {
-        "mean_return": float(np.mean(returns)),
-        "min_return": float(np.min(returns)),
-        "max_return": float(np.max(returns)),
-        "mean_completions": float(np.mean(reached)),
-        "min_completions": int(np.min(reached)),
-        "successes": int(np.sum(reached)),
-        "mean_final_distance": round(float(np.mean(distances)), 4),
-    }
+    return {**evaluation_row(returns, [int(r) for r in reached], sum(reached)),
+            "mean_final_distance": round(float(np.mean(distances)), 4)}
 
 
 def _task_text(config: SkillConfig) -> str:

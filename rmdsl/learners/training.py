@@ -81,13 +81,18 @@ def evaluate(model, env, episodes: int, seed: int | None = None, visits=None) ->
         successes += bool(accepting_end[info["rm_next_state"]])
         returns.append(total)
         completions.append(count)
+    return evaluation_row(returns, completions, successes)
+
+
+def evaluation_row(returns: list[float], completions: list[int], successes: int) -> dict:
+    """The summary of evaluation episodes that ``eval.csv`` records (one owner of its keys)."""
     return {
         "mean_return": float(np.mean(returns)),
         "min_return": float(np.min(returns)),
         "max_return": float(np.max(returns)),
         "mean_completions": float(np.mean(completions)),
         "min_completions": int(np.min(completions)),
-        "successes": successes,
+        "successes": int(successes),
     }
 
 

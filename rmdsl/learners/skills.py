@@ -45,7 +45,7 @@ from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.training import TrainResult, evaluation_row, graceful_interrupt
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
-from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, FINAL_MODEL, WRITER_LOCK, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, FINAL_MODEL, RunDir
 from rmdsl.runs.skill_config import LEGACY, RESUMABLE, SkillConfig, is_skill_config, make_skill_config
 
 __all__ = ["GoalOffsetExtractor", "ReachHerBuffer", "Skill", "evaluate_skill", "load_skill", "make_goal_env",
@@ -179,17 +179,8 @@ def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = Fals
         if config.total_steps < int(stored["total_steps"]):
             raise RmdslError(f"{rundir.path} trains to {stored['total_steps']} steps; a resume may train longer, not shorter")
     assert config is not None
-    made = not rundir.path.exists()
-    rundir.path.mkdir(parents=True, exist_ok=True)
-    try:
-        with rundir.writer_lock():
-            return _train(config, rundir, resume, stored_steps=int(stored["total_steps"]) if resume else None)
-    except BaseException:
-        if not (rundir.path / CONFIG).exists():
-            (rundir.path / WRITER_LOCK).unlink(missing_ok=True)
-            if made and not any(rundir.path.iterdir()):
-                rundir.path.rmdir()
-        raise
+    with rundir.writing():
+        return _train(config, rundir, resume, stored_steps=int(stored["total_steps"]) if resume else None)
 
 
 def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int | None) -> TrainResult:

@@ -31,7 +31,7 @@ from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
-from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, WRITER_LOCK, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 
 
 @dataclass
@@ -164,18 +164,8 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
     rundir = RunDir(out)
     if resume and not rundir.path.is_dir():
         return _train(run, rundir, resume)  # nothing to lock: it fails with the stored run's message
-    made = not rundir.path.exists()
-    rundir.path.mkdir(parents=True, exist_ok=True)
-    try:
-        with rundir.writer_lock():
-            return _train(run, rundir, resume)
-    except BaseException:
-        if not (rundir.path / CONFIG).exists():
-            # No run was made: leave the folder as it was (no lock file in it, and no folder if we made it).
-            (rundir.path / WRITER_LOCK).unlink(missing_ok=True)
-            if made and not any(rundir.path.iterdir()):
-                rundir.path.rmdir()
-        raise
+    with rundir.writing():
+        return _train(run, rundir, resume)
 
 
 def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> TrainResult:

@@ -43,6 +43,8 @@ import secrets
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -140,6 +142,29 @@ class RunDir:
         return exclusive_lock(self.path / WRITER_LOCK, lambda holder: (
             f"{self.path} is being trained by {holder}; wait for it to finish or stop it (Ctrl-C saves a checkpoint) "
             "before resuming it"))
+
+    @contextmanager
+    def writing(self) -> Iterator[None]:
+        """Makes the run's folder and holds its writer lock while a trainer writes it.
+
+        If training fails before the run exists (no ``config.yaml``), the
+        folder is left as it was: no lock file in it, and no folder if this
+        made it.
+
+        Raises:
+            RmdslError: Another process trains the run (naming it).
+        """
+        made = not self.path.exists()
+        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            with self.writer_lock():
+                yield
+        except BaseException:
+            if not (self.path / CONFIG).exists():
+                (self.path / WRITER_LOCK).unlink(missing_ok=True)
+                if made and not any(self.path.iterdir()):
+                    self.path.rmdir()
+            raise
 
     def extend(self, config_yaml: str, total_steps: int, stored_steps: int | None = None) -> None:
         """Records that a resumed run now trains to ``total_steps``, more than it was started for.

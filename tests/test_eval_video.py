@@ -246,6 +246,38 @@ def test_camera_follows_the_cheetah():
         view.close()
 
 
+@pytest.mark.parametrize("task", ["hopper/task1.rm", "point_maze/task1.rm"])
+def test_a_tall_robot_and_a_maze_of_rooms_are_framed_whole(task):
+    """The Hopper stands 1.6 m tall (the camera backs off by its root's height); the maze's rooms are boxes, drawn."""
+    import mujoco
+
+    if GL_PROBLEM:
+        pytest.skip(GL_PROBLEM)
+    from rmdsl.envs import make_env
+    from rmdsl.envs.task_view import task_view
+    from tests.conftest import TASKS
+
+    env = make_env(TASKS / task, render_mode="rgb_array")
+    env.reset(seed=0)
+    view = task_view(env, width=320, height=192)
+    base = env.unwrapped
+    view.renderer.enable_segmentation_rendering()
+    try:
+        seg = view.render()
+    finally:
+        view.renderer.disable_segmentation_rendering()
+        view.close()
+    if task.startswith("hopper"):
+        robot = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], np.flatnonzero(base.model.geom_bodyid > 0))
+        rows, cols = np.nonzero(robot)
+        assert robot.sum() > 50 and rows.min() > 0 and rows.max() < 191 and cols.min() > 0 and cols.max() < 319
+    else:
+        # Two rooms: for each a floor tile and four walls, drawn beside the maze's own geoms.
+        boxes = [g for g in view._geoms if g[0] == mujoco.mjtGeom.mjGEOM_BOX]
+        assert len(boxes) == 2 * 5
+    env.close()
+
+
 def test_marks_appear_where_the_points_project():
     from rmdsl.envs.task_view import MujocoView, TaskMarks
 

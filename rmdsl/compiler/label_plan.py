@@ -12,6 +12,12 @@ id):
 * :class:`Disc`: ``near(P, r)`` with a constant radius, the squared distance
   of the position quantities from ``P`` at most ``r * r``;
 * :class:`General`: anything else, evaluated by its compiled predicate.
+  When it is a conjunction (``&``) of such thresholds on the *position*
+  quantities only (``x >= -2.5 & x <= -0.5 & y >= 0.5``, chained comparisons
+  ``-2.5 <= x <= -0.5`` and propositions of that form named inside it
+  included), its :attr:`General.box` states the box of positions it holds
+  in, for consumers of geometry (:mod:`rmdsl.compiler.regions`); it is still
+  evaluated by its predicate.
 
 A constant is a number, a negated number or a 1D point name, exactly the
 values the predicate compiler would produce for them, so no rounding differs.
@@ -38,6 +44,7 @@ must pass numpy floats (``np.float64``) to get those semantics, and report a
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -114,12 +121,18 @@ class General:
         predicate: Its compiled predicate.
         divides: Whether it divides, itself or through a proposition it uses
             (see the module docstring for what that asks of a consumer).
+        box: For a conjunction of thresholds on the position quantities, per
+            position axis the closed ``(low, high)`` bounds it implies
+            (``±inf`` where unbounded; strictness dropped, as a distance does
+            not see it); ``None`` for any other shape, or when the bounds
+            leave no position (``low > high`` on an axis).
     """
 
     index: int
     proposition: str
     predicate: Predicate
     divides: bool
+    box: tuple[tuple[float, float], ...] | None = None
 
 
 PlanEntry = Threshold | Disc | General
@@ -200,7 +213,45 @@ def _entry(index, name, predicates, points, position) -> PlanEntry:
             centre = points[point.name]
             if len(centre) == len(position):
                 return Disc(index, name, pred, tuple(position), centre, r, squared_radius(r))
-    return General(index, name, pred, _divides(pred.expr, predicates, frozenset({name})))
+    return General(index, name, pred, _divides(pred.expr, predicates, frozenset({name})),
+                   _box(e, pred, predicates, points, position))
+
+
+def _box(node, pred, predicates, points, position) -> tuple[tuple[float, float], ...] | None:
+    """The bounds a conjunction of position thresholds implies (see :attr:`General.box`), else ``None``."""
+    lows = [-math.inf] * len(position)
+    highs = [math.inf] * len(position)
+
+    def bound(q: str | None, op: str, c: float | None) -> bool:
+        if q is None or c is None or q not in position or op not in ("<", "<=", ">", ">=") or math.isnan(c):
+            return False
+        axis = position.index(q)
+        if op in (">", ">="):
+            lows[axis] = max(lows[axis], c)
+        else:
+            highs[axis] = min(highs[axis], c)
+        return True
+
+    def walk(e, seen: frozenset[str], owner: Predicate) -> bool:
+        if isinstance(e, ast.Binary) and e.op == "&":
+            return walk(e.left, seen, owner) and walk(e.right, seen, owner)
+        if isinstance(e, ast.Name) and e.name in predicates and e.name not in points and e.name not in seen:
+            used = predicates[e.name]
+            return walk(used.expr, seen | {e.name}, used)
+        if isinstance(e, ast.Compare):
+            for a, op, b in zip(e.operands, e.ops, e.operands[1:]):
+                qa, cb = _quantity(a, owner, predicates, points), _constant(b, points)
+                if not (bound(qa, op, cb) or bound(_quantity(b, owner, predicates, points), _MIRROR[op], _constant(a, points))):
+                    return False
+            return True
+        return False
+
+    conjunction = (isinstance(node, ast.Binary) and node.op == "&") or (isinstance(node, ast.Compare) and len(node.ops) > 1)
+    if not conjunction or not walk(node, frozenset({pred.name}), pred):
+        return None
+    if any(lo > hi for lo, hi in zip(lows, highs)):
+        return None
+    return tuple(zip(lows, highs))
 
 
 def _constant(node: ast.Expr, points: Mapping[str, tuple[float, ...]]) -> float | None:

@@ -8,9 +8,13 @@ quantities two shapes are regions of space:
   ``q <op> c`` with ``op`` one of ``< <= > >=`` on a position quantity ``q``:
   the half-space ``q >= c`` or ``q <= c`` (strictness does not change a
   distance);
-* :class:`Ball`: a :class:`~rmdsl.compiler.label_plan.Disc` ``near(P, r)``.
+* :class:`Ball`: a :class:`~rmdsl.compiler.label_plan.Disc` ``near(P, r)``;
+* :class:`Box`: a conjunction of such thresholds
+  (:attr:`~rmdsl.compiler.label_plan.General.box`: ``x >= 1 & x <= 2 & y >= 0``,
+  a maze's room), the axis-aligned box of its bounds; one that bounds a
+  single axis is the :class:`Interval` it equals.
 
-Every other proposition (velocities, ``==``, combinations, general
+Every other proposition (velocities, ``==``, disjunctions, general
 predicates) has no region here: ``None``.
 
 An edge of a machine is taken on a set of valuations; each valuation is a
@@ -41,10 +45,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rmdsl.compiler.label_plan import Disc, LabelPlan, Threshold
+from rmdsl.compiler.label_plan import Disc, General, LabelPlan, Threshold
 
 __all__ = [
-    "Ball", "Interval", "Region", "bounding_box", "complement", "contains", "cube_distance", "edge_cubes", "nearest_point",
+    "Ball", "Box", "Interval", "Region", "bounding_box", "complement", "contains", "cube_distance", "edge_cubes", "nearest_point",
     "proposition_regions", "region_distance", "regions_scale",
 ]
 
@@ -66,7 +70,34 @@ class Ball:
     radius: float
 
 
-Region = Interval | Ball
+@dataclass(frozen=True)
+class Box:
+    """The positions whose coordinate on each axis ``k`` lies in ``[low[k], high[k]]`` (``±inf``: unbounded)."""
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    def intervals(self) -> tuple[Interval, ...]:
+        """The box as the intersection of one interval per bounded side."""
+        out = []
+        for axis, (lo, hi) in enumerate(zip(self.low, self.high)):
+            if math.isfinite(lo) or math.isfinite(hi):
+                out.append(Interval(axis, lo, hi))
+        return tuple(out)
+
+
+Region = Interval | Ball | Box
+
+
+def _box_region(box: tuple[tuple[float, float], ...]) -> Region | None:
+    low = tuple(float(lo) for lo, _ in box)
+    high = tuple(float(hi) for _, hi in box)
+    axes = [k for k in range(len(box)) if math.isfinite(low[k]) or math.isfinite(high[k])]
+    if not axes:
+        return None  # bounds nothing (x > -inf): no region to reach
+    if len(axes) == 1:
+        return Interval(axes[0], low[axes[0]], high[axes[0]])
+    return Box(low, high)
 
 
 def proposition_regions(plan: LabelPlan, position: tuple[str, ...]) -> tuple[Region | None, ...]:
@@ -81,6 +112,8 @@ def proposition_regions(plan: LabelPlan, position: tuple[str, ...]) -> tuple[Reg
                 region = Interval(axis, c, math.inf) if e.operator in (">", ">=") else Interval(axis, -math.inf, c)
         elif isinstance(e, Disc) and e.axes == tuple(position) and e.radius >= 0 and math.isfinite(e.radius):
             region = Ball(tuple(float(c) for c in e.centre), float(e.radius))
+        elif isinstance(e, General) and e.box is not None and len(e.box) == len(position):
+            region = _box_region(e.box)
         out.append(region)
     return tuple(out)
 
@@ -90,6 +123,9 @@ def region_distance(region: Region, positions: np.ndarray) -> np.ndarray:
     if isinstance(region, Interval):
         q = positions[:, region.axis]
         return np.maximum(np.maximum(region.low - q, q - region.high), 0.0)
+    if isinstance(region, Box):
+        out = np.maximum(np.maximum(np.asarray(region.low) - positions, positions - np.asarray(region.high)), 0.0)
+        return np.sqrt(np.sum(out * out, axis=1))
     offset = positions - np.asarray(region.centre)
     return np.maximum(np.sqrt(np.sum(offset * offset, axis=1)) - region.radius, 0.0)
 
@@ -119,6 +155,8 @@ def _finite_bounds(regions: tuple[Region | None, ...]):
             continue
         if isinstance(r, Interval):
             yield from ((r.axis, b) for b in (r.low, r.high) if math.isfinite(b))
+        elif isinstance(r, Box):
+            yield from ((k, b) for k in range(len(r.low)) for b in (r.low[k], r.high[k]) if math.isfinite(b))
         else:
             yield from ((k, c + sign * r.radius) for k, c in enumerate(r.centre) for sign in (-1, 1))
 
@@ -147,9 +185,9 @@ def cube_distance(cube: tuple[int, ...], regions: tuple[Region | None, ...], pos
 
 
 def complement(region: Region) -> Region | None:
-    """The closure of an interval's complement (a half-space, also an :class:`Interval`); ``None`` for a ball (not convex)."""
-    if isinstance(region, Ball):
-        return None
+    """The closure of a half-space's complement (also an :class:`Interval`); ``None`` for the rest (not convex)."""
+    if isinstance(region, (Ball, Box)):
+        return None  # a box bounds two axes (else it is an Interval): its complement is not convex
     if math.isinf(region.high):
         return Interval(region.axis, -math.inf, region.low)
     if math.isinf(region.low):
@@ -162,6 +200,8 @@ def contains(region: Region, point: np.ndarray, margin: float = 0.0) -> bool:
     if isinstance(region, Interval):
         q = float(point[region.axis])
         return region.low + margin <= q + 1e-9 and q <= region.high - margin + 1e-9
+    if isinstance(region, Box):
+        return all(contains(i, point, margin) for i in region.intervals())
     return float(np.linalg.norm(np.asarray(point, dtype=float) - np.asarray(region.centre))) <= region.radius - margin + 1e-9
 
 
@@ -206,7 +246,9 @@ def nearest_point(inside: tuple[Region, ...], outside: tuple[Region, ...], point
         margin: How deep inside (and how far outside) the point must lie.
     """
     point = np.asarray(point, dtype=float)
-    convex: list[Region] = [_shrunk(r, margin) for r in inside]
+    # A box is the intersection of its intervals: the same set, and the clamping below handles intervals exactly.
+    flat = [i for r in inside for i in (r.intervals() if isinstance(r, Box) else (r,))]
+    convex: list[Region] = [_shrunk(r, margin) for r in flat]
     balls_out: list[Ball] = []
     for r in outside:
         c = complement(r)
@@ -214,7 +256,7 @@ def nearest_point(inside: tuple[Region, ...], outside: tuple[Region, ...], point
             if isinstance(r, Ball):
                 balls_out.append(r)
                 continue
-            return None  # a bounded interval to avoid: not expressible as one region here
+            return None  # a bounded interval or a box to avoid: not expressible as one region here
         convex.append(_shrunk(c, margin))
     for r in convex:
         if isinstance(r, Interval) and r.low > r.high:

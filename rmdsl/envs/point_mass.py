@@ -431,15 +431,16 @@ class PointMassEnv(gymnasium.Env):
             points: ``(name, coordinates)`` pairs (names are not drawn: the
                 frames are too small for text).
             regions: ``(rgb, region)`` pairs, each region a
-                :class:`rmdsl.compiler.regions.Interval` or
-                :class:`~rmdsl.compiler.regions.Ball` over the position axes;
+                :class:`rmdsl.compiler.regions.Interval`,
+                :class:`~rmdsl.compiler.regions.Ball` or
+                :class:`~rmdsl.compiler.regions.Box` over the position axes;
                 drawn as a tint with its boundary in ``rgb``.
 
         The frame shows the square (or segment) that holds every finite
         bound with a margin of half their spread, at most the arena; the
         mass is drawn at the frame's edge while it is outside.
         """
-        from rmdsl.compiler.regions import Ball
+        from rmdsl.compiler.regions import Ball, Box
 
         self._points = [tuple(float(c) for c in coords) for _, coords in points]
         self._regions = list(regions)
@@ -447,6 +448,8 @@ class PointMassEnv(gymnasium.Env):
         for _, r in self._regions:
             if isinstance(r, Ball):
                 finite += [abs(c) + r.radius for c in r.centre]
+            elif isinstance(r, Box):
+                finite += [abs(b) for b in r.low + r.high if math.isfinite(b)]
             else:
                 finite += [abs(b) for b in (r.low, r.high) if math.isfinite(b)]
         reach = max(finite, default=0.0)
@@ -460,7 +463,7 @@ class PointMassEnv(gymnasium.Env):
 
     def _make_background(self) -> np.ndarray:
         """White canvas with grey axes through the origin, and the task's regions and points."""
-        from rmdsl.compiler.regions import Ball
+        from rmdsl.compiler.regions import Ball, Box
 
         height, width = self._RENDER_SIZE_1D if self.dim == 1 else self._RENDER_SIZE_2D
         img = np.full((height, width, 3), 255, dtype=np.uint8)
@@ -476,6 +479,17 @@ class PointMassEnv(gymnasium.Env):
                 d = np.sqrt(gx * gx + gy * gy)
                 inside = d <= region.radius
                 edge = np.abs(d - region.radius) <= self._view / width * 1.5
+            elif isinstance(region, Box):
+                axes = [np.broadcast_to(xs[None, :], (height, width))]
+                if self.dim == 2:
+                    axes.append(np.broadcast_to(ys[:, None], (height, width)))
+                inside = np.ones((height, width), dtype=bool)
+                for k, q in enumerate(axes):
+                    inside &= (q >= region.low[k]) & (q <= region.high[k])
+                # The border: inside pixels with a neighbour outside (a 1-pixel ring).
+                padded = np.pad(inside, 1, constant_values=False)
+                interior = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+                edge = inside & ~interior
             else:
                 q = np.broadcast_to(xs[None, :] if region.axis == 0 else ys[:, None], (height, width))
                 inside = (q >= region.low) & (q <= region.high)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rmdsl.compiler.regions import Ball, Interval, Region, proposition_regions, regions_scale
+from rmdsl.compiler.regions import Ball, Box, Interval, Region, proposition_regions, regions_scale
 from rmdsl.errors import RmdslError
 
 __all__ = ["PROPOSITION_COLOURS", "MujocoView", "PointMassView", "TaskMarks", "task_marks", "task_view"]
@@ -138,10 +138,12 @@ class MujocoView:
         if self.tracking:
             self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
             self.camera.trackbodyid = 1
-            # Far enough for the robot (4 m, Gymnasium's choice for the cheetah) and the task's
+            # Far enough for the robot (4 m, Gymnasium's choice for the cheetah; three times the
+            # root's height, so a tall robot such as the Hopper stays in the frame) and the task's
             # regions around it; a side view on a line, a view from above on a plane.
-            self.camera.distance = max(4.0 * self._size, 1.5 * marks.scale)
-            self.camera.elevation = -15.0 if marks.dim == 1 else -50.0
+            root_height = abs(float(self.data.xpos[1][2]))
+            self.camera.distance = max(4.0 * self._size, 3.0 * root_height, (1.5 if marks.dim == 1 else 2.0) * marks.scale)
+            self.camera.elevation = -15.0 if marks.dim == 1 else -65.0
             self.camera.azimuth = 90.0
         else:
             self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -182,9 +184,30 @@ class MujocoView:
                         wall[axis], at[axis] = 0.005 * s, bound
                         wall[2], at[2] = 0.5 * s, 0.5 * s
                         out.append((mj.mjGEOM_BOX, wall, at, eye, (*rgb, 0.35), ""))
+            if isinstance(region, Box) and self.marks.dim >= 2:
+                out.extend(self._box_geoms(region, rgb, reach))
             if isinstance(region, Ball) and self.marks.dim >= 2:
                 centre = _world(region.centre, 0.005 * s)
                 out.append((mj.mjGEOM_CYLINDER, [region.radius, 0.005 * s, 0], centre, eye, (*rgb, 0.35), ""))
+        return out
+
+    def _box_geoms(self, box: Box, rgb: tuple[float, float, float], reach: float) -> list[tuple]:
+        """A box region on the plane: its floor tinted, a low wall on each finite side (unbounded sides reach ``reach``)."""
+        mj = self._mujoco.mjtGeom
+        s = self._size
+        eye = np.eye(3).ravel()
+        lo = [b if math.isfinite(b) else -reach for b in box.low[:2]]
+        hi = [b if math.isfinite(b) else reach for b in box.high[:2]]
+        half = np.array([(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.004 * s])
+        centre = np.array([(hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, 0.004 * s])
+        out = [(mj.mjGEOM_BOX, half, centre, eye, (*rgb, 0.3), "")]
+        for axis in (0, 1):
+            for bound in (box.low[axis], box.high[axis]):
+                if math.isfinite(bound):
+                    wall, at = half.copy(), centre.copy()
+                    wall[axis], at[axis] = 0.005 * s, bound
+                    wall[2], at[2] = 0.5 * s, 0.5 * s
+                    out.append((mj.mjGEOM_BOX, wall, at, eye, (*rgb, 0.35), ""))
         return out
 
     def render(self) -> np.ndarray:
@@ -214,9 +237,11 @@ def _unit(rgb: tuple[int, int, int]) -> tuple[float, float, float]:
 
 
 def _extents(region: Region, dim: int) -> list[tuple[float, float, int]]:
-    """``(low, high, axis)`` slabs of a region drawn as bounds on an axis: an interval, or a disc on a line."""
+    """``(low, high, axis)`` slabs of a region drawn as bounds on an axis: an interval, or a disc or box on a line."""
     if isinstance(region, Interval):
         return [(region.low, region.high, region.axis)]
+    if isinstance(region, Box):
+        return [(region.low[0], region.high[0], 0)] if dim == 1 else []  # on a plane: _box_geoms
     if dim == 1:
         c = region.centre[0]
         return [(c - region.radius, c + region.radius, 0)]

@@ -337,3 +337,46 @@ def test_sac_crm_trains_briefly_from_the_cli(tmp_path):
     rows = run.read_rows("episodes.csv")
     assert len(rows) == 3 and all(math.isfinite(float(r["return"])) for r in rows)
     assert main(["eval", str(out), "--episodes", "1"]) == 0
+
+
+def _brute_walls_near(domain: MazeDomain, low, high, radius: float, grid: float = 0.01) -> set:
+    """Wall cells within ``radius`` of some centre of a dense grid over the box (plus the box's corners)."""
+    maze = domain.maze.maze
+    half = maze.maze_size_scaling / 2
+    xs = np.append(np.arange(low[0], high[0], grid), high[0])
+    ys = np.append(np.arange(low[1], high[1], grid), high[1])
+    centres = np.array([(x, y) for x in xs for y in ys])
+    out = set()
+    for i, row in enumerate(maze.maze_map):
+        for j, cell in enumerate(row):
+            if cell != 1:
+                continue
+            cx, cy = maze.cell_rowcol_to_xy((i, j))
+            dx = np.maximum(np.abs(centres[:, 0] - cx) - half, 0.0)
+            dy = np.maximum(np.abs(centres[:, 1] - cy) - half, 0.0)
+            if (np.hypot(dx, dy) < radius - grid).any():
+                out.add((i, j))
+    return out
+
+
+def test_walls_near_a_start_match_brute_force():
+    domain = make_env(TASK).unwrapped
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        lo = rng.uniform(-3.4, 3.0, size=2)
+        hi = lo + rng.uniform(0.0, 1.2, size=2)
+        got = {(i, j) for i, j, _, _ in domain.walls_near(tuple(lo), tuple(hi))}
+        want = _brute_walls_near(domain, lo, hi, 0.1)
+        wider = _brute_walls_near(domain, lo, hi, 0.1 + 0.03)
+        assert want <= got <= wider, (lo, hi)  # equal up to the grid's resolution at the robot's radius
+    # The shipped start keeps the ball 0.2 from the walls around the top-left room.
+    assert domain.walls_near((-2.3, 0.7), (-0.7, 2.3)) == []
+
+
+def test_a_start_reaching_into_a_wall_is_a_clean_error(tmp_path, capsys):
+    path = _task_with(tmp_path)
+    path.write_text(path.read_text().replace("start x ~ uniform(-2.3, -0.7)", "start x ~ uniform(-2.3, 0.0)"))
+    with pytest.raises(RmdslError, match=r"puts the robot into walls .*row 1 col 3 \(centre 0, 2\)"):
+        make_env(path)
+    assert main(["env", str(path), "--steps", "5"]) == 2
+    assert "Traceback" not in capsys.readouterr().err

@@ -156,6 +156,32 @@ class MazeDomain(gym.Env):
         # The maze's goal is ignored: its marker would only mislead whoever watches a video.
         robot.model.site_rgba[maze.target_site_id, 3] = 0.0
 
+    def walls_near(self, low: tuple[float, float], high: tuple[float, float]) -> list[tuple[int, int, float, float]]:
+        """The wall cells a robot centred anywhere in the box ``[low, high]`` of ``(x, y)`` would touch.
+
+        Returns:
+            ``(row, col, x, y)`` of each such cell, ``(x, y)`` its centre.
+
+        The robot is its root body's largest geom, as a disc (the ball's
+        radius, 0.1; the Ant's torso, 0.25): a cell counts when its square
+        comes nearer the box than that (or overlaps it).
+        """
+        model = self.robot.model
+        radius = max((float(model.geom_size[g][0]) for g in range(model.ngeom) if model.geom_bodyid[g] == 1), default=0.0)
+        maze = self.maze.maze
+        half = maze.maze_size_scaling / 2
+        out = []
+        for i, row in enumerate(maze.maze_map):
+            for j, cell in enumerate(row):
+                if cell != 1:
+                    continue
+                cx, cy = maze.cell_rowcol_to_xy((i, j))
+                dx = max(cx - half - high[0], low[0] - (cx + half), 0.0)
+                dy = max(cy - half - high[1], low[1] - (cy + half), 0.0)
+                if dx * dx + dy * dy < radius * radius or (dx == 0.0 and dy == 0.0):
+                    out.append((i, j, float(cx), float(cy)))
+        return out
+
     # -- what the quantity readers use: the robot's simulation -----------------
     @property
     def model(self):

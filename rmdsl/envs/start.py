@@ -68,6 +68,18 @@ def check_placeable(adapter: EnvAdapter, start: Sequence[StartSpec]) -> None:
                 f"the task's start {_describe(s)} leaves {adapter.env_id}'s arena: positions must lie in "
                 f"[{bounds[0]:g}, {bounds[1]:g}] (choose a start inside it, or another --env-id)"
             )
+    walls_near = getattr(adapter.base, "walls_near", None)  # a maze (rmdsl.envs.maze.MazeDomain)
+    by_axis = {s.quantity: s for s in start}
+    if callable(walls_near) and "x" in by_axis and "y" in by_axis:
+        x, y = by_axis["x"], by_axis["y"]
+        hit = walls_near((x.low, y.low), (x.high, y.high))
+        if hit:
+            cells = ", ".join(f"row {i} col {j} (centre {cx:g}, {cy:g})" for i, j, cx, cy in hit[:4])
+            more = f" and {len(hit) - 4} more" if len(hit) > 4 else ""
+            raise RmdslError(
+                f"the task's start {_describe(x)}, {_describe(y)} puts the robot into walls of {adapter.env_id}'s "
+                f"maze: {cells}{more} (choose a start inside free cells, away from their walls by the robot's size)"
+            )
 
 
 def reset_to_start(

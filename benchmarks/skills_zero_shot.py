@@ -10,6 +10,12 @@ count once for all of its domain's tasks.
 
     python benchmarks/skills_zero_shot.py --out runs/skills-benchmark
     python benchmarks/skills_zero_shot.py --cheetah-steps 2000 --ant-steps 2000 --episodes 1   # a check that it runs
+    python benchmarks/skills_zero_shot.py --domains half_cheetah --no-train   # the skill as trained so far
+
+``--no-train`` evaluates each skill run as it stands (its final model, else
+its newest checkpoint, :func:`rmdsl.learners.skills.load_skill`), e.g. while
+``rmc skills`` still trains it in the background; the steps column is then
+the checkpoint's.
 """
 
 from __future__ import annotations
@@ -36,6 +42,15 @@ def skill_run(domain: str, steps: int, out: Path, seed: int) -> Path:
     return run
 
 
+def skill_steps(run: Path) -> int:
+    """The steps the model :func:`load_skill` takes was trained for: the run's if finished, else its newest checkpoint's."""
+    rundir = RunDir(run)
+    if (run / "final_model.zip").exists():
+        return read_progress(rundir).steps
+    newest = rundir.checkpoint_dirs()
+    return int(newest[0].name.split("-")[-1]) if newest else 0  # step-N
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/skills-benchmark"))
@@ -43,10 +58,18 @@ def main() -> None:
     parser.add_argument("--ant-steps", type=int, default=1_000_000)
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--domains", nargs="+", choices=("half_cheetah", "ant"), default=["half_cheetah", "ant"])
+    parser.add_argument("--no-train", action="store_true", help="evaluate the skill runs as they stand")
     args = parser.parse_args()
     print(f"{'task':28} {'steps':>8} {'completions':>12} {'min':>4} {'return':>9} {'successes':>9}  solved")
-    for domain, steps in (("half_cheetah", min(args.cheetah_steps, 300_000)), ("ant", min(args.ant_steps, 1_000_000))):
-        skill = load_skill(skill_run(domain, steps, args.out, args.seed))
+    budgets = {"half_cheetah": min(args.cheetah_steps, 300_000), "ant": min(args.ant_steps, 1_000_000)}
+    for domain in args.domains:
+        if args.no_train:
+            skill = load_skill(args.out / domain)
+            steps = skill_steps(args.out / domain)
+        else:
+            steps = budgets[domain]
+            skill = load_skill(skill_run(domain, steps, args.out, args.seed))
         for task in SKILL_DOMAINS[domain].task_ids:
             r = solve(task, skill, skill.domain, args.episodes, seed=12345)
             solved = is_solved(r["min_completions"], r["successes"], r["repeating"], args.episodes)

@@ -121,6 +121,14 @@ def refusals(c: TrainConfig) -> list[str]:
         (c.algo == "crossq" and c.batch_size == 1, "batch_size must be at least 2 for crossq"),
         (c.backend != "sbx" and c.device.startswith("gpu"), "names a JAX device"),
     ]
+    seeds = c.init_from_skills is not None
+    rules += [
+        (seeds and not c.init_from_skills.strip(), "init_from_skills names no skill run"),
+        (seeds and (c.method != "crm" or c.algo not in ("sac", "td3", "ddpg", "tqc") or c.backend != "sb3"
+                    or baselines or c.normalize_obs), "init_from_skills seeds method crm with"),
+        (not seeds and any(getattr(c, k) != defaults[k] for k in ("init_episodes", "init_bc_steps", "init_critic_steps")),
+         "only with init_from_skills"),
+    ]
     if c.backend == "sbx":
         rules += [
             (c.method == "hrm", "backend sbx runs crm and cross"),
@@ -163,7 +171,8 @@ def test_a_whole_config_is_accepted_unless_a_rule_between_keys_refuses_it_and_su
 
 def test_the_rules_between_keys_accept_and_refuse_known_configs():
     accepted = [{}, {"method": "hrm"}, {"algo": "ppo", "method": "cross"}, {"backend": "sbx", "device": "gpu"},
-                {"shaping": True, "shaping_potential": "geometry"}, {"algo": "ddpg", "param_noise": 0.2}]
+                {"shaping": True, "shaping_potential": "geometry"}, {"algo": "ddpg", "param_noise": 0.2},
+                {"init_from_skills": "skills", "algo": "td3", "init_critic_steps": 100}]
     for extra in accepted:
         assert refusals(make_config({"task": "t.rm", **extra})) == [], extra
     refused = {
@@ -172,6 +181,8 @@ def test_the_rules_between_keys_accept_and_refuse_known_configs():
         "names a JAX device": {"device": "gpu"},
         "shaping_potential geometry needs shaping on": {"shaping_potential": "geometry"},
         "is a torch device": {"backend": "sbx", "device": "cuda"},
+        "init_from_skills seeds method crm with": {"init_from_skills": "skills", "algo": "crossq"},
+        "init_episodes applies only with init_from_skills": {"init_episodes": 3},
     }
     for part, extra in refused.items():
         with pytest.raises(RmdslError, match=re.escape(part)):

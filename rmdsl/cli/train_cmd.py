@@ -37,6 +37,10 @@ def register(sub) -> None:
                    help="add automated reward shaping; its potential: machine (default: value iteration over the "
                         "machine) or geometry (also the distance to the next goal's region)")
     p.add_argument("--env-id", help="run the task on another environment (e.g. rmdsl/PointMass1D-v0)")
+    p.add_argument("--init-from-skills", type=nonempty, metavar="RUN",
+                   help="seed the run from the skill run RUN (rmc skills): its episodes composed by the task's "
+                        "machine fill the replay buffer and the actor is cloned on them (crm with sac, td3, ddpg "
+                        "or tqc; config keys init_from_skills, init_episodes, init_bc_steps, init_critic_steps)")
     p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-METHOD-SEED, with rmc sweep's task and method labels)")
     p.add_argument("--preset", type=nonempty, help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
     p.add_argument("--list-presets", action="store_true", help="list the shipped presets: what each reproduces, its settings")
@@ -121,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         given = [name for name, value in (
             ("a task", args.task), ("--preset", args.preset), ("--config", args.config), ("--out", args.out),
             ("--algo", args.algo), ("--backend", args.backend), ("--method", args.method), ("--shaping", args.shaping),
-            ("--env-id", args.env_id),
+            ("--env-id", args.env_id), ("--init-from-skills", args.init_from_skills),
             ("--seed", args.seed), ("--set", args.set),
         ) if value]
         if given:
@@ -144,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     flags: dict = {}
     if args.task:
         flags["task"] = args.task
-    for key in ("algo", "backend", "method", "env_id"):
+    for key in ("algo", "backend", "method", "env_id", "init_from_skills"):
         value = getattr(args, key)
         if value is not None:
             flags[key] = value

@@ -32,6 +32,7 @@ from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
+from rmdsl.runs.solved import is_solved
 
 
 @dataclass
@@ -136,7 +137,7 @@ def graceful_interrupt(callback: TrainingCallback):
 
 
 @flushing_subnormals()
-def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False) -> TrainResult:
+def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False, skill=None) -> TrainResult:
     """Trains (or resumes) a run in ``out``, with subnormal floats flushed to zero meanwhile.
 
     The flush (:mod:`rmdsl.learners.subnormals`) keeps critics whose L2
@@ -153,6 +154,10 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
             run's model is the checkpoint's, loaded; none is built.
         out: The run directory.
         resume: Continue from the last checkpoint in ``out``.
+        skill: For a new run with ``init_from_skills``, the skill to seed it
+            with instead of the one stored there (anything with ``predict``,
+            ``tolerance`` and ``domain``, such as a scripted controller); see
+            :mod:`rmdsl.learners.skill_init`. A resumed run is never seeded.
 
     Raises:
         RmdslError: Bad configuration, an existing run without ``resume``, a
@@ -163,12 +168,12 @@ def train(run: ResolvedRun | TrainConfig, out: str | Path, resume: bool = False)
     """
     rundir = RunDir(out)
     if resume and not rundir.path.is_dir():
-        return _train(run, rundir, resume)  # nothing to lock: it fails with the stored run's message
+        return _train(run, rundir, resume, skill)  # nothing to lock: it fails with the stored run's message
     with rundir.writing():
-        return _train(run, rundir, resume)
+        return _train(run, rundir, resume, skill)
 
 
-def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> TrainResult:
+def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=None) -> TrainResult:
     """:func:`train`'s body, with the run's writer lock held."""
     out = rundir.path
     episodes_done = 0
@@ -177,7 +182,18 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
         run = ResolvedRun.stored(out, **changes) if resume else ResolvedRun.resolve(run)
     elif resume and not run.is_stored_in(out):
         _check_is_stored(run, rundir)
+    # Imported here: seeding composes skills (rmdsl.learners.composed), which evaluate with this module.
+    from rmdsl.learners import skill_init
+
     config, task = run.config, run.task
+    seeding = config.init_from_skills is not None and not resume
+    if seeding:  # checked before the run directory exists, so that a bad skill run leaves nothing behind
+        if skill is None:
+            skill = skill_init.load_seed_skill(run)
+        else:
+            skill_init.check_seed_skill(run, skill)
+    elif resume and config.init_from_skills is not None:
+        skill_init.check_seeded(rundir)
     # A resume loads the checkpoint's model (_restore): building one here would only be thrown away.
     setup = build(run, tensorboard_log=None, with_model=not resume)
     if not resume:
@@ -207,6 +223,16 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
     def do_eval(m) -> dict:
         return evaluate(m, eval_env, config.eval_episodes, seed=config.seed + 10_000)
 
+    if seeding:
+        seeded = skill_init.seed_run(run, model, setup.env, rundir, skill, do_eval)
+        ev = seeded.evaluation
+        skill_init.say(seeded, is_solved(ev["min_completions"], ev["successes"], not task.machine.terminal,
+                                         config.eval_episodes))
+        episodes_done, hours_done = seeded.episodes, seeded.hours
+        rundir.save_checkpoint(model, model.num_timesteps, {"episodes": episodes_done, "in_progress": [],
+                                                            "hours": hours_done})
+        skill_init.write_seeded(rundir, seeded)  # last: the run is seeded once this file exists
+
     callback = TrainingCallback(
         rundir,
         task.machine.num_states,
@@ -227,7 +253,10 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool) -> Trai
     with graceful_interrupt(callback):
         try:
             callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else callback
-            model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not resume, log_interval=None)
+            if remaining > 0:  # a seeded run's demonstrations may already have taken every step
+                # A seeded run's demonstrations are its first steps: learning continues their count.
+                model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not (resume or seeding),
+                            log_interval=None)
         except KeyboardInterrupt:
             interrupted = True
     # Final (or interrupted) state: always leave a checkpoint behind.

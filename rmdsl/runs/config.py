@@ -48,7 +48,8 @@ from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, listing
 from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
-    "ALGOS", "BACKENDS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig", "check_key", "coerce",
+    "ALGOS", "BACKENDS", "INIT_FROM_SKILLS_ALGOS", "INIT_KEYS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig",
+    "check_key", "coerce",
     "load_yaml", "make_config", "parse_set", "rule_of", "setting",
 ]
 
@@ -60,6 +61,12 @@ METHODS = ("crm", "hrm", "cross")
 CRM_BATCHES = ("per_state", "fixed")
 #: The batch of ``crm_batch: fixed`` (the cross-product baselines' batch).
 FIXED_CRM_BATCH = 100
+#: The learners whose torch actor ``init_from_skills`` behaviour-clones (backend sb3, method crm):
+#: SAC and TQC (a squashed Gaussian, cloned by its mean) and TD3 and DDPG (a deterministic actor).
+#: Not CrossQ (its actor normalises over batches) nor backend sbx (JAX actors).
+INIT_FROM_SKILLS_ALGOS = ("sac", "td3", "ddpg", "tqc")
+#: The settings of the seeding that ``init_from_skills`` asks for (refused without it).
+INIT_KEYS = ("init_episodes", "init_bc_steps", "init_critic_steps")
 
 #: The largest step count any key takes (total steps, time limits, intervals).
 #: Far beyond any real run; it keeps a 400-digit number from reaching the learners.
@@ -198,6 +205,14 @@ class TrainConfig:
     log_every: int = _count(1000)
     progress: bool = setting(True)
     max_episode_steps: int | None = _count(None, 1, MAX_TIME_LIMIT, why="null keeps the task's max_steps")
+    # Seeding from a skill run (rmc train --init-from-skills, rmdsl.learners.skill_init), done once when
+    # the run is created: init_episodes episodes of the skill composed by the task's machine go into the
+    # replay buffer (they are the run's first steps), the actor is behaviour-cloned on them for
+    # init_bc_steps gradient steps, then the critics alone are trained on them for init_critic_steps.
+    init_from_skills: str | None = setting(None, why="a skill run directory made by rmc skills")
+    init_episodes: int = _count(10, 1, 10**4)
+    init_bc_steps: int = _count(2000, 0, 10**7, why="0 leaves the actor as built")
+    init_critic_steps: int = _count(2000, 0, 10**7, why="0 trains the critics only with the actor, in training")
 
     # -- validation --------------------------------------------------------
     def validate(self) -> "TrainConfig":
@@ -249,11 +264,37 @@ class TrainConfig:
         if self.algo == "crossq" and self.batch_size == 1:
             # Batch renormalisation over one sample divides by a zero variance.
             raise RmdslError("batch_size must be at least 2 for crossq (its critics normalise over the batch), got 1")
+        if self.init_from_skills is not None:
+            self._check_init_from_skills()
+        else:
+            stray = [k for k in INIT_KEYS if getattr(self, k) != _DEFAULTS[k]]
+            if stray:
+                raise RmdslError(f"{', '.join(stray)} {'applies' if len(stray) == 1 else 'apply'} only with "
+                                 "init_from_skills (--init-from-skills RUN)")
         if self.backend == "sbx":
             self._check_sbx()
         elif self.device.startswith("gpu"):
             raise RmdslError(f"device {self.device!r} names a JAX device (backend sbx); torch (backend sb3) takes cuda or cuda:N")
         return self
+
+    def _check_init_from_skills(self) -> None:
+        """The rules of ``init_from_skills``: the learners whose actor it can clone (:data:`INIT_FROM_SKILLS_ALGOS`)."""
+        if not self.init_from_skills.strip():
+            raise RmdslError("init_from_skills names no skill run; give the folder rmc skills wrote")
+        supported = f"method crm with {', '.join(INIT_FROM_SKILLS_ALGOS)} on backend sb3"
+        why = ""
+        if self.method != "crm":
+            why = f"--method {self.method}"
+        elif self.algo not in INIT_FROM_SKILLS_ALGOS:
+            why = f"--algo {self.algo}"
+        elif self.backend != "sb3":
+            why = f"backend {self.backend} (its actors are JAX's)"
+        elif any(getattr(self, k) not in (None, 0.0) for k in BASELINES_DDPG_KEYS):
+            why = "DDPG as baselines ran it (actor_lr, critic_lr, critic_l2, param_noise)"
+        elif self.normalize_obs:
+            why = "normalize_obs (the normaliser's statistics would move under the cloned actor)"
+        if why:
+            raise RmdslError(f"init_from_skills seeds {supported}, not {why}")
 
     def _check_sbx(self) -> None:
         """The rules of ``backend: sbx``: what SBX implements, and the keys it cannot honour."""

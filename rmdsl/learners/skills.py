@@ -209,7 +209,7 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
         config.progress, episodes_done, config.log_every, hours,
     )
     interrupted = False
-    with graceful_interrupt(callback):
+    with graceful_interrupt(callback, "rmc skills"):
         try:
             model.learn(total_timesteps=config.total_steps - model.num_timesteps, callback=callback,
                         reset_num_timesteps=not resume, log_interval=None)

@@ -117,8 +117,13 @@ def _accepting_terminal(env) -> np.ndarray:
 
 
 @contextlib.contextmanager
-def graceful_interrupt(callback: TrainingCallback):
-    """First Ctrl-C: stop at the end of the current rollout (a consistent state); second: abort."""
+def graceful_interrupt(callback: TrainingCallback, command: str = "rmc train"):
+    """First Ctrl-C: stop at the end of the current rollout (a consistent state); second: abort.
+
+    Args:
+        callback: The training callback whose ``stop_requested`` ends the loop.
+        command: The command named in the message (``rmc skills`` trains through here too).
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -127,7 +132,7 @@ def graceful_interrupt(callback: TrainingCallback):
         if callback.stop_requested:
             raise KeyboardInterrupt
         callback.stop_requested = True
-        print("\nrmc train: stopping after this step to save a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+        print(f"\n{command}: stopping after this step to save a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
 
     previous = signal.signal(signal.SIGINT, handler)
     try:

@@ -112,15 +112,16 @@ def test_the_buffer_holds_the_demonstration_expanded_over_every_machine_state(tm
             assert bool(s.dones.item()) == done
 
 
-def test_the_seeded_policy_solves_the_task_at_its_first_step_and_an_unseeded_one_does_not(tmp_path):
-    out, _ = _seeded(tmp_path)
+@pytest.mark.parametrize("algo", ["sac", "td3", "ddpg", "tqc"])
+def test_the_seeded_policy_solves_the_task_at_its_first_step_and_an_unseeded_one_does_not(tmp_path, algo):
+    out, _ = _seeded(tmp_path, algo=algo)
     rows = RunDir(out).read_rows("eval.csv")
     record = json.loads((out / SEEDED).read_text())
     assert len(rows) == 1 and int(rows[0]["step"]) == record["steps"]
     assert _solved(rows[0]), rows[0]
     assert record["evaluation"]["successes"] == int(rows[0]["successes"])
     # The same run unseeded, built and evaluated at step 0 as a run's evaluation is.
-    plain = ResolvedRun.resolve(make_config(FAST, {"total_steps": 1}))
+    plain = ResolvedRun.resolve(make_config(FAST, {"total_steps": 1, "algo": algo}))
     setup = build(plain)
     env = build_env(plain, shaped=False)
     report = evaluate(setup.model, env, 5, seed=plain.config.seed + 10_000)

@@ -61,7 +61,7 @@ DEMO_SEED_OFFSET = 20_000
 #: Samples per behaviour-cloning step.
 BC_BATCH = 256
 #: Adam's step size for behaviour cloning: a regression onto fixed targets, not an RL update, so a
-#: larger step than the learners' 3e-4 (measured on the point mass: the clone fits in ~1000 steps).
+#: larger step than the learners' 3e-4 (on the point mass, 1000 steps bring the MSE to ~1e-5).
 BC_LEARNING_RATE = 1e-3
 
 
@@ -167,7 +167,8 @@ def seed_run(run: ResolvedRun, model, env, rundir: RunDir, skill, evaluate) -> S
             next_obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             stored = model.policy.scale_action(np.asarray(action, dtype=np.float32))
-            model.replay_buffer.add(obs[None], next_obs[None], stored[None], np.array([reward]), np.array([done]), [info])
+            model.replay_buffer.add(obs[None], next_obs[None], stored[None], np.array([reward]), np.array([done]),
+                                    [info])
             observations.append(obs)
             actions.append(stored)
             model.num_timesteps += 1

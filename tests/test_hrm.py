@@ -553,3 +553,25 @@ def test_hrm_with_tqc_options_solves_point_task5(seed):
     model.learn(LEARN_STEPS)
     stats = evaluate(model, Monitor(make_env(POINT5)), episodes=3, seed=100 + seed)
     assert stats["mean_return"] >= 900, stats
+
+
+@pytest.mark.parametrize("rel, scale", [("half_cheetah/task1.rm", 1000.0), ("ant/task3.rm", 1000.0),
+                                        ("minigrid/office.rm", 1.0)])
+def test_the_option_reward_is_the_tasks_largest_reward_by_default(rel, scale):
+    from rmdsl.learners.hrm import reward_scale
+
+    task = rmdsl.load_task(TASKS / rel)
+    tables = task.machine.tables
+    # From the definition: the largest constant reward over every possible valuation of every live state.
+    want = max(float(tables.reward_constant[u, v]) for u in range(tables.num_states) if not tables.terminal[u]
+               for v in np.flatnonzero(tables.possible))
+    assert reward_scale(tables) == want == scale
+    assert make_config({"task": str(TASKS / rel), "method": "hrm"}).hrm_r_max is None
+
+
+def test_a_task_paying_nothing_positive_gets_an_option_reward_of_1():
+    from rmdsl.compiler.task import parse_and_compile
+    from rmdsl.learners.hrm import reward_scale
+
+    task = parse_and_compile('task t "t"\nenv "rmdsl/PointMass1D-v0"\nprop far = x > 1\nspec far\nreward complete -1\n')
+    assert reward_scale(task.machine.tables) == 1.0

@@ -290,3 +290,27 @@ def test_dqn_crm_learns_the_office_on_a_small_room(tmp_path):
         if terminated or truncated:
             break
     assert total == 1.0 and steps <= 20  # the shortest delivery takes 14 steps
+
+
+def test_hrms_option_reward_follows_the_office_tasks_scale():
+    """The office pays 1 on delivery: HRM's options get 1 for reaching their targets, not the MuJoCo tasks' 1000."""
+    from rmdsl.compiler.task import load_task
+    from rmdsl.learners.hrm import HRM
+
+    env = make_env(OFFICE_TASK)
+    model = HRM(env, load_task(OFFICE_TASK), option_algo="dqn", controller_learning_starts=10)
+    assert model.option_machine.r_max == 1.0
+
+
+@pytest.mark.slow
+def test_hrm_with_dqn_options_learns_the_office_on_a_small_room(tmp_path):
+    """With the option reward at the task's scale (1), HRM delivered in every evaluation from 14k steps (seed 0)."""
+    out = tmp_path / "run"
+    code = main(["train", str(_small_task(tmp_path)), "--algo", "dqn", "--method", "hrm", "--steps", "20000",
+                 "--out", str(out), "--no-progress", *DQN, "--set", "eval_every=4000", "--set", "eval_episodes=5"])
+    assert code == 0
+    import csv
+
+    with open(out / "eval.csv") as f:
+        evals = list(csv.DictReader(f))
+    assert evals[-1]["successes"] == "5" and float(evals[-1]["mean_return"]) == 1.0

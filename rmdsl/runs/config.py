@@ -181,8 +181,9 @@ class TrainConfig:
     # HRM
     hrm_self_loops: bool = setting(False)
     hrm_r_min: float = setting(0.0)
-    # the scale of the task rewards; much smaller values destabilise the shared critic
-    hrm_r_max: float = setting(1000.0)
+    # the option reward on reaching its target: the scale of the task's rewards (much smaller values
+    # destabilised the shared critic on the MuJoCo tasks, much larger ones left MiniGrid's DQN options unlearned)
+    hrm_r_max: float | None = setting(None, why="null: the task's largest reward, 1000 for the study's tasks")
     hrm_controller_lr: float = _unit(1e-4)
     hrm_controller_batch_size: int = _count(32)
     hrm_controller_exploration: float = setting(0.1, low=0.0, high=1.0)

@@ -24,6 +24,10 @@ Option policies
             + r_max   if u1 != u2 == un        # the option reached its target
             + r_min   elif done                # it ended any other way
 
+    ``r_max`` is by default the task's largest reward (:func:`reward_scale`:
+    1000 on the study's tasks, as the original code's ``--r_max``; 1 on the
+    MiniGrid office), ``r_min`` 0.
+
     As in the original, option ``(u1, u2)`` is only used for a step when
     ``u1`` is reachable given the previous step of the same episode: ``u1 ∈
     valid_states = {δ(u, L_prev) : u the source of some option}`` (every
@@ -80,7 +84,14 @@ Modules
 
 from rmdsl.learners.hrm.controller import Controller, SMDPReplay
 from rmdsl.learners.hrm.learner import FORMAT_VERSION, HRM
-from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options, option_edges
+from rmdsl.learners.hrm.options import (
+    OptionMachine,
+    OptionReplayBuffer,
+    default_option_batch,
+    hrm_options,
+    option_edges,
+    reward_scale,
+)
 
 __all__ = [
     "FORMAT_VERSION",
@@ -92,4 +103,5 @@ __all__ = [
     "default_option_batch",
     "hrm_options",
     "option_edges",
+    "reward_scale",
 ]

@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from rmdsl.errors import RmdslError
 from rmdsl.learners.hrm.controller import Controller
-from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options
+from rmdsl.learners.hrm.options import OptionMachine, OptionReplayBuffer, default_option_batch, hrm_options, reward_scale
 from rmdsl.runs.algorithms import ALGORITHMS, listing
 
 __all__ = ["FORMAT_VERSION", "HRM"]
@@ -101,7 +101,7 @@ class HRM:
             DQN ε-greedily with its own annealed ε).
         self_loops: Also make options of self-loops.
         r_min: The option reward of a step that leaves the option's edge.
-        r_max: The option reward of a step that takes it.
+        r_max: The option reward of a step that takes it; ``None``: the task's largest reward (:func:`~rmdsl.learners.hrm.options.reward_scale`).
         controller_lr: The controller's learning rate.
         controller_batch_size: SMDP transitions per controller update.
         controller_exploration: The controller's ε.
@@ -140,7 +140,7 @@ class HRM:
         action_noise: ActionNoise | None = None,
         self_loops: bool = False,
         r_min: float = 0.0,
-        r_max: float = 1000.0,
+        r_max: float | None = None,
         controller_lr: float = 1e-4,
         controller_batch_size: int = 32,
         controller_exploration: float = 0.1,
@@ -181,6 +181,8 @@ class HRM:
 
         if seed is not None:  # as SB3's algorithms: no seed, no global reseeding
             set_random_seed(seed)
+        if r_max is None:
+            r_max = reward_scale(self.machine.tables)
         self.option_machine = OptionMachine(
             self.machine.tables, self.options, r_min, r_max, potentials, gamma, task.env_end,
         )

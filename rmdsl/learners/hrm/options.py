@@ -21,7 +21,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.crm_buffer import CounterfactualMachine
 from rmdsl.learners.expanding_buffer import ExpandingReplayBuffer, reachable_after
 
-__all__ = ["OptionMachine", "OptionReplayBuffer", "default_option_batch", "hrm_options", "option_edges"]
+__all__ = ["OptionMachine", "OptionReplayBuffer", "default_option_batch", "hrm_options", "option_edges", "reward_scale"]
 
 def option_edges(machine, self_loops: bool = False) -> list[tuple[int, int]]:
     """The options of a reward machine: its edges ``(source, target)``.
@@ -49,6 +49,22 @@ def option_edges(machine, self_loops: bool = False) -> list[tuple[int, int]]:
             if v != u or self_loops:
                 pairs.add((u, v))
     return sorted(pairs)
+
+
+def reward_scale(tables) -> float:
+    """The option reward for reaching an option's target by default: the task's largest reward.
+
+    That is the largest constant reward of a possible transition out of a
+    non-terminal state (1000 for the study's tasks, the original code's
+    ``r_max``; 1 for the MiniGrid office), or 1 when no constant reward is
+    positive. An option reward far above the task's (1000 on a task paying
+    1) left the DQN options of a 5x5 MiniGrid office unlearned in 20k steps
+    (0 of 5 evaluation episodes), where the task's own scale solved it at 14k.
+    """
+    live = ~np.asarray(tables.terminal, dtype=bool)
+    rewards = np.asarray(tables.reward_constant)[live][:, np.asarray(tables.possible, dtype=bool)]
+    largest = float(rewards.max()) if rewards.size else 0.0
+    return largest if largest > 0 and np.isfinite(largest) else 1.0
 
 
 def default_option_batch(machine, self_loops: bool = False) -> int:

@@ -24,6 +24,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.composed import MARGIN_FACTOR, solve
 from rmdsl.learners.shaping import value_iteration
 from rmdsl.learners.skill_plan import SkillPlanner
+from rmdsl.runs.skill_config import make_skill_config
 from rmdsl.runs.solved import is_solved
 
 TOY = [t for t in SHIPPED_TASKS if t.startswith(("rmdsl/Point1D", "rmdsl/Point2D"))]
@@ -404,3 +405,12 @@ def test_a_learned_skill_solves_every_toy_task_zero_shot(tmp_path_factory, domai
         report = solve(task, skill, skill.domain, 5, 0)
         assert _solved(report, 5), (task, report)
     assert MARGIN_FACTOR * skill.tolerance > skill.tolerance
+
+
+def test_learning_before_a_finished_episode_is_refused(tmp_path, capsys):
+    """SB3's HER buffer cannot sample before an episode ends: a clean error, not its RuntimeError."""
+    with pytest.raises(RmdslError, match="learning_starts = 32 is shorter than one skill episode"):
+        make_skill_config({"skill": "point1d", "learning_starts": 32})
+    assert make_skill_config({"skill": "point1d", "learning_starts": 32, "max_episode_steps": 32}).learning_starts == 32
+    assert main(["skills", "point1d", "--steps", "64", "--set", "learning_starts=32", "--out", str(tmp_path / "s")]) == 2
+    assert "max_episode_steps = 200" in capsys.readouterr().err and not (tmp_path / "s").exists()

@@ -119,5 +119,11 @@ def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
                 raise RmdslError(f"unknown skill setting {shown(key)}{did_you_mean(str(key), SKILL_RULES, '; ')}")
             values[key] = check_value(value, SKILL_RULES[key], key)
     config = SkillConfig(**values)
-    skill_domain(config.skill)
+    domain = skill_domain(config.skill)
+    episode = config.max_episode_steps or domain.max_episode_steps
+    if config.learning_starts < episode:
+        # Hindsight relabelling draws goals from finished episodes: SB3's HER buffer cannot sample before one ends.
+        raise RmdslError(f"learning_starts = {config.learning_starts} is shorter than one skill episode "
+                         f"(max_episode_steps = {episode}): hindsight relabelling needs a finished episode; "
+                         f"use learning_starts >= {episode}")
     return config

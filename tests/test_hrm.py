@@ -575,3 +575,14 @@ def test_a_task_paying_nothing_positive_gets_an_option_reward_of_1():
 
     task = parse_and_compile('task t "t"\nenv "rmdsl/PointMass1D-v0"\nprop far = x > 1\nspec far\nreward complete -1\n')
     assert reward_scale(task.machine.tables) == 1.0
+
+
+def test_runs_stored_with_the_former_option_reward_default_still_load():
+    """Every run directory written before stores hrm_r_max: 1000.0, CRM runs too: not a stray HRM setting."""
+    from rmdsl.errors import RmdslError
+
+    task = str(TASKS / "half_cheetah/task1.rm")
+    assert make_config({"task": task, "method": "crm", "hrm_r_max": 1000.0}).hrm_r_max == 1000.0
+    assert make_config({"task": task, "method": "hrm", "hrm_r_max": 1000.0}).hrm_r_max == 1000.0  # as trained
+    with pytest.raises(RmdslError, match="hrm_r_max applies to --method hrm, not crm"):
+        make_config({"task": task, "method": "crm", "hrm_r_max": 5.0})

@@ -49,7 +49,7 @@ from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
     "ALGOS", "BACKENDS", "INIT_FROM_SKILLS_ALGOS", "INIT_KEYS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig",
-    "check_key", "coerce",
+    "FORMER_DEFAULTS", "check_key", "coerce",
     "load_yaml", "make_config", "parse_set", "rule_of", "setting",
 ]
 
@@ -244,7 +244,8 @@ class TrainConfig:
         for prefix, methods in (("crm_", ("crm",)), ("hrm_", ("hrm",))):
             if self.method in methods:
                 continue
-            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != _DEFAULTS[k]]
+            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != _DEFAULTS[k]
+                     and (k not in FORMER_DEFAULTS or getattr(self, k) != FORMER_DEFAULTS[k])]
             if stray:
                 verb = "applies" if len(stray) == 1 else "apply"
                 raise RmdslError(f"{', '.join(stray)} {verb} to --method {methods[0]}, not {self.method}; remove "
@@ -360,6 +361,13 @@ METHOD_KEYS = {
 #: Settings that select DDPG as OpenAI baselines ran it (:mod:`rmdsl.learners.baselines_ddpg`)
 #: when any is set to something other than null or 0.
 BASELINES_DDPG_KEYS = ("actor_lr", "critic_lr", "critic_l2", "param_noise")
+
+#: Keys whose default changed: name -> the former default. Every run directory written before
+#: stores it, so a run of another method than the key's is not refused for holding it (it applied
+#: to nothing there), and a run of the key's method keeps the value it was trained with.
+FORMER_DEFAULTS: dict[str, Any] = {
+    "hrm_r_max": 1000.0,  # now null: the task's largest reward (1000 on the study's tasks)
+}
 
 #: Keys that are no longer settings: name -> (the one value still accepted, why).
 #: Run directories written before the key went away store that value.

@@ -7,17 +7,20 @@ grow), and its task is compared by the text it stored.
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from rmdsl.errors import RmdslError
-from rmdsl.runs.config import KEYS, TrainConfig, make_config
+from rmdsl.runs.config import FORMER_DEFAULTS, KEYS, TrainConfig, make_config
 from rmdsl.runs.run_dir import TASK, RunDir
 
 __all__ = ["RESUMABLE_KEYS", "another_run", "stored_differences"]
 
 #: The settings a resumed run may change: train longer, show or hide the progress bar.
 RESUMABLE_KEYS = ("total_steps", "progress")
+#: The current defaults of the keys whose default changed (:data:`rmdsl.runs.config.FORMER_DEFAULTS`).
+_NEW_DEFAULTS = {f.name: f.default for f in fields(TrainConfig) if f.name in FORMER_DEFAULTS}
 
 
 def stored_differences(path: str | Path, config: TrainConfig, task_source: str) -> list[tuple[str, Any, Any]]:
@@ -26,7 +29,9 @@ def stored_differences(path: str | Path, config: TrainConfig, task_source: str) 
     Returns:
         ``(key, stored value, new value)`` for every setting that differs
         (:data:`RESUMABLE_KEYS` are free, except that ``total_steps`` may
-        not shrink), and ``("task.rm", stored text, new text)`` when the
+        not shrink; a key stored at its former default, asked for at its
+        current one, is the same: :data:`~rmdsl.runs.config.FORMER_DEFAULTS`),
+        and ``("task.rm", stored text, new text)`` when the
         task text differs; empty for the same run. ``config.task`` itself is
         not compared: the task is compared by its text (for runs older than
         ``task.rm``, by ``config.task``, reported as ``("task", stored path,
@@ -43,6 +48,8 @@ def stored_differences(path: str | Path, config: TrainConfig, task_source: str) 
         if key in RESUMABLE_KEYS or key == "task":
             continue
         was, now = getattr(stored, key), getattr(config, key)
+        if key in FORMER_DEFAULTS and was == FORMER_DEFAULTS[key] and now == _NEW_DEFAULTS[key]:
+            continue  # stored before the default changed, and asked for by default now: the same run, as trained
         if was != now:
             out.append((key, was, now))
     if config.total_steps < stored.total_steps:

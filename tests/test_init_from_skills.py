@@ -25,6 +25,7 @@ from rmdsl.learners.factory import build, build_env
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.skill_init import DEMO_SEED_OFFSET, SEEDED
 from rmdsl.learners.training import evaluate
+from rmdsl.report.runs import read_run
 from rmdsl.runs.run_dir import RunDir
 from rmdsl.runs.solved import is_solved
 
@@ -165,8 +166,12 @@ def test_rmc_train_seeds_from_a_skill_run(tiny_skill, tmp_path, capsys):
     assert main(["train", TASK, "--init-from-skills", str(tiny_skill), "--steps", "1", "--out", str(out),
                  "--no-progress", "--set", "init_episodes=1", "--set", "init_bc_steps=10",
                  "--set", "max_episode_steps=40", "--set", "net_arch=[16]", "--set", "init_critic_steps=5"]) == 0
-    assert f"seeded from skills {tiny_skill}: 1 episodes (40 steps" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"seeded from skills {tiny_skill}: 1 episodes (40 steps" in err
+    assert "the demonstrations took 40 steps, the run's whole budget (1): it ends after them" in err
     assert make_config(RunDir(out).read_config()).init_from_skills == str(tiny_skill)
+    # A report tells it apart from the same learner trained from scratch.
+    assert read_run(out).method == "sac-crm-seeded"
     assert json.loads((out / SEEDED).read_text())["steps"] == 40
 
 

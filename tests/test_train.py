@@ -224,6 +224,8 @@ def test_the_default_run_folder_uses_the_sweep_labels():
     assert out(task="tasks/half_cheetah/task1.rm") == out(task="rmdsl/HalfCheetah-Task1-v0") == "runs/half_cheetah_task1-sac-crm-0"
     assert out(task="tasks/ant/task3.rm", shaping=True, backend="sbx", seed=2) == "runs/ant_task3-sbx-sac-crm-shaping-2"
     assert out(task="x/t.rm", env_id="rmdsl/PointMass1D-v0") == "runs/x_t-on-PointMass1D-v0-sac-crm-0"
+    # A run seeded from skills is another method: it does not take the unseeded run's folder.
+    assert out(task="tasks/half_cheetah/task4.rm", init_from_skills="runs/skills") == "runs/half_cheetah_task4-sac-crm-seeded-0"
 
 
 class _Constant:

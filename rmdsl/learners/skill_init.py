@@ -248,8 +248,13 @@ def write_seeded(rundir: RunDir, seeding: Seeding) -> Path:
     return path
 
 
-def say(seeding: Seeding, solved: bool) -> None:
-    """One line on stderr: what seeding did and what the seeded policy does."""
+def say(seeding: Seeding, solved: bool, total_steps: int) -> None:
+    """One line on stderr: what seeding did and what the seeded policy does.
+
+    A second line when the demonstrations took the run's whole budget
+    (``total_steps``) or more: the run ends after them, with their steps
+    (they are not cut short: an episode is demonstrated whole).
+    """
     ev = seeding.evaluation
     loss = "" if seeding.bc_loss is None else f", behaviour-cloned {seeding.bc_steps} steps (MSE {seeding.bc_loss:.2g})"
     critics = f", critics {seeding.critic_steps} steps" if seeding.critic_steps else ""
@@ -257,3 +262,7 @@ def say(seeding: Seeding, solved: bool) -> None:
           f"{sum(seeding.completions)} completions, {seeding.successes} successes){loss}{critics}; at step "
           f"{seeding.steps} the policy returns {ev['mean_return']:.1f} (min {ev['min_completions']} completions, "
           f"{ev['successes']} successes): solved {'yes' if solved else 'no'}", file=sys.stderr)
+    if seeding.steps >= total_steps:
+        print(f"rmc train: the demonstrations took {seeding.steps} steps, the run's whole budget ({total_steps}): it "
+              f"ends after them; to train after them, give more --steps than {seeding.steps} (or fewer "
+              "init_episodes)", file=sys.stderr)

@@ -232,7 +232,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         seeded = skill_init.seed_run(run, model, setup.env, rundir, skill, do_eval)
         ev = seeded.evaluation
         skill_init.say(seeded, is_solved(ev["min_completions"], ev["successes"], not task.machine.terminal,
-                                         config.eval_episodes))
+                                         config.eval_episodes), config.total_steps)
         episodes_done, hours_done = seeded.episodes, seeded.hours
         rundir.save_checkpoint(model, model.num_timesteps, {"episodes": episodes_done, "in_progress": [],
                                                             "hours": hours_done})

@@ -12,7 +12,13 @@ and with the backend in front when it is not the default SB3 one:
 report tells them apart (``sb3-sac-crm`` is read as ``sac-crm``).
 :func:`parse_method` also reads the original code's ``METHOD-ALGO`` order
 (``hrm-ddpg``, as in the reference CSVs); :func:`method_label` always writes
-``ALGO-METHOD``.
+``ALGO-METHOD``. A run seeded from a skill run (``init_from_skills``,
+``rmc train --init-from-skills``) gets ``-seeded`` after its method label
+(``sac-crm-seeded``): it is another method than the same learner from
+scratch, so its default folder (``rmc train``) and its curve in a report
+are its own. A study writes it as the learner's label with
+``init_from_skills`` in its settings, so :func:`parse_method` does not read
+the suffix.
 A task label is what the reference data calls a task: ``half_cheetah_task1``
 for ``tasks/half_cheetah/task1.rm`` and for ``rmdsl/HalfCheetah-Task1-v0``
 (the same task on its own environment); an id that runs a task on another
@@ -35,6 +41,8 @@ __all__ = ["MethodSpec", "method_label", "parse_method", "run_method_label", "ta
 SHAPING_SUFFIX = "shaping"
 #: The suffix of geometry shaping (``shaping_potential: geometry``).
 GEOMETRY_SUFFIX = "geoshaping"
+#: The suffix of a run seeded from skills (``init_from_skills``).
+SEEDED_SUFFIX = "seeded"
 #: The backend a label without one means: the configuration's default.
 DEFAULT_BACKEND = TrainConfig.backend
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -70,8 +78,9 @@ def method_label(algo: str, method: str, shaping: bool = False, backend: str = D
 
 
 def run_method_label(config: TrainConfig) -> str:
-    """The method label of what a configuration trains (its backend, algorithm, method and shaping)."""
-    return method_label(config.algo, config.method, config.shaping, config.backend, config.shaping_potential)
+    """The method label of what a configuration trains (its backend, algorithm, method, shaping and seeding)."""
+    label = method_label(config.algo, config.method, config.shaping, config.backend, config.shaping_potential)
+    return f"{label}-{SEEDED_SUFFIX}" if config.init_from_skills is not None else label
 
 
 def parse_method(text: str) -> MethodSpec:

@@ -3,7 +3,8 @@
 Trains (or resumes) the point1d skill (``--skill-steps``), then, for one task
 and one seed, the same SAC-CRM run (the toy settings of
 ``tests/test_learning.py``) from scratch and seeded with
-``init_from_skills`` (with and without critic pre-training), evaluated every
+``init_from_skills`` (with and without critic pre-training, and with the
+cloning kept up while it fine-tunes, ``init_bc_keep_steps``), evaluated every
 ``--eval-every`` steps. Prints per variant the first evaluation that meets
 the solved criterion (:mod:`rmdsl.runs.solved`), how many of the
 evaluations from then on still meet it, and the last one. A seeded run's
@@ -74,22 +75,26 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=500)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--critic-steps", type=int, default=2000)
+    parser.add_argument("--keep-steps", type=int, default=3000, help="init_bc_keep_steps of the seeded-keep variant")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--variants", default="scratch,seeded,seeded-critic")
+    parser.add_argument("--variants", default="scratch,seeded,seeded-critic,seeded-keep")
     args = parser.parse_args()
     skill = skill_run(args.out, args.skill_steps, args.seed)
     base = dict(TOY, task=args.task, total_steps=args.steps, seed=args.seed, eval_every=args.eval_every,
                 eval_episodes=args.eval_episodes)
     variants = {
         "scratch": base,
-        "seeded": dict(base, init_from_skills=str(skill)),
+        "seeded": dict(base, init_from_skills=str(skill), init_critic_steps=0),
         "seeded-critic": dict(base, init_from_skills=str(skill), init_critic_steps=args.critic_steps),
+        "seeded-keep": dict(base, init_from_skills=str(skill), init_critic_steps=args.critic_steps,
+                            init_bc_keep_steps=args.keep_steps),
     }
     label = args.task.split("/")[-1]
     print(f"{args.task}, seed {args.seed}, {args.steps} steps; the skill: {args.skill_steps} steps ({skill})")
     for name in args.variants.split(","):
-        run = task_run(args.out, f"{label}-{name}-{args.seed}", variants[name])
-        print(f"  {name:14} {summary(run, args.task, args.eval_episodes)}", flush=True)
+        folder = f"{name}{args.keep_steps}" if name == "seeded-keep" else name  # a run per window
+        run = task_run(args.out, f"{label}-{folder}-{args.seed}", variants[name])
+        print(f"  {folder:18} {summary(run, args.task, args.eval_episodes)}", flush=True)
 
 
 if __name__ == "__main__":

@@ -126,7 +126,8 @@ def refusals(c: TrainConfig) -> list[str]:
         (seeds and not c.init_from_skills.strip(), "init_from_skills names no skill run"),
         (seeds and (c.method != "crm" or c.algo not in ("sac", "td3", "ddpg", "tqc") or c.backend != "sb3"
                     or baselines or c.normalize_obs), "init_from_skills seeds method crm with"),
-        (not seeds and any(getattr(c, k) != defaults[k] for k in ("init_episodes", "init_bc_steps", "init_critic_steps")),
+        (not seeds and any(getattr(c, k) != defaults[k] for k in ("init_episodes", "init_bc_steps", "init_critic_steps",
+                                                                     "init_bc_keep_steps")),
          "only with init_from_skills"),
     ]
     if c.backend == "sbx":

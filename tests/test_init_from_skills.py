@@ -5,8 +5,11 @@ The seeding is checked with a scripted skill ("straight to the goal", as in
 replayed independently and expanded by hand from the machine's definition;
 the seeded run's evaluation at its first step against an unseeded one's;
 ``--resume`` against a second seeding; bad inputs through the CLI, with a
-real (tiny) skill run for the CLI's own path. A slow test fine-tunes a
-seeded run and checks the task stays solved.
+real (tiny) skill run for the CLI's own path; the cloning kept up while a
+run fine-tunes (``init_bc_keep_steps``) against plain fine-tuning, by the
+actor's error on the demonstrations, and its schedule against its
+definition. A slow test fine-tunes a seeded run and checks the task stays
+solved.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from rmdsl.cli import main
 from rmdsl.compiler.skill_domains import SKILL_DOMAINS
 from rmdsl.learners import make_config, train
 from rmdsl.learners.composed import ComposedPolicy
+from rmdsl.learners.demo_cloning import BC_LEARNING_RATE, DEMONSTRATIONS, KeepCloning, read_demonstrations
 from rmdsl.learners.factory import build, build_env
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.skill_init import DEMO_SEED_OFFSET, SEEDED
@@ -186,6 +190,7 @@ def test_rmc_train_seeds_from_a_skill_run(tiny_skill, tmp_path, capsys):
     (["--init-from-skills", "{skill}", "--algo", "crossq"], "not --algo crossq"),
     (["--init-from-skills", "{skill}", "--backend", "sbx"], "not backend sbx"),
     (["--set", "init_episodes=3"], "init_episodes applies only with init_from_skills"),
+    (["--set", "init_bc_keep_steps=3"], "init_bc_keep_steps applies only with init_from_skills"),
 ])
 def test_bad_inputs_exit_2_with_a_message_and_leave_no_run(tiny_skill, tmp_path, capsys, args, needle):
     task_run = tmp_path / "task-run"
@@ -226,3 +231,76 @@ def test_a_seeded_run_keeps_the_task_solved_while_it_fine_tunes(tmp_path):
     assert [int(r["step"]) for r in rows] == [2000, 2500, 3000, 3500]
     for row in rows:
         assert int(row["min_completions"]) >= 3, rows  # the solved criterion of a repeating task
+
+
+def _actor_error(out) -> float:
+    """The mean squared error of a run's final actor (deterministic) on the demonstrations it keeps."""
+    import torch as th
+    from stable_baselines3 import SAC
+
+    observations, actions = read_demonstrations(out)
+    model = SAC.load(out / "final_model.zip")
+    with th.no_grad():
+        got = model.actor(th.as_tensor(observations), deterministic=True).numpy()
+    return float(((got - actions) ** 2).mean())
+
+
+def test_kept_cloning_holds_the_actor_on_the_demonstrations_where_plain_fine_tuning_unlearns_them(tmp_path):
+    # ~1000 SAC updates after a seeding of 177 steps, at a large step size, with no critic pre-training:
+    # the updates of an actor against untrained critics pull it off the clone (measured: MSE 1.1).
+    fine_tune = {"total_steps": 1200, "learning_starts": 0, "learning_rate": 1e-3, "eval_every": 0,
+                 "init_critic_steps": 0}
+    kept, _ = _seeded(tmp_path, "kept", **fine_tune, init_bc_keep_steps=100_000)
+    plain, _ = _seeded(tmp_path, "plain", **fine_tune)
+    assert not (plain / DEMONSTRATIONS).exists()  # kept only when they are cloned on later
+    # The plain run's actor, judged on the demonstrations of the kept run (the same episodes: same seeds).
+    (plain / DEMONSTRATIONS).write_bytes((kept / DEMONSTRATIONS).read_bytes())
+    assert _actor_error(kept) < 1e-3 < 0.1 < _actor_error(plain)
+
+
+class _Counting:
+    """A cloner stand-in: counts the steps asked of it and the step sizes."""
+
+    obs = np.zeros((7, 1))
+
+    def __init__(self):
+        self.sizes = []
+
+    def step(self, draws, lr):
+        self.sizes.append(lr)
+        return 0.0
+
+
+class _Learner:
+    num_timesteps = 0
+    learning_starts = 10
+
+
+def test_kept_cloning_takes_a_step_per_gradient_step_with_a_step_size_fading_to_zero_over_its_window():
+    cloner = _Counting()
+    keep = KeepCloning(cloner, start=100, window=50, gradient_steps=2)
+    keep.model = _Learner()
+    assert keep.step_size(100) == BC_LEARNING_RATE and keep.step_size(125) == BC_LEARNING_RATE / 2
+    assert keep.step_size(150) == keep.step_size(10**6) == 0.0
+    for step in range(100, 160):
+        keep.model.num_timesteps = step
+        keep._on_rollout_end()
+    assert len(cloner.sizes) == 2 * 50 == keep.steps_taken  # steps 100..149
+    assert cloner.sizes[::2] == [BC_LEARNING_RATE * (1 - k / 50) for k in range(50)]
+    # Before learning starts, no update follows, so no cloning step either.
+    early = KeepCloning(_Counting(), start=0, window=50, gradient_steps=1)
+    early.model = _Learner()
+    early.model.num_timesteps = 10
+    early._on_rollout_end()
+    assert early.cloner.sizes == []
+
+
+def test_a_resumed_run_keeps_cloning_from_the_demonstrations_it_kept(tmp_path, capsys):
+    out, _ = _seeded(tmp_path, init_bc_keep_steps=100_000, learning_starts=0)
+    steps = json.loads((out / SEEDED).read_text())["steps"]
+    assert main(["train", "--resume", str(out), "--steps", str(steps + 50), "--no-progress"]) == 0
+    capsys.readouterr()
+    (out / DEMONSTRATIONS).unlink()
+    assert main(["train", "--resume", str(out), "--steps", str(steps + 100), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / DEMONSTRATIONS}: cannot read the run's demonstrations" in err and "Traceback" not in err

@@ -18,9 +18,13 @@ task; seeding hands that to the run, once, when it is created:
 2. **Behaviour cloning.** The actor is fitted, by mean squared error on its
    deterministic action, to the composed actions in the observations the
    demonstrations visited (the machine-state one-hot included), for
-   ``init_bc_steps`` Adam steps of :data:`BC_BATCH` samples at
-   :data:`BC_LEARNING_RATE`; a deterministic actor's target network is then
-   set to it. SAC and TQC are cloned by the mean of their squashed Gaussian.
+   ``init_bc_steps`` Adam steps of :data:`~rmdsl.learners.demo_cloning.BC_BATCH`
+   samples at :data:`~rmdsl.learners.demo_cloning.BC_LEARNING_RATE`; a
+   deterministic actor's target network is then set to it. SAC and TQC are
+   cloned by the mean of their squashed Gaussian. With ``init_bc_keep_steps``
+   the cloning goes on, fading, while the run fine-tunes
+   (:mod:`rmdsl.learners.demo_cloning`; the demonstrations are then kept in
+   the run directory).
 3. **Critics** (optional, ``init_critic_steps``): the learner's own update on
    the buffer, with the actor's parameters frozen, so that the critics learn
    the cloned policy's values before the actor follows them.
@@ -42,29 +46,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch as th
 
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
 from rmdsl.learners.callbacks import EpisodeTracker, episode_row
 from rmdsl.learners.composed import ComposedPolicy, check_domain
+from rmdsl.learners.demo_cloning import ActorCloner, KeepCloning, read_demonstrations, write_demonstrations
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 
-__all__ = ["BC_BATCH", "BC_LEARNING_RATE", "DEMO_SEED_OFFSET", "SEEDED", "Seeding", "check_seeded",
-           "load_seed_skill", "seed_run"]
+__all__ = ["DEMO_SEED_OFFSET", "SEEDED", "Seeding", "check_seeded", "keep_cloning", "load_seed_skill", "seed_run"]
 
 #: The file that says a run's seeding finished (its contents: :meth:`Seeding.record`).
 SEEDED = "seeded.json"
 #: Demonstration episodes are seeded apart from training (SB3's seed) and evaluation (``seed + 10000``).
 DEMO_SEED_OFFSET = 20_000
-#: Samples per behaviour-cloning step.
-BC_BATCH = 256
-#: Adam's step size for behaviour cloning: a regression onto fixed targets, not an RL update, so a
-#: larger step than the learners' 3e-4 (on the point mass, 1000 steps bring the MSE to ~1e-5).
-BC_LEARNING_RATE = 1e-3
-
-
 @dataclass
 class Seeding:
     """What seeding did (and :data:`SEEDED`'s contents).
@@ -178,6 +174,8 @@ def seed_run(run: ResolvedRun, model, env, rundir: RunDir, skill, evaluate) -> S
                 completions.append(ep["completions"])
             obs = next_obs
         successes += info["rm_next_state"] in accepting
+    if config.init_bc_keep_steps:
+        write_demonstrations(rundir.path, np.asarray(observations), np.asarray(actions))
     bc_loss = clone_actor(model, config.algo, np.asarray(observations), np.asarray(actions), config.init_bc_steps)
     if config.init_critic_steps:
         train_critics(model, config.init_critic_steps)
@@ -189,13 +187,6 @@ def seed_run(run: ResolvedRun, model, env, rundir: RunDir, skill, evaluate) -> S
                    config.init_bc_steps, bc_loss, config.init_critic_steps, stats, hours)
 
 
-def _deterministic_actions(model, algo: str, obs: th.Tensor) -> th.Tensor:
-    """The actor's deterministic action in the learner's scaled space ``[-1, 1]``, with gradients."""
-    if algo in ("sac", "tqc"):
-        return model.actor(obs, deterministic=True)
-    return model.actor(obs)
-
-
 def clone_actor(model, algo: str, observations: np.ndarray, actions: np.ndarray, steps: int) -> float | None:
     """Fits the actor to ``actions`` (scaled) in ``observations`` by MSE (module docstring, step 2); the last loss.
 
@@ -205,23 +196,38 @@ def clone_actor(model, algo: str, observations: np.ndarray, actions: np.ndarray,
     """
     if steps == 0:
         return None
-    obs = th.as_tensor(observations, dtype=th.float32, device=model.device)
-    target = th.as_tensor(actions, dtype=th.float32, device=model.device)
-    optimizer = th.optim.Adam(model.actor.parameters(), lr=BC_LEARNING_RATE)
-    draws = np.random.default_rng(len(obs))
+    cloner = ActorCloner(model, algo, observations, actions)
+    draws = np.random.default_rng(len(observations))
     model.actor.set_training_mode(True)
     loss = None
     for _ in range(steps):
-        idx = th.as_tensor(draws.integers(0, len(obs), size=min(BC_BATCH, len(obs))), device=model.device)
-        loss = th.nn.functional.mse_loss(_deterministic_actions(model, algo, obs[idx]), target[idx])
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        loss = cloner.step(draws)
     model.actor.set_training_mode(False)
     target_actor = getattr(model, "actor_target", None)
     if target_actor is not None:  # TD3, DDPG: their target policy is the cloned one too
         target_actor.load_state_dict(model.actor.state_dict())
-    return float(loss.item())
+    return loss
+
+
+def keep_cloning(run: ResolvedRun, model, rundir: RunDir) -> KeepCloning | None:
+    """The callback that keeps cloning while a seeded run fine-tunes (``init_bc_keep_steps``), or ``None``.
+
+    Reads the seeded step from :data:`SEEDED` and the demonstrations from
+    the run directory, so it serves a resumed run as a new one.
+
+    Raises:
+        RmdslError: A file of the seeding is missing or damaged.
+    """
+    config = run.config
+    if config.init_from_skills is None or not config.init_bc_keep_steps:
+        return None
+    try:
+        start = int(json.loads((rundir.path / SEEDED).read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise RmdslError(f"{rundir.path / SEEDED}: cannot read the seeded step ({exc})") from None
+    observations, actions = read_demonstrations(rundir.path)
+    cloner = ActorCloner(model, config.algo, observations, actions)
+    return KeepCloning(cloner, start, config.init_bc_keep_steps, config.gradient_steps)
 
 
 def train_critics(model, steps: int) -> None:

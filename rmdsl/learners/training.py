@@ -257,7 +257,10 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     interrupted = False
     with graceful_interrupt(callback):
         try:
-            callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else callback
+            callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else [callback]
+            cloning = skill_init.keep_cloning(run, model, rundir)
+            if cloning is not None:
+                callbacks.append(cloning)
             if remaining > 0:  # a seeded run's demonstrations may already have taken every step
                 # A seeded run's demonstrations are its first steps: learning continues their count.
                 model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not (resume or seeding),

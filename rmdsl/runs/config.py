@@ -66,7 +66,7 @@ FIXED_CRM_BATCH = 100
 #: Not CrossQ (its actor normalises over batches) nor backend sbx (JAX actors).
 INIT_FROM_SKILLS_ALGOS = ("sac", "td3", "ddpg", "tqc")
 #: The settings of the seeding that ``init_from_skills`` asks for (refused without it).
-INIT_KEYS = ("init_episodes", "init_bc_steps", "init_critic_steps")
+INIT_KEYS = ("init_episodes", "init_bc_steps", "init_critic_steps", "init_bc_keep_steps")
 
 #: The largest step count any key takes (total steps, time limits, intervals).
 #: Far beyond any real run; it keeps a 400-digit number from reaching the learners.
@@ -214,6 +214,9 @@ class TrainConfig:
     init_episodes: int = _count(10, 1, 10**4)
     init_bc_steps: int = _count(2000, 0, 10**7, why="0 leaves the actor as built")
     init_critic_steps: int = _count(2000, 0, 10**7, why="0 trains the critics only with the actor, in training")
+    # Cloning kept up while the seeded run fine-tunes (rmdsl.learners.demo_cloning): one cloning step after
+    # each gradient step, its step size fading to 0 over this many environment steps after the seeding.
+    init_bc_keep_steps: int = _count(0, 0, why="0 clones only at seeding")
 
     # -- validation --------------------------------------------------------
     def validate(self) -> "TrainConfig":

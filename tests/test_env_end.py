@@ -118,6 +118,12 @@ def test_shipped_tasks_have_no_early_end_trap(rel):
     assert "early-end-trap" not in _codes(TASKS / rel)
 
 
+@pytest.mark.parametrize("name", sorted(p.name for p in (TASKS.parent / "examples" / "tasks").glob("*.rm")))
+def test_example_tasks_compile_with_no_findings(name):
+    # The upright Ant tasks end the episode on a fall and price it: no early-end trap, no other finding.
+    assert _codes(TASKS.parent / "examples" / "tasks" / name) == []
+
+
 @pytest.mark.parametrize("change, trapped", [
     (lambda s: s, True),                                                       # the study's Ant: termination on, costs only
     (lambda s: s + "reward env_end -100\n", False),                            # the end is priced

@@ -83,7 +83,8 @@ KNOWN = {
         "private _get_obs, and the point mass and the mazes mirror that name so that one call serves all",
     "rmdsl.envs.adapters reads ._get_reset_info, private to rmdsl.envs.maze, rmdsl.envs.point_mass":
         "as _get_obs: Gymnasium's MuJoCo envs name it so",
-    "rmdsl.learners.hrm.learner reads ._on_step, private to rmdsl.learners.callbacks, rmdsl.learners.obs_normalization":
+    "rmdsl.learners.hrm.learner reads ._on_step, private to rmdsl.learners.callbacks, rmdsl.learners.demo_cloning, "
+    "rmdsl.learners.obs_normalization":
         "the option model's own per-step hook (SB3's OffPolicyAlgorithm._on_step: DQN's target copies and ε), "
         "which HRM's loop calls as SB3's collect_rollouts does; the callbacks define SB3's BaseCallback hook "
         "of the same name, a different method",

@@ -271,6 +271,22 @@ def test_hrm_with_dqn_options_trains_evaluates_and_resumes_from_the_cli(tmp_path
     assert "ddpg needs a continuous (Box) action space" in err and "(use --algo dqn)" in err
 
 
+
+@pytest.mark.parametrize("method, label", [("hrm", "dqn-hrm"), ("crm", "dqn-crm")])
+def test_with_no_algo_named_discrete_actions_get_dqn(tmp_path, capsys, monkeypatch, method, label):
+    # The derived defaults (sac; ddpg for hrm) need continuous actions: a run that names no algorithm gets DQN.
+    from rmdsl.runs.config import make_config
+
+    monkeypatch.chdir(tmp_path)  # the default run folder, runs/..., with the algorithm in its name
+    code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--method", method, "--steps", "60", "--no-progress",
+                 "--set", "learning_starts=1000", "--set", "eval_every=0", "--set", "checkpoint_every=0"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert f"has discrete actions (Discrete(3)): dqn instead of {'ddpg' if method == 'hrm' else 'sac'}" in err
+    out = tmp_path / "runs" / f"minigrid_office-{label}-0"
+    assert make_config(RunDir(out).read_config()).algo == "dqn"
+
+
 @pytest.mark.slow
 def test_dqn_crm_learns_the_office_on_a_small_room(tmp_path):
     out = tmp_path / "run"

@@ -26,7 +26,8 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("task", nargs="?", type=nonempty, help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
-    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm)")
+    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm; dqn on "
+                   "discrete actions)")
     p.add_argument("--backend", choices=BACKENDS,
                    help="sb3: stable-baselines3/sb3-contrib on torch (default); sbx: the same learners on JAX "
                         "(sac, td3, ddpg, tqc, crossq; needs pip install \"rmdsl[jax]\")")
@@ -89,6 +90,46 @@ def default_out(config) -> Path:
     from rmdsl.runs.names import run_method_label, task_label
 
     return Path("runs") / f"{task_label(config.task, config.env_id)}-{run_method_label(config)}-{config.seed}"
+
+
+#: The learner a run gets on discrete actions when no layer names one (the derived default cannot act there).
+DISCRETE_DEFAULT_ALGO = "dqn"
+
+
+def default_algo_for_actions(run, layers: list[dict]):
+    """``run`` with DQN instead of the derived default algorithm when the environment's actions are discrete.
+
+    ``make_config`` derives ``algo`` without the environment (``sac``; ``ddpg``
+    for HRM): both need continuous actions. For a run whose algorithm no
+    layer names, on an environment with discrete actions, the run gets
+    :data:`DISCRETE_DEFAULT_ALGO` when it fits the method (said on stderr);
+    otherwise it is left as it is, and the learner's check names what fits.
+    """
+    from dataclasses import replace
+
+    from rmdsl.learners.factory import fitting_algos
+    from rmdsl.runs.config import make_config
+
+    env = run.make_env()
+    try:
+        space = env.action_space
+    finally:
+        env.close()
+    if not isinstance(space, gym_discrete()) or run.config.algo == DISCRETE_DEFAULT_ALGO:
+        return run
+    if DISCRETE_DEFAULT_ALGO not in fitting_algos(run.config, space):
+        return run
+    config = make_config(*layers, {"algo": DISCRETE_DEFAULT_ALGO})
+    print(f"rmc train: {run.env_id or run.task.env_id} has discrete actions ({space}): {DISCRETE_DEFAULT_ALGO} "
+          f"instead of {run.config.algo} (--algo picks another)", file=sys.stderr)
+    return replace(run, config=config)
+
+
+def gym_discrete():
+    """Gymnasium's ``Discrete`` space class (imported when needed: ``rmc`` starts without Gymnasium)."""
+    import gymnasium
+
+    return gymnasium.spaces.Discrete
 
 
 def coerce_key(key: str, value):
@@ -172,12 +213,15 @@ def run(args: argparse.Namespace) -> int:
         config = run.config
     else:
         config = make_config(*layers)
+        run = ResolvedRun.resolve(config)
+        if not any("algo" in layer for layer in layers):
+            run = default_algo_for_actions(run, layers)
+            config = run.config
         out = Path(args.out) if args.out else default_out(config)
         check_out_dir(out)
         if config.learning_starts is not None and config.learning_starts >= config.total_steps:
             print(f"rmc train: warning: learning_starts ({config.learning_starts}) >= total_steps "
                   f"({config.total_steps}): the run collects experience but never trains", file=sys.stderr)
-        run = ResolvedRun.resolve(config)
     shaping = f" + {config.shaping_potential} shaping" if config.shaping else ""
     print(f"rmc train: {config.algo}-{config.method}{shaping}"
           f"{'' if config.backend == 'sb3' else f' ({config.backend})'} on {config.task}, "

@@ -64,6 +64,13 @@ def build_env(run: ResolvedRun, shaped: bool) -> gym.Env:
     return env
 
 
+def fitting_algos(config: TrainConfig, space: gym.Space) -> list[str]:
+    """The algorithms that act in ``space`` with the run's method (for HRM, its option learners), in registry order."""
+    kinds = {k for k, cls in _SPACES.items() if isinstance(space, cls)}
+    method = method_of(config)
+    return [a.name for a in ALGORITHMS.values() if kinds & set(a.action_spaces) and method.accepts(a)]
+
+
 def check_action_space(config: TrainConfig, env: gym.Env) -> None:
     """Fails when the algorithm cannot act in the environment's action space.
 
@@ -80,9 +87,7 @@ def check_action_space(config: TrainConfig, env: gym.Env) -> None:
     accepted = ALGORITHMS[config.algo].action_spaces
     if isinstance(space, tuple(_SPACES[k] for k in accepted)):
         return
-    kinds = {k for k, cls in _SPACES.items() if isinstance(space, cls)}
-    method = method_of(config)
-    fits = [a.name for a in ALGORITHMS.values() if kinds & set(a.action_spaces) and method.accepts(a)]
+    fits = fitting_algos(config, space)
     use = f" (use --algo {' or '.join(fits)})" if fits else ""
     if accepted == ("discrete",):
         raise RmdslError(f"{config.algo} needs a discrete action space; {name} has {space}{use}")

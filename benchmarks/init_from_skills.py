@@ -92,7 +92,9 @@ def main() -> None:
     label = args.task.split("/")[-1]
     print(f"{args.task}, seed {args.seed}, {args.steps} steps; the skill: {args.skill_steps} steps ({skill})")
     for name in args.variants.split(","):
-        folder = f"{name}{args.keep_steps}" if name == "seeded-keep" else name  # a run per window
+        # A folder per setting varied here, so that a run is never reused under another meaning.
+        folder = {"seeded": "seeded-nocritic", "seeded-critic": f"seeded-critic{args.critic_steps}",
+                  "seeded-keep": f"seeded-critic{args.critic_steps}-keep{args.keep_steps}"}.get(name, name)
         run = task_run(args.out, f"{label}-{folder}-{args.seed}", variants[name])
         print(f"  {folder:18} {summary(run, args.task, args.eval_episodes)}", flush=True)
 

@@ -24,7 +24,8 @@ from rmdsl.cli import main
 from rmdsl.compiler.skill_domains import SKILL_DOMAINS
 from rmdsl.learners import make_config, train
 from rmdsl.learners.composed import ComposedPolicy
-from rmdsl.learners.demo_cloning import BC_LEARNING_RATE, DEMONSTRATIONS, KeepCloning, read_demonstrations
+from rmdsl.learners.demo_cloning import BC_LEARNING_RATE, DEMONSTRATIONS, KeepCloning, read_demonstrations, \
+    write_demonstrations
 from rmdsl.learners.factory import build, build_env
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.skill_init import DEMO_SEED_OFFSET, SEEDED
@@ -300,7 +301,26 @@ def test_a_resumed_run_keeps_cloning_from_the_demonstrations_it_kept(tmp_path, c
     steps = json.loads((out / SEEDED).read_text())["steps"]
     assert main(["train", "--resume", str(out), "--steps", str(steps + 50), "--no-progress"]) == 0
     capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    kept = (out / DEMONSTRATIONS).read_bytes()
+    for damage, needle in [(lambda p: p.unlink(), "cannot read the run's demonstrations"),
+                           (lambda p: p.write_bytes(b"PK\x03\x04garbage"), "cannot read the run's demonstrations"),
+                           (lambda p: write_demonstrations(out, np.zeros((4, 3)), np.zeros((4, 1))),
+                            "demonstrations of 3-wide observations")]:
+        damage(out / DEMONSTRATIONS)
+        assert main(["train", "--resume", str(out), "--steps", str(steps + 100), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert f"{out / DEMONSTRATIONS}: {needle}" in err and "Traceback" not in err, err
+        # Refused before anything changed: the finished run is still finished, at its old budget.
+        now = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != DEMONSTRATIONS}
+        assert now == {k: v for k, v in before.items() if k != DEMONSTRATIONS}
+    (out / DEMONSTRATIONS).write_bytes(kept)
+    assert main(["train", "--resume", str(out), "--steps", str(steps + 100), "--no-progress"]) == 0
+
+
+def test_a_run_resumed_after_its_cloning_window_does_not_need_the_demonstrations(tmp_path):
+    out, _ = _seeded(tmp_path, init_bc_keep_steps=10, learning_starts=0)
+    steps = json.loads((out / SEEDED).read_text())["steps"]
+    assert main(["train", "--resume", str(out), "--steps", str(steps + 20), "--no-progress"]) == 0
     (out / DEMONSTRATIONS).unlink()
-    assert main(["train", "--resume", str(out), "--steps", str(steps + 100), "--no-progress"]) == 2
-    err = capsys.readouterr().err
-    assert f"{out / DEMONSTRATIONS}: cannot read the run's demonstrations" in err and "Traceback" not in err
+    assert main(["train", "--resume", str(out), "--steps", str(steps + 40), "--no-progress"]) == 0

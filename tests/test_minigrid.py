@@ -271,7 +271,6 @@ def test_hrm_with_dqn_options_trains_evaluates_and_resumes_from_the_cli(tmp_path
     assert "ddpg needs a continuous (Box) action space" in err and "(use --algo dqn)" in err
 
 
-
 @pytest.mark.parametrize("method, label", [("hrm", "dqn-hrm"), ("crm", "dqn-crm")])
 def test_with_no_algo_named_discrete_actions_get_dqn(tmp_path, capsys, monkeypatch, method, label):
     # The derived defaults (sac; ddpg for hrm) need continuous actions: a run that names no algorithm gets DQN.
@@ -330,3 +329,12 @@ def test_hrm_with_dqn_options_learns_the_office_on_a_small_room(tmp_path):
     with open(out / "eval.csv") as f:
         evals = list(csv.DictReader(f))
     assert evals[-1]["successes"] == "5" and float(evals[-1]["mean_return"]) == 1.0
+
+
+def test_no_dqn_is_put_where_another_setting_rules_it_out(tmp_path, capsys):
+    # init_from_skills seeds continuous actors only: the switch to DQN would blame an --algo never given.
+    code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--init-from-skills", str(tmp_path / "skills"),
+                 "--steps", "10", "--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "not --algo dqn" not in err and "Traceback" not in err, err
+    assert not (tmp_path / "run").exists()

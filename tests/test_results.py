@@ -51,3 +51,18 @@ def test_only_small_files_are_committed(study):
     for run in find_runs(ROOT / study):
         assert {p.name for p in run.iterdir()} <= allowed, run
         assert sum(p.stat().st_size for p in run.iterdir()) < 4_000_000, run
+
+
+SKILL_RUNS = sorted(p.parent for p in (ROOT / "results" / "skills").glob("*/config.yaml"))
+
+
+@pytest.mark.parametrize("run", SKILL_RUNS, ids=lambda p: p.name)
+def test_skill_runs_commit_only_their_small_files_and_are_skill_runs(run):
+    # rmc skills runs (issue 21): their logs, never models, buffers or TensorBoard files.
+    from rmdsl.runs.run_dir import RunDir
+    from rmdsl.runs.skill_config import is_skill_config
+
+    assert {p.name for p in run.iterdir()} <= {"config.yaml", "task.rm", "versions.yaml", "episodes.csv", "eval.csv"}
+    assert sum(p.stat().st_size for p in run.iterdir()) < 4_000_000, run
+    assert is_skill_config(RunDir(run).read_config()), run
+    assert RunDir(run).read_rows("eval.csv"), run

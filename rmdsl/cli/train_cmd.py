@@ -26,8 +26,8 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("task", nargs="?", type=nonempty, help="task file (.rm) or registered id (e.g. rmdsl/Ant-Task3-v0)")
-    p.add_argument("--algo", choices=ALGOS, help="learning algorithm (default: sac; ddpg option policies for hrm; dqn on "
-                   "discrete actions)")
+    p.add_argument("--algo", choices=ALGOS,
+                   help="learning algorithm (default: sac; ddpg option policies for hrm; dqn on discrete actions)")
     p.add_argument("--backend", choices=BACKENDS,
                    help="sb3: stable-baselines3/sb3-contrib on torch (default); sbx: the same learners on JAX "
                         "(sac, td3, ddpg, tqc, crossq; needs pip install \"rmdsl[jax]\")")
@@ -41,8 +41,10 @@ def register(sub) -> None:
     p.add_argument("--init-from-skills", type=nonempty, metavar="RUN",
                    help="seed the run from the skill run RUN (rmc skills): its episodes composed by the task's "
                         "machine fill the replay buffer and the actor is cloned on them (crm with sac, td3, ddpg "
-                        "or tqc; config keys init_from_skills, init_episodes, init_bc_steps, init_critic_steps)")
-    p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-METHOD-SEED, with rmc sweep's task and method labels)")
+                        "or tqc; config keys init_from_skills, init_episodes, init_bc_steps, init_critic_steps, "
+                        "init_bc_keep_steps)")
+    p.add_argument("--out", type=nonempty, help="run directory (default: runs/TASK-METHOD-SEED, with rmc sweep's task and "
+                   "method labels; -seeded after the method for a run seeded from skills)")
     p.add_argument("--preset", type=nonempty, help="a shipped recipe applied before --config, flags and --set (see --list-presets)")
     p.add_argument("--list-presets", action="store_true", help="list the shipped presets: what each reproduces, its settings")
     p.add_argument("--config", type=nonempty, help="YAML file of settings")
@@ -102,8 +104,10 @@ def default_algo_for_actions(run, layers: list[dict]):
     ``make_config`` derives ``algo`` without the environment (``sac``; ``ddpg``
     for HRM): both need continuous actions. For a run whose algorithm no
     layer names, on an environment with discrete actions, the run gets
-    :data:`DISCRETE_DEFAULT_ALGO` when it fits the method (said on stderr);
-    otherwise it is left as it is, and the learner's check names what fits.
+    :data:`DISCRETE_DEFAULT_ALGO` when it fits the method and the other
+    settings (said on stderr); otherwise it is left as it is, and the
+    learner's check names what fits. Only ``rmc train`` does this: the
+    Python API's ``make_config`` derives its default without an environment.
     """
     from dataclasses import replace
 
@@ -115,11 +119,13 @@ def default_algo_for_actions(run, layers: list[dict]):
         space = env.action_space
     finally:
         env.close()
-    if not isinstance(space, gym_discrete()) or run.config.algo == DISCRETE_DEFAULT_ALGO:
+    if not isinstance(space, gym_discrete()) or DISCRETE_DEFAULT_ALGO not in fitting_algos(run.config, space):
         return run
-    if DISCRETE_DEFAULT_ALGO not in fitting_algos(run.config, space):
+    try:
+        config = make_config(*layers, {"algo": DISCRETE_DEFAULT_ALGO})
+    except RmdslError:
+        # Another setting rules DQN out (a backend, init_from_skills): the learner's own check then says what fits.
         return run
-    config = make_config(*layers, {"algo": DISCRETE_DEFAULT_ALGO})
     print(f"rmc train: {run.env_id or run.task.env_id} has discrete actions ({space}): {DISCRETE_DEFAULT_ALGO} "
           f"instead of {run.config.algo} (--algo picks another)", file=sys.stderr)
     return replace(run, config=config)

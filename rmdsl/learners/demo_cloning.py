@@ -23,13 +23,19 @@ clone's pull for a while:
   batches are drawn from a generator seeded by the demonstrations' size
   and the step, so a resumed run draws what an uninterrupted one would.
   Deliberate simplification: the cloning's Adam moments are not
-  checkpointed; a resumed run starts them afresh (bias-corrected Adam takes
-  steps of the same size either way).
+  checkpointed; a resumed run starts them afresh, so its first cloning
+  steps can be larger than an uninterrupted run's (fresh moments make every
+  coordinate's step about the step size).
+- The window counts from the seeded step, not from the first update: with
+  ``learning_starts`` beyond the demonstrations, the part of the window
+  before learning starts passes with no cloning (no update to follow).
 """
 
 from __future__ import annotations
 
 import io
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +99,8 @@ class ActorCloner:
 def write_demonstrations(run_path: str | Path, observations: np.ndarray, actions: np.ndarray) -> Path:
     """Writes :data:`DEMONSTRATIONS` in the run directory atomically."""
     buffer = io.BytesIO()
-    np.savez(buffer, observations=np.asarray(observations, dtype=np.float32), actions=np.asarray(actions, dtype=np.float32))
+    np.savez(buffer, observations=np.asarray(observations, dtype=np.float32),
+             actions=np.asarray(actions, dtype=np.float32))
     return write_bytes(Path(run_path) / DEMONSTRATIONS, buffer.getvalue())
 
 
@@ -107,7 +114,7 @@ def read_demonstrations(run_path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         with np.load(path) as data:
             observations, actions = data["observations"], data["actions"]
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise RmdslError(f"{path}: cannot read the run's demonstrations, which init_bc_keep_steps clones on "
                          f"({exc})") from None
     if observations.ndim != 2 or actions.ndim != 2 or len(observations) != len(actions) or not len(actions):
@@ -118,9 +125,10 @@ def read_demonstrations(run_path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 class KeepCloning(BaseCallback):
     """After each of the learner's updates, its gradient steps' worth of cloning steps (module docstring).
 
-    SB3's off-policy loop calls ``_on_rollout_end`` right before each update
-    (and only once learning has started), so a cloning step here follows the
-    previous update and precedes the next: they alternate.
+    SB3's off-policy loop calls ``_on_rollout_end`` after each rollout, right
+    before the update that follows it once learning has started; steps
+    before ``learning_starts`` are skipped here, so a cloning step follows
+    the previous update and precedes the next: they alternate.
 
     Args:
         cloner: The cloning steps' owner.

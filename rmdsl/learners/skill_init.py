@@ -51,7 +51,8 @@ from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text_atomic
 from rmdsl.learners.callbacks import EpisodeTracker, episode_row
 from rmdsl.learners.composed import ComposedPolicy, check_domain
-from rmdsl.learners.demo_cloning import ActorCloner, KeepCloning, read_demonstrations, write_demonstrations
+from rmdsl.learners.demo_cloning import DEMONSTRATIONS, ActorCloner, KeepCloning, read_demonstrations, \
+    write_demonstrations
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 
@@ -61,6 +62,8 @@ __all__ = ["DEMO_SEED_OFFSET", "SEEDED", "Seeding", "check_seeded", "keep_clonin
 SEEDED = "seeded.json"
 #: Demonstration episodes are seeded apart from training (SB3's seed) and evaluation (``seed + 10000``).
 DEMO_SEED_OFFSET = 20_000
+
+
 @dataclass
 class Seeding:
     """What seeding did (and :data:`SEEDED`'s contents).
@@ -213,10 +216,11 @@ def keep_cloning(run: ResolvedRun, model, rundir: RunDir) -> KeepCloning | None:
     """The callback that keeps cloning while a seeded run fine-tunes (``init_bc_keep_steps``), or ``None``.
 
     Reads the seeded step from :data:`SEEDED` and the demonstrations from
-    the run directory, so it serves a resumed run as a new one.
+    the run directory, so it serves a resumed run as a new one; ``None``
+    without reading them once the window is over.
 
     Raises:
-        RmdslError: A file of the seeding is missing or damaged.
+        RmdslError: A file of the seeding is missing or damaged, or of another run's shapes.
     """
     config = run.config
     if config.init_from_skills is None or not config.init_bc_keep_steps:
@@ -225,7 +229,14 @@ def keep_cloning(run: ResolvedRun, model, rundir: RunDir) -> KeepCloning | None:
         start = int(json.loads((rundir.path / SEEDED).read_text())["steps"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise RmdslError(f"{rundir.path / SEEDED}: cannot read the seeded step ({exc})") from None
+    if model.num_timesteps >= start + config.init_bc_keep_steps:
+        return None  # the window is over: the demonstrations are no longer needed
     observations, actions = read_demonstrations(rundir.path)
+    want = (model.observation_space.shape[0], model.action_space.shape[0])
+    if (observations.shape[1], actions.shape[1]) != want:
+        raise RmdslError(f"{rundir.path / DEMONSTRATIONS}: demonstrations of {observations.shape[1]}-wide observations "
+                         f"and {actions.shape[1]}-wide actions, but the run's are {want[0]} and {want[1]} wide "
+                         "(the file of another run?)")
     cloner = ActorCloner(model, config.algo, observations, actions)
     return KeepCloning(cloner, start, config.init_bc_keep_steps, config.gradient_steps)
 

@@ -206,8 +206,14 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     model = setup.model
     in_progress: list[dict] = []
     hours_done = 0.0
+    cloning = None
     if resume:
         model, state = _restore(rundir, run, setup)
+        try:  # before the run directory changes: a resume that cannot go on leaves it as it was
+            cloning = skill_init.keep_cloning(run, model, rundir)
+        except RmdslError:
+            setup.env.close()
+            raise
         rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
         episodes_done = state["episodes"]
         step = state["step"]
@@ -237,6 +243,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         rundir.save_checkpoint(model, model.num_timesteps, {"episodes": episodes_done, "in_progress": [],
                                                             "hours": hours_done})
         skill_init.write_seeded(rundir, seeded)  # last: the run is seeded once this file exists
+        cloning = skill_init.keep_cloning(run, model, rundir)
 
     callback = TrainingCallback(
         rundir,
@@ -258,7 +265,6 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     with graceful_interrupt(callback):
         try:
             callbacks = [callback, ObsNormalizationCallback()] if config.normalize_obs else [callback]
-            cloning = skill_init.keep_cloning(run, model, rundir)
             if cloning is not None:
                 callbacks.append(cloning)
             if remaining > 0:  # a seeded run's demonstrations may already have taken every step

@@ -10,6 +10,7 @@ import pytest
 
 from rmdsl.cli import main
 from rmdsl.errors import SourceError
+from rmdsl.runs.names import parse_method
 from rmdsl.sweep.study import load_study
 from tests.conftest import ROOT
 
@@ -71,6 +72,16 @@ def test_the_backend_is_part_of_the_method_label(tmp_path):
         ("Point1D-Task1-v0/sac-crm/seed0", "sb3"), ("Point1D-Task1-v0/sbx-sac-crm/seed0", "sbx")]
 
 
+def test_a_run_seeded_from_skills_is_a_method_of_its_own(tmp_path):
+    text = ("tasks: [rmdsl/Point1D-Task1-v0]\nmethods:\n  - sac-crm\n  - name: sac-crm-seeded\n"
+            "    set: {init_from_skills: skill1d}\nseeds: 1\nsteps: 10\nout: o\n")
+    runs = load_study(_write(tmp_path, text)).runs
+    assert [(r.id, r.config.init_from_skills) for r in runs] == [
+        ("Point1D-Task1-v0/sac-crm/seed0", None), ("Point1D-Task1-v0/sac-crm-seeded/seed0", "skill1d")]
+    assert parse_method("sbx-sac-crm-geoshaping-seeded").label == "sbx-sac-crm-geoshaping-seeded"
+    assert parse_method("hrm-ddpg").seeded is False
+
+
 def test_a_seed_count_means_seeds_from_zero(tmp_path):
     text = "tasks: [rmdsl/Point1D-Task1-v0]\nmethods: [sac-crm]\nseeds: 3\nsteps: 10\nout: o\n"
     assert [r.seed for r in load_study(_write(tmp_path, text)).runs] == [0, 1, 2]
@@ -109,6 +120,10 @@ BAD = [
     ("a preset of another method", "methods", "methods:\n  - name: ddpg-hrm\n    preset: original-ddpg-crm  #<\n", ["trains method crm"]),
     ("settings that do not go together", "methods",
      "methods:\n  - sac-crm\n  - name: ppo-crm  #<\n    set: {normalize_obs: true}\n", ["ppo-crm on Point1D-Task1-v0", "normalize_obs"]),
+    ("a seeded label that seeds nothing", "methods", "methods:\n  - sac-crm\n  - sac-crm-seeded  #<\n",
+     ["method sac-crm-seeded: its settings make sac-crm runs (seeds nothing)"]),
+    ("seeding under an unseeded label", "methods", "methods:\n  - name: sac-crm  #<\n    set: {init_from_skills: sk}\n",
+     ["make sac-crm-seeded runs (seeds it from skills)", "name the method sac-crm-seeded"]),
     ("no methods", "methods", "methods: []  #<\n", ["methods: lists at least one method"]),
     ("not YAML", "set", "set: {gamma: [0.9}  #<\n", ["not valid YAML"]),
 ]

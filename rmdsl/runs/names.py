@@ -15,10 +15,9 @@ report tells them apart (``sb3-sac-crm`` is read as ``sac-crm``).
 ``ALGO-METHOD``. A run seeded from a skill run (``init_from_skills``,
 ``rmc train --init-from-skills``) gets ``-seeded`` after its method label
 (``sac-crm-seeded``): it is another method than the same learner from
-scratch, so its default folder (``rmc train``) and its curve in a report
-are its own. A study writes it as the learner's label with
-``init_from_skills`` in its settings, so :func:`parse_method` does not read
-the suffix.
+scratch, so its default folder (``rmc train``), its folder in a sweep and
+its curve in a report are its own. A study names it so, with
+``init_from_skills`` (the skill run) in its settings.
 A task label is what the reference data calls a task: ``half_cheetah_task1``
 for ``tasks/half_cheetah/task1.rm`` and for ``rmdsl/HalfCheetah-Task1-v0``
 (the same task on its own environment); an id that runs a task on another
@@ -57,14 +56,16 @@ class MethodSpec:
     shaping: bool = False
     backend: str = DEFAULT_BACKEND
     potential: str = "machine"
+    seeded: bool = False
 
     @property
     def label(self) -> str:
-        """The label, e.g. ``ddpg-crm-shaping`` or ``sbx-sac-crm``."""
-        return method_label(self.algo, self.method, self.shaping, self.backend, self.potential)
+        """The label, e.g. ``ddpg-crm-shaping``, ``sbx-sac-crm`` or ``sac-crm-seeded``."""
+        label = method_label(self.algo, self.method, self.shaping, self.backend, self.potential)
+        return f"{label}-{SEEDED_SUFFIX}" if self.seeded else label
 
     def settings(self) -> dict:
-        """The configuration keys this method sets."""
+        """The configuration keys this method sets (a seeded method's skill run is a setting of its own)."""
         return {"algo": self.algo, "method": self.method, "shaping": self.shaping, "backend": self.backend,
                 "shaping_potential": self.potential}
 
@@ -84,14 +85,17 @@ def run_method_label(config: TrainConfig) -> str:
 
 
 def parse_method(text: str) -> MethodSpec:
-    """The backend, algorithm, method and shaping flag of a label such as ``ddpg-crm-shaping``.
+    """The backend, algorithm, method, shaping and seeding of a label such as ``ddpg-crm-shaping``.
 
     Raises:
-        RmdslError: The label is not ``[BACKEND-]ALGO-METHOD[-shaping]`` with
+        RmdslError: The label is not ``[BACKEND-]ALGO-METHOD[-shaping][-seeded]`` with
             a known backend, algorithm and method (the message lists the
             valid parts).
     """
     parts = str(text).strip().lower().split("-")
+    seeded = len(parts) >= 3 and parts[-1] == SEEDED_SUFFIX
+    if seeded:
+        parts = parts[:-1]
     backend = DEFAULT_BACKEND
     if len(parts) >= 3 and parts[0] in BACKENDS:
         backend, parts = parts[0], parts[1:]
@@ -100,12 +104,13 @@ def parse_method(text: str) -> MethodSpec:
     shaping = len(parts) == 3 and parts[2] in (SHAPING_SUFFIX, GEOMETRY_SUFFIX)
     if len(parts) not in (2, 3) or (len(parts) == 3 and not shaping) or parts[0] not in ALGOS or parts[1] not in METHODS:
         raise RmdslError(
-            f"unknown method {text!r}: write ALGO-METHOD, ALGO-METHOD-shaping or ALGO-METHOD-geoshaping with ALGO one of "
+            f"unknown method {text!r}: write ALGO-METHOD, ALGO-METHOD-shaping or ALGO-METHOD-geoshaping (then "
+            f"-{SEEDED_SUFFIX} for a run seeded from skills) with ALGO one of "
             f"{', '.join(ALGOS)} and METHOD one of {', '.join(METHODS)}, optionally after a backend "
             f"({'- or '.join(BACKENDS)}-; default {DEFAULT_BACKEND}) (e.g. sac-crm, ddpg-hrm, ddpg-crm-shaping, sbx-sac-crm)"
         )
     potential = "geometry" if shaping and parts[2] == GEOMETRY_SUFFIX else "machine"
-    return MethodSpec(parts[0], parts[1], shaping, backend, potential)
+    return MethodSpec(parts[0], parts[1], shaping, backend, potential, seeded)
 
 
 def task_label(task: str, env_id: str | None = None) -> str:

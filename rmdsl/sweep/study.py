@@ -56,7 +56,7 @@ from rmdsl.compiler.task import load_task
 from rmdsl.errors import RmdslError, SourceError, did_you_mean
 from rmdsl.fileio import read_text_file
 from rmdsl.runs.config import REMOVED_KEYS, TrainConfig, check_key, coerce, make_config
-from rmdsl.runs.names import parse_method, task_label
+from rmdsl.runs.names import parse_method, run_method_label, task_label
 from rmdsl.runs.presets import load_preset
 from rmdsl.runs.rules import Rule, check_value, shown
 from rmdsl.sweep.marked_yaml import Node, compose
@@ -240,6 +240,11 @@ def parse_study(text: str, path: Path, out: str | os.PathLike[str] | None = None
                     config = make_config(*layers, fixed)
                 except RmdslError as exc:
                     raise method.node.error(f"{method.label} on {task.label}: {exc}") from None
+                if run_method_label(config) != method.label:  # only seeding is not in the label's own settings
+                    said = "seeds it from skills" if config.init_from_skills is not None else "seeds nothing"
+                    raise method.name_node.error(
+                        f"method {method.label}: its settings make {run_method_label(config)} runs ({said}); name "
+                        f"the method {run_method_label(config)}, so that its runs are not taken for another method's")
 
                 t_label = task_label(config.task, config.env_id)
                 run_id = f"{t_label}/{method.label}/seed{seed}"

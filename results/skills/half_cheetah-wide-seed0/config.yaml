@@ -1,0 +1,27 @@
+skill: half_cheetah
+total_steps: 300000
+seed: 0
+success_reward: 1000.0
+tolerance: null
+max_episode_steps: null
+reward_scale: 0.01
+progress_reward: 100.0
+goal_offset: true
+her_goals: 4
+gamma: 0.98
+learning_rate: 0.0003
+batch_size: 256
+buffer_size: 1000000
+learning_starts: 5000
+tau: 0.005
+gradient_steps: 1
+net_arch:
+- 256
+- 256
+device: cpu
+torch_threads: 1
+checkpoint_every: 50000
+eval_every: 10000
+eval_episodes: 10
+log_every: 1000
+progress: false

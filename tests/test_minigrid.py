@@ -338,3 +338,11 @@ def test_no_dqn_is_put_where_another_setting_rules_it_out(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "not --algo dqn" not in err and "Traceback" not in err, err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_backend_with_no_learner_for_discrete_actions_says_which_backend_has_one(tmp_path, capsys):
+    code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--backend", "sbx", "--steps", "10",
+                 "--out", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "backend sbx has no learner for it; with backend sb3: --algo ppo or dqn" in err, err
+    assert not (tmp_path / "run").exists()

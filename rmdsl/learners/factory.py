@@ -19,7 +19,7 @@ memory (:func:`memory_estimate`).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium as gym
 import numpy as np
@@ -65,10 +65,14 @@ def build_env(run: ResolvedRun, shaped: bool) -> gym.Env:
 
 
 def fitting_algos(config: TrainConfig, space: gym.Space) -> list[str]:
-    """The algorithms that act in ``space`` with the run's method (for HRM, its option learners), in registry order."""
+    """The algorithms that act in ``space`` with the run's method (for HRM, its option learners) and backend.
+
+    In registry order; backend ``sbx`` offers only the learners with an SBX import path.
+    """
     kinds = {k for k, cls in _SPACES.items() if isinstance(space, cls)}
     method = method_of(config)
-    return [a.name for a in ALGORITHMS.values() if kinds & set(a.action_spaces) and method.accepts(a)]
+    return [a.name for a in ALGORITHMS.values()
+            if kinds & set(a.action_spaces) and method.accepts(a) and (config.backend != "sbx" or a.sbx)]
 
 
 def check_action_space(config: TrainConfig, env: gym.Env) -> None:
@@ -89,6 +93,10 @@ def check_action_space(config: TrainConfig, env: gym.Env) -> None:
         return
     fits = fitting_algos(config, space)
     use = f" (use --algo {' or '.join(fits)})" if fits else ""
+    if not fits and config.backend != "sb3":
+        torch_fits = fitting_algos(replace(config, backend="sb3"), space)
+        if torch_fits:
+            use = f" (backend {config.backend} has no learner for it; with backend sb3: --algo {' or '.join(torch_fits)})"
     if accepted == ("discrete",):
         raise RmdslError(f"{config.algo} needs a discrete action space; {name} has {space}{use}")
     if accepted == ("box",):

@@ -111,6 +111,8 @@ def default_algo_for_actions(run, layers: list[dict]):
     """
     from dataclasses import replace
 
+    import gymnasium
+
     from rmdsl.learners.factory import fitting_algos
     from rmdsl.runs.config import make_config
 
@@ -119,7 +121,7 @@ def default_algo_for_actions(run, layers: list[dict]):
         space = env.action_space
     finally:
         env.close()
-    if not isinstance(space, gym_discrete()) or DISCRETE_DEFAULT_ALGO not in fitting_algos(run.config, space):
+    if not isinstance(space, gymnasium.spaces.Discrete) or DISCRETE_DEFAULT_ALGO not in fitting_algos(run.config, space):
         return run
     try:
         config = make_config(*layers, {"algo": DISCRETE_DEFAULT_ALGO})
@@ -129,13 +131,6 @@ def default_algo_for_actions(run, layers: list[dict]):
     print(f"rmc train: {run.env_id or run.task.env_id} has discrete actions ({space}): {DISCRETE_DEFAULT_ALGO} "
           f"instead of {run.config.algo} (--algo picks another)", file=sys.stderr)
     return replace(run, config=config)
-
-
-def gym_discrete():
-    """Gymnasium's ``Discrete`` space class (imported when needed: ``rmc`` starts without Gymnasium)."""
-    import gymnasium
-
-    return gymnasium.spaces.Discrete
 
 
 def coerce_key(key: str, value):

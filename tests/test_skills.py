@@ -263,6 +263,45 @@ def test_the_goal_reward_from_its_definition():
         position = moved
 
 
+def test_chained_goals_carry_the_robot_over_to_the_next_goal():
+    """After a reached goal the next reset keeps the position and draws a new goal; failures, seeds, positions start fresh."""
+    from rmdsl.envs.goal_env import GoalReachEnv
+
+    env = GoalReachEnv(SKILL_DOMAINS["point1d"], 0.15, 1000.0, 8, progress_reward=100.0, chain_goals=3)
+    obs, _ = env.reset(seed=0, options={"goal": np.array([1.25]), "position": np.array([1.0])})
+    right = np.array([1.0], dtype=np.float32)
+
+    def run(obs):
+        for _ in range(8):
+            obs, _, terminated, truncated, info = env.step(right)
+            if terminated or truncated:
+                return obs, terminated, truncated, info
+        raise AssertionError("an episode outlived its time limit of 8 steps")
+
+    where = []
+    for k in range(3):  # three goals, one physical episode
+        obs, terminated, truncated, info = run(obs)
+        assert terminated and info["is_success"] and not truncated
+        where.append(float(obs["achieved_goal"][0]))
+        obs, reset_info = env.reset(options={"goal": obs["achieved_goal"] + 0.25})
+        if k < 2:
+            assert reset_info == {"chained_goal": k + 1}
+            assert obs["achieved_goal"][0] == pytest.approx(where[-1])  # carried over, not placed anew
+    assert "chained_goal" not in reset_info  # the fourth goal starts fresh (chain_goals = 3)
+    # A goal not reached within its own limit (8 steps, though the chain's limit is 24) ends the chain.
+    obs, _ = env.reset(seed=1, options={"goal": np.array([-1.5]), "position": np.array([1.0])})
+    obs, terminated, truncated, _ = run(obs)
+    assert truncated and not terminated
+    assert "chained_goal" not in env.reset(options={"goal": np.array([0.0])})[1]
+    # A seeded reset is fresh even after a reached goal.
+    obs, _ = env.reset(seed=2, options={"goal": np.array([1.25]), "position": np.array([1.0])})
+    run(obs)
+    obs, reset_info = env.reset(seed=3, options={"position": np.array([0.0])})
+    assert "chained_goal" not in reset_info and obs["achieved_goal"][0] == pytest.approx(0.0)
+    with pytest.raises(ValueError):
+        GoalReachEnv(SKILL_DOMAINS["point1d"], 0.15, 1000.0, 8, chain_goals=0)
+
+
 def test_the_networks_see_the_goal_offset():
     import torch as th
 
@@ -282,7 +321,7 @@ def test_a_run_stored_before_a_setting_existed_keeps_its_learner():
 
     old = {k: v for k, v in yaml_config(make_skill_config({"skill": "point1d"})).items() if k not in LEGACY}
     config = make_skill_config(LEGACY, old)
-    assert (config.reward_scale, config.progress_reward, config.goal_offset) == (1.0, 0.0, False)
+    assert (config.reward_scale, config.progress_reward, config.goal_offset, config.chain_goals) == (1.0, 0.0, False, 1)
     assert make_skill_config(LEGACY, yaml_config(SkillConfig(skill="point1d"))) == SkillConfig(skill="point1d")
 
 

@@ -25,6 +25,18 @@ in README, "New tasks without new training"). ``info`` carries the position
 before the step (``previous_achieved_goal``) so that relabelled goals get
 the same term. The episode ends
 (``terminated``) on reaching the goal, else at the time limit (truncated).
+
+**Chained goals** (``chain_goals`` > 1): after an episode that reached its
+goal, the next :meth:`GoalReachEnv.reset` keeps the robot where it is,
+moving as it was, and draws a fresh goal, up to ``chain_goals`` goals per
+physical episode; each goal is still an episode of its own to the learner
+(its own time limit, its own relabelled goals). Why: a MuJoCo robot's
+episodes all start at rest near its origin, so a skill trained on single
+goals never sees the states a composed task hands it, arriving at one goal
+at speed and turned to the next (measured on Half-Cheetah task 1, README,
+"New tasks without new training"). A reset with a seed, or with a start
+``position``, is always fresh, and so is one after an episode that did not
+reach its goal or that the environment itself ended.
 :meth:`GoalReachEnv.compute_reward` and :meth:`GoalReachEnv.compute_terminated`
 compute both for relabelled goals, vectorised, from the stored ``info``.
 
@@ -77,15 +89,24 @@ class GoalReachEnv(gym.Env):
         max_episode_steps: The time limit.
         render_mode: Passed to the environment.
         progress_reward: The reward per unit of distance closed (0: none).
+        chain_goals: Goals per physical episode (see the module docstring; 1: every episode starts fresh).
+
+    Raises:
+        ValueError: ``chain_goals`` or ``max_episode_steps`` below 1.
     """
 
     def __init__(self, domain: SkillDomain, tolerance: float, success_reward: float, max_episode_steps: int,
-                 render_mode: str | None = None, progress_reward: float = 0.0) -> None:
+                 render_mode: str | None = None, progress_reward: float = 0.0, chain_goals: int = 1) -> None:
         super().__init__()
+        if int(chain_goals) < 1 or int(max_episode_steps) < 1:
+            raise ValueError(f"chain_goals and max_episode_steps must be >= 1, got {chain_goals} and {max_episode_steps}")
         kwargs = dict(domain.env_kwargs)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
-        self.env = make_base_env(domain.env_id, max_episode_steps, kwargs)
+        self.chain_goals = int(chain_goals)
+        self.max_episode_steps = int(max_episode_steps)
+        # The environment's own limit spans the whole chain; each goal's limit is counted here.
+        self.env = make_base_env(domain.env_id, self.max_episode_steps * self.chain_goals, kwargs)
         self.domain = domain
         self.columns = domain.position_columns
         self.tolerance = float(tolerance)
@@ -109,12 +130,24 @@ class GoalReachEnv(gym.Env):
         # Placing the start needs the environment's own reset option; only the point masses have one.
         self._placeable = domain.env_id.startswith("rmdsl/PointMass")
         self.goal = self.box.mean(axis=1)
+        self._steps = 0  # steps towards the current goal
+        self._chained = 0  # goals before the current one in this physical episode
+        self._carry = False  # the next reset continues the physical episode
+        self._last_obs: np.ndarray | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
         goal = options.pop("goal", None)
         self.goal = self.np_random.uniform(self.box[:, 0], self.box[:, 1]) if goal is None else np.asarray(goal, dtype=np.float64)
+        self._steps = 0
+        if self._carry and seed is None and not options:
+            self._carry = False
+            self._chained += 1
+            out = skill_observation(self._last_obs, self.columns, self.goal)
+            self._position = out["achieved_goal"]
+            return out, {"chained_goal": self._chained}
+        self._carry, self._chained = False, 0
         inner = {}
         if self._placeable and "position" not in options:
             inner["position"] = self.np_random.uniform(self.box[:, 0], self.box[:, 1])
@@ -122,10 +155,13 @@ class GoalReachEnv(gym.Env):
         obs, info = self.env.reset(seed=int(self.np_random.integers(2**31 - 1)), options=inner or None)
         out = skill_observation(obs, self.columns, self.goal)
         self._position = out["achieved_goal"]
+        self._last_obs = obs
         return out, info
 
     def step(self, action):
-        obs, _, env_terminated, truncated, info = self.env.step(action)
+        obs, _, env_terminated, env_truncated, info = self.env.step(action)
+        self._steps += 1
+        self._last_obs = obs
         out = skill_observation(obs, self.columns, self.goal)
         # The position before the step, for the progress term of relabelled goals too (HER passes the stored info).
         info = dict(info, previous_achieved_goal=self._position)
@@ -134,6 +170,9 @@ class GoalReachEnv(gym.Env):
         reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
         info = dict(info, is_success=reached, rm_reward=reward, rm_state=0, rm_valuation=int(reached),
                     rm_next_state=int(reached))
+        truncated = env_truncated or self._steps >= self.max_episode_steps
+        self._carry = (reached and not env_terminated and not env_truncated
+                       and self._chained + 1 < self.chain_goals)
         return out, reward, reached or env_terminated, truncated and not reached, info
 
     def compute_terminated(self, achieved_goal, desired_goal, info=None) -> np.ndarray | bool:

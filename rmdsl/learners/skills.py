@@ -105,6 +105,7 @@ def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalRe
         config.max_episode_steps or domain.max_episode_steps,
         render_mode=render_mode,
         progress_reward=config.progress_reward,
+        chain_goals=config.chain_goals,
     )
 
 

@@ -45,7 +45,7 @@ SKILL_KEY = "skill"
 #: Keys a resumed skill run may change.
 RESUMABLE = ("total_steps", "progress")
 #: The values of keys added after the first skill runs, as those runs were trained (applied under a stored config).
-LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False}
+LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1}
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,8 @@ class SkillConfig:
     success_reward: float = setting(1000.0, low=0.0, high=1e9, low_open=True)
     tolerance: float | None = setting(None, low=0.0, high=1e6, low_open=True, why="null: the domain's")
     max_episode_steps: int | None = setting(None, low=1, high=MAX_TIME_LIMIT, why="null: the domain's")
+    # goals per physical episode: after reaching one, the next starts where the robot is (rmdsl.envs.goal_env)
+    chain_goals: int = setting(1, low=1, high=1000)
     # the learner's rewards are the environment's times this: a critic fits values of ~10 within a few thousand
     # steps, values of ~1000 not (logged returns stay unscaled)
     reward_scale: float = setting(0.01, low=0.0, high=1e9, low_open=True)

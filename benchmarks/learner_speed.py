@@ -38,6 +38,7 @@ import time
 import numpy as np
 import torch as th
 
+from rmdsl.runs.algorithms import ALGORITHMS
 from rmdsl.runs.config import make_config
 from rmdsl.learners.factory import build
 
@@ -53,7 +54,9 @@ def steps_per_second(model, steps: int) -> float:
 
 
 def make(task: str, algo: str, method: str, batch: int | None = None, threads: int = 1, **extra):
-    cfg = {"task": task, "algo": algo, "method": method, "progress": False, "torch_threads": threads, "learning_starts": 200, "buffer_size": 200_000}
+    cfg = {"task": task, "algo": algo, "method": method, "progress": False, "torch_threads": threads}
+    if ALGORITHMS[algo].off_policy:  # PPO takes no replay settings (make_config refuses them)
+        cfg.update(learning_starts=200, buffer_size=200_000)
     if batch is not None:
         cfg["batch_size"] = batch
     cfg.update(extra)

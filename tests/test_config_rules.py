@@ -121,6 +121,13 @@ def refusals(c: TrainConfig) -> list[str]:
         (c.algo == "crossq" and c.batch_size == 1, "batch_size must be at least 2 for crossq"),
         (c.backend != "sbx" and c.device.startswith("gpu"), "names a JAX device"),
     ]
+    # The learners that read each learner-specific key, as README's settings table lists them.
+    readers = {"tau": "sac td3 ddpg tqc", "action_noise": "td3 ddpg", "n_steps": "ppo", "n_epochs": "ppo",
+               "ent_coef": "ppo", "exploration_fraction": "dqn", "target_update_interval": "dqn",
+               **dict.fromkeys(("buffer_size", "learning_starts", "train_freq", "gradient_steps"),
+                               "sac td3 ddpg dqn tqc crossq")}
+    rules += [(c.algo not in who.split() and getattr(c, k) != defaults[k], f"{k} is read by")
+              for k, who in readers.items()]
     seeds = c.init_from_skills is not None
     rules += [
         (seeds and not c.init_from_skills.strip(), "init_from_skills names no skill run"),

@@ -239,9 +239,9 @@ DQN = ["--set", "net_arch=[64, 64]", "--set", "learning_starts=200", "--set", "e
 @pytest.mark.parametrize("algo,method", [("dqn", "crm"), ("ppo", "crm")])
 def test_the_office_trains_briefly_from_the_cli(algo, method, tmp_path):
     out = tmp_path / "run"
-    extra = ["--set", "n_steps=64", "--set", "batch_size=32"] if algo == "ppo" else []
+    extra = ["--set", "n_steps=64", "--set", "batch_size=32"] if algo == "ppo" else ["--set", "learning_starts=100"]
     code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--algo", algo, "--method", method, "--steps", "300",
-                 "--out", str(out), "--no-progress", "--set", "net_arch=[32, 32]", "--set", "learning_starts=100",
+                 "--out", str(out), "--no-progress", "--set", "net_arch=[32, 32]",
                  "--set", "eval_every=0", "--set", "checkpoint_every=300", *extra])
     assert code == 0
     run = RunDir(out)

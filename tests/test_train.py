@@ -26,6 +26,8 @@ FAST = [
     "--set", "eval_episodes=1",
     "--set", "buffer_size=5000",
 ]
+#: FAST without the replay settings, which PPO refuses (it has no replay buffer).
+FAST_ON_POLICY = FAST[:2] + FAST[4:8]
 
 
 def test_unknown_key_suggests_the_closest():
@@ -33,6 +35,16 @@ def test_unknown_key_suggests_the_closest():
         parse_set(["batchsize=3"])
     with pytest.raises(RmdslError, match="did you mean 'learning_starts'"):
         make_config({"task": "x", "learning_start": 5})
+
+
+def test_a_setting_the_learner_would_ignore_is_refused(tmp_path, capsys):
+    """tau with CrossQ (no target networks), a replay setting with PPO, PPO's rollout with SAC: exit 2, named."""
+    for algo, key in (("crossq", "tau=0.02"), ("ppo", "buffer_size=5000"), ("sac", "n_steps=64"), ("sac", "action_noise=0.3")):
+        code = main(["train", "rmdsl/Point1D-Task1-v0", "--algo", algo, "--steps", "10", "--out", str(tmp_path / algo),
+                     "--no-progress", "--set", key])
+        err = capsys.readouterr().err
+        assert code == 2 and f"{key.split('=')[0]} is read by" in err and f"not by --algo {algo}" in err, err
+        assert not (tmp_path / algo).exists()
 
 
 def test_set_values_are_yaml_scalars_never_code():
@@ -166,8 +178,9 @@ def test_other_algorithms_train(tmp_path, algo, method):
     env_id = ["--env-id", "rmdsl/PointMass1DDiscrete-v0"] if algo == "dqn" else []
     extra = ["--set", "n_steps=64", "--set", "batch_size=32"] if algo == "ppo" else []
     out = tmp_path / "run"
+    fast = FAST_ON_POLICY if algo == "ppo" else FAST
     code = main(["train", "rmdsl/Point1D-Task1-v0", "--algo", algo, "--method", method, "--steps", "300",
-                 "--out", str(out), "--no-progress", *env_id, *FAST, *extra, "--set", "eval_every=0"])
+                 "--out", str(out), "--no-progress", *env_id, *fast, *extra, "--set", "eval_every=0"])
     assert code == 0
     assert RunDir(out).latest_checkpoint() is not None and (out / "final_model.zip").exists()
     assert main(["eval", str(out), "--episodes", "1"]) == 0

@@ -25,6 +25,8 @@ __all__ = [
     "Activation",
     "Algorithm",
     "BACKENDS",
+    "OFF_POLICY_SETTINGS",
+    "SETTING_READERS",
     "import_path",
     "listing",
     "names",
@@ -132,6 +134,28 @@ def listing(**facts: object) -> str:
     return "; ".join(
         f"{', '.join(sorted(group))} ({' or '.join(spaces[k] for k in kinds)} actions)" for kinds, group in groups.items()
     )
+
+
+#: The replay settings every off-policy learner takes (and no on-policy one).
+OFF_POLICY_SETTINGS = ("buffer_size", "learning_starts", "train_freq", "gradient_steps")
+
+
+def _readers() -> Mapping[str, tuple[str, ...]]:
+    readers: dict[str, list[str]] = {}
+    for algorithm in ALGORITHMS.values():
+        for key in algorithm.own_settings:
+            readers.setdefault(key, []).append(algorithm.name)
+    readers["tau"] = list(names(soft_updates=True))
+    readers["action_noise"] = list(names(action_noise=True))
+    for key in OFF_POLICY_SETTINGS:
+        readers[key] = list(names(off_policy=True))
+    return MappingProxyType({k: tuple(v) for k, v in readers.items()})
+
+
+#: The config keys only some learners read, each with the algorithms that read it (derived from the table
+#: above, as :func:`rmdsl.learners.methods.off_policy_kwargs` passes them), so that validation can refuse
+#: one set for a learner that would ignore it.
+SETTING_READERS: Mapping[str, tuple[str, ...]] = _readers()
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from rmdsl.compiler.task import MAX_STEPS as MAX_TASK_STEPS
 from rmdsl.errors import RmdslError, did_you_mean
 from rmdsl.fileio import read_text_file
 from rmdsl.runs import bounded_yaml
-from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, listing
+from rmdsl.runs.algorithms import ACTIVATIONS, ALGORITHMS, BACKENDS, SETTING_READERS, listing
 from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
@@ -247,12 +247,12 @@ class TrainConfig:
         for prefix, methods in (("crm_", ("crm",)), ("hrm_", ("hrm",))):
             if self.method in methods:
                 continue
-            stray = [k for k in METHOD_KEYS.get(prefix, ()) if getattr(self, k) != _DEFAULTS[k]
-                     and (k not in FORMER_DEFAULTS or getattr(self, k) != FORMER_DEFAULTS[k])]
+            stray = [k for k in METHOD_KEYS.get(prefix, ()) if self._changed(k)]
             if stray:
                 verb = "applies" if len(stray) == 1 else "apply"
                 raise RmdslError(f"{', '.join(stray)} {verb} to --method {methods[0]}, not {self.method}; remove "
                                  f"{'it' if len(stray) == 1 else 'them'} (a preset of the other method?)")
+        self._check_learner_settings()
         if self.shaping_potential == "geometry":
             if not self.shaping:
                 raise RmdslError("shaping_potential geometry needs shaping on (--shaping geometry)")
@@ -281,6 +281,24 @@ class TrainConfig:
         elif self.device.startswith("gpu"):
             raise RmdslError(f"device {self.device!r} names a JAX device (backend sbx); torch (backend sb3) takes cuda or cuda:N")
         return self
+
+    def _changed(self, key: str) -> bool:
+        """Whether ``key`` holds neither its default nor the default it had before (stored runs kept it)."""
+        value = getattr(self, key)
+        return value != _DEFAULTS[key] and (key not in FORMER_DEFAULTS or value != FORMER_DEFAULTS[key])
+
+    def _check_learner_settings(self) -> None:
+        """Settings only other learners read are refused (:data:`~rmdsl.runs.algorithms.SETTING_READERS`).
+
+        A value the run's learner would never see changes nothing it learns,
+        so a user who set it (``--set tau=0.02`` with CrossQ, which has no
+        target networks) learns that here instead of from a result.
+        """
+        for key, readers in SETTING_READERS.items():
+            if self.algo not in readers and self._changed(key):
+                who = ", ".join(readers[:-1]) + f" and {readers[-1]}" if len(readers) > 1 else readers[0]
+                raise RmdslError(f"{key} is read by {who}, not by --algo {self.algo} (it would be ignored); "
+                                 "remove it (a setting meant for another learner?)")
 
     def _check_init_from_skills(self) -> None:
         """The rules of ``init_from_skills``: the learners whose actor it can clone (:data:`INIT_FROM_SKILLS_ALGOS`)."""

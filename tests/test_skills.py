@@ -325,6 +325,20 @@ def test_a_run_stored_before_a_setting_existed_keeps_its_learner():
     assert make_skill_config(LEGACY, yaml_config(SkillConfig(skill="point1d"))) == SkillConfig(skill="point1d")
 
 
+def test_a_domain_s_learner_defaults_lie_under_every_layer():
+    from rmdsl.runs.skill_config import LEGACY, make_skill_config
+
+    cheetah = make_skill_config({"skill": "half_cheetah"})
+    assert (cheetah.net_arch, cheetah.batch_size, cheetah.gradient_steps) == ([256, 256], 256, 1)
+    assert make_skill_config({"skill": "point1d"}).net_arch == [64, 64]  # the general defaults
+    assert make_skill_config({"skill": "half_cheetah"}, {"batch_size": 64}).batch_size == 64  # --set wins
+    # A run stored with the general defaults keeps them when it is resumed or loaded.
+    stored = yaml_config(make_skill_config({"skill": "half_cheetah", "net_arch": [64, 64], "batch_size": 128,
+                                            "gradient_steps": 2, "learning_rate": 1e-3, "learning_starts": 1000}))
+    again = make_skill_config(LEGACY, stored)
+    assert (again.net_arch, again.batch_size, again.gradient_steps, again.learning_starts) == ([64, 64], 128, 2, 1000)
+
+
 def yaml_config(config) -> dict:
     import yaml
 

@@ -17,6 +17,11 @@ them:
 
 The position quantities, and which observation columns hold them, are the
 environment's (:mod:`rmdsl.compiler.quantities`).
+
+A domain may also carry the learner settings its new runs start from
+(:attr:`SkillDomain.learner_defaults`), where a robot needs other settings
+than the point masses the general defaults were measured on; a user's
+``--set`` still wins, and a stored run keeps what it was trained with.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ class SkillDomain:
         tolerance: How near the goal counts as reached, by default (a
             distance on the line, a radius in the plane).
         max_episode_steps: A skill episode's time limit, by default.
+        learner_defaults: Skill settings (:class:`rmdsl.runs.skill_config.SkillConfig`
+            keys) that replace the general defaults for this domain's new runs.
     """
 
     name: str
@@ -54,6 +61,7 @@ class SkillDomain:
     task_ids: tuple[str, ...]
     tolerance: float
     max_episode_steps: int
+    learner_defaults: tuple[tuple[str, object], ...] = ()
 
     @functools.cached_property
     def quantities(self) -> EnvQuantities:
@@ -109,7 +117,12 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
     d.name: d for d in (
         SkillDomain("point1d", "rmdsl/PointMass1D-v0", _ids("Point1D"), 0.15, 200),
         SkillDomain("point2d", "rmdsl/PointMass2D-v0", _ids("Point2D"), 0.2, 200),
-        SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500),
+        # Measured (README, "New tasks without new training"): with the point masses' 64x64 network and two
+        # gradient steps per step the cheetah's skill never reached more than 4 of 10 goals by 113.7k steps;
+        # with these it reached 10 of 10 from 100k on and solved tasks 3-5 zero-shot.
+        SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=(
+            ("net_arch", [256, 256]), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
+            ("learning_starts", 5000))),
         SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500),
     )
 }

@@ -108,12 +108,19 @@ def is_skill_config(stored: Mapping[str, Any]) -> bool:
 def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
     """A validated skill configuration from layers applied in order (later wins), each value coerced once.
 
+    Under the first layer lie the named domain's
+    :attr:`~rmdsl.compiler.skill_domains.SkillDomain.learner_defaults`.
+
     Raises:
         RmdslError: An unknown key (naming the nearest), a value outside its
             rule, or an unknown domain.
     """
-    from rmdsl.compiler.skill_domains import skill_domain
+    from rmdsl.compiler.skill_domains import SKILL_DOMAINS, skill_domain
 
+    names = [layer[SKILL_KEY] for layer in layers if SKILL_KEY in layer]
+    if names and isinstance(names[-1], str) and names[-1] in SKILL_DOMAINS:
+        # The domain's own defaults lie under every given layer (a stored run names each key, so keeps its own).
+        layers = (dict(SKILL_DOMAINS[names[-1]].learner_defaults), *layers)
     values: dict[str, Any] = {}
     for layer in layers:
         for key, value in layer.items():

@@ -116,10 +116,7 @@ def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed
         env.close()
     report["repeating"] = not run.task.machine.terminal
     if video:
-        try:
-            from rmdsl.learners.video import record_video
-        except ImportError:  # the tree before videos moved to their own module (record_video(run, model, out, seed) in both)
-            from rmdsl.learners.evaluation import record_video
+        from rmdsl.learners.video import record_video  # rendering, only when a video is asked for
 
         record_video(run, policy, video, seed)
     return report

@@ -467,3 +467,21 @@ def test_learning_before_a_finished_episode_is_refused(tmp_path, capsys):
     assert make_skill_config({"skill": "point1d", "learning_starts": 32, "max_episode_steps": 32}).learning_starts == 32
     assert main(["skills", "point1d", "--steps", "64", "--set", "learning_starts=32", "--out", str(tmp_path / "s")]) == 2
     assert "max_episode_steps = 200" in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
+def test_rmc_solve_picks_the_offscreen_renderer_before_any_episode(tmp_path, monkeypatch, capsys):
+    """As rmc eval does: a video of a MuJoCo task needs MUJOCO_GL chosen before MuJoCo is imported."""
+    from rmdsl.envs import offscreen
+
+    calls = []
+
+    def no_renderer():
+        calls.append("chosen")
+        raise RmdslError("cannot start offscreen rendering (stand-in)")
+
+    monkeypatch.setattr(offscreen, "choose_gl_backend", no_renderer)
+    code = main(["solve", "tasks/half_cheetah/task5.rm", "--skills", str(tmp_path / "no-such-run"),
+                 "--video", str(tmp_path / "ep.mp4")])
+    err = capsys.readouterr().err
+    # The renderer was chosen first: the missing skill run was never looked at.
+    assert code == 2 and calls == ["chosen"] and "offscreen rendering (stand-in)" in err and "no-such-run" not in err

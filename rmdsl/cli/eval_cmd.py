@@ -77,6 +77,23 @@ def check_video_path(text: str) -> Path:
     return path
 
 
+def prepare_video(text: str) -> Path:
+    """Checks the ``--video`` target and picks MuJoCo's offscreen renderer, before any episode runs.
+
+    Both must happen before the first episode (MuJoCo reads ``MUJOCO_GL``
+    once, when it is imported), so that a command that records a video
+    fails in a second, not after its episodes.
+
+    Raises:
+        RmdslError: As :func:`check_video_path`, or no offscreen renderer works.
+    """
+    path = check_video_path(text)
+    from rmdsl.envs.offscreen import choose_gl_backend
+
+    choose_gl_backend()
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     from rmdsl.runs.config import MAX_SEED
     from rmdsl.runs.rules import Rule, check_value
@@ -86,10 +103,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trace:
         check_trace_path(args.trace)
     if args.video:
-        check_video_path(args.video)
-        from rmdsl.envs.offscreen import choose_gl_backend
-
-        choose_gl_backend()  # before anything imports MuJoCo, which reads MUJOCO_GL once
+        prepare_video(args.video)
     from rmdsl.learners.evaluation import evaluate_run
 
     report = evaluate_run(Path(args.run_dir), args.episodes, seed=args.seed, video=args.video, trace=args.trace)

@@ -28,7 +28,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.cli.eval_cmd import check_video_path
+    from rmdsl.cli.eval_cmd import prepare_video
     from rmdsl.runs.config import MAX_SEED
     from rmdsl.runs.rules import Rule, check_value
     from rmdsl.runs.solved import is_solved
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
     if args.video:
-        check_video_path(args.video)
+        prepare_video(args.video)
     from rmdsl.learners.composed import solve
     from rmdsl.learners.skills import load_skill
 

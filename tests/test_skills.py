@@ -180,6 +180,24 @@ def test_every_toy_task_is_solved_zero_shot_by_the_composed_oracle(task_id):
     assert _solved(report, 5), report
 
 
+def test_solve_counts_where_the_episodes_spend_their_steps(tmp_path, capsys):
+    """Visits as rmc eval counts them: every step once, in the state it was taken from; --trace draws them."""
+    from rmdsl.cli.solve_cmd import steps_by_state
+    from rmdsl.render.dot import Visits
+
+    report = solve("rmdsl/Point1D-Task1-v0", Oracle(0.15), SKILL_DOMAINS["point1d"], 2, 0, trace=str(tmp_path / "t.dot"))
+    visits = report["visits"]
+    steps = visits.steps_in()
+    task = load_shipped("rmdsl/Point1D-Task1-v0")
+    assert sum(steps.values()) == 2 * task.max_episode_steps  # a repeating task runs to its time limit
+    # Entering u1 (reaching B) and leaving it (reaching A, paid) alternate: the payments are u1's exits.
+    assert visits.states[0] == 2 + report["mean_completions"] * 2 and visits.episodes == 2
+    assert "visits in 2 episodes" in (tmp_path / "t.dot").read_text()
+    hand = Visits({0: 1, 1: 1}, {(0, 0): 3, (0, 1): 1, (1, 1): 6}, 1)
+    assert hand.steps_in() == {0: 4, 1: 6}
+    assert steps_by_state(hand) == "u0 40% (entered 1\u00d7), u1 60% (entered 1\u00d7)"
+
+
 def test_a_task_written_only_here_is_solved_zero_shot(tmp_path):
     path = tmp_path / "zigzag.rm"
     path.write_text(NEW_TASK)

@@ -24,24 +24,29 @@ def register(sub) -> None:
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode (default: 12345)")
     p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
+    p.add_argument("--trace", type=nonempty, metavar="OUT",
+                   help="draw the machine with how often the episodes visited each state and edge "
+                        "(.dot, .svg, .png or .pdf; all but .dot need Graphviz)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.cli.eval_cmd import prepare_video
+    from rmdsl.cli.eval_cmd import check_trace_path, prepare_video
     from rmdsl.runs.config import MAX_SEED
     from rmdsl.runs.rules import Rule, check_value
     from rmdsl.runs.solved import is_solved
 
     episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
+    if args.trace:
+        check_trace_path(args.trace)
     if args.video:
         prepare_video(args.video)
     from rmdsl.learners.composed import solve
     from rmdsl.learners.skills import load_skill
 
     skill = load_skill(args.skills)
-    report = solve(args.task, skill, skill.domain, episodes, seed, video=args.video)
+    report = solve(args.task, skill, skill.domain, episodes, seed, video=args.video, trace=args.trace)
     solved = is_solved(report["min_completions"], report["successes"], report["repeating"], episodes)
     print(f"task {args.task}: zero-shot with the {skill.domain.name} skill of {args.skills}")
     print(f"  episodes:    {episodes}")
@@ -50,6 +55,21 @@ def run(args: argparse.Namespace) -> int:
     if not report["repeating"]:
         print(f"  successes:   {report['successes']} of {episodes}")
     print(f"  solved:      {'yes' if solved else 'no'} (rmdsl.runs.solved)")
+    print(f"  steps by state: {steps_by_state(report['visits'])}")
     if args.video:
         print(f"  video:       {args.video}", file=sys.stderr)
+    if args.trace:
+        print(f"  trace:       {args.trace}", file=sys.stderr)
     return 0
+
+
+def steps_by_state(visits) -> str:
+    """Where the episodes spent their steps, by machine state: ``u0 8% (entered 10x), u1 92% (13x)``.
+
+    A composed policy that stalls shows it here: the state it could not
+    leave holds most of the steps.
+    """
+    steps = visits.steps_in()
+    total = sum(steps.values()) or 1
+    return ", ".join(f"u{u} {100 * n / total:.0f}% (entered {visits.states.get(u, 0)}\u00d7)"
+                     for u, n in sorted(steps.items()))

@@ -29,6 +29,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.learners.skill_plan import SkillPlanner
 from rmdsl.learners.training import evaluate
+from rmdsl.learners.visits import VisitCounter
 from rmdsl.runs.config import make_config
 
 __all__ = ["ComposedPolicy", "MARGIN_FACTOR", "check_domain", "solve"]
@@ -90,8 +91,12 @@ class ComposedPolicy:
 
 
 def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed: int,
-          video: str | None = None) -> dict:
+          video: str | None = None, trace: str | None = None) -> dict:
     """Evaluates a task zero-shot with a skill: :func:`rmdsl.learners.training.evaluate`'s report.
+
+    The report also holds ``visits`` (:class:`rmdsl.render.dot.Visits`: how
+    often the episodes entered each machine state and took each arrow), which
+    says where a composed policy spends its time, and so where it stalls.
 
     Args:
         task_name: A task file or registered id.
@@ -100,6 +105,7 @@ def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed
         episodes: Deterministic episodes.
         seed: The first episode's seed.
         video: Record the first episode to this MP4 file.
+        trace: Draw the machine with the visits to this diagram file (as ``rmc eval --trace``).
 
     Raises:
         RmdslError: The task does not run on the skill's domain, or cannot be
@@ -110,11 +116,17 @@ def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed
     check_domain(run.task, run.env_id, domain, str(task_name))
     policy = ComposedPolicy(skill, run.task, domain)
     env = run.make_env()
+    counter = VisitCounter()
     try:
-        report = evaluate(policy, env, episodes, seed=seed)
+        report = evaluate(policy, env, episodes, seed=seed, visits=counter)
     finally:
         env.close()
     report["repeating"] = not run.task.machine.terminal
+    report["visits"] = counter.visits()
+    if trace:
+        from rmdsl.render import graphviz_render
+
+        graphviz_render.render(run.task.machine, trace, visits=report["visits"])
     if video:
         from rmdsl.learners.video import record_video  # rendering, only when a video is asked for
 

@@ -187,6 +187,13 @@ class Visits:
     edges: Mapping[tuple[int, int], int] = field(default_factory=dict)
     episodes: int = 0
 
+    def steps_in(self) -> dict[int, int]:
+        """State index -> the steps taken while the machine was in it (its arrows out, self-loops included)."""
+        steps: dict[int, int] = {}
+        for (u, _), n in self.edges.items():
+            steps[u] = steps.get(u, 0) + n
+        return steps
+
 
 def _times(n: int) -> str:
     return f"\u00d7{n}"

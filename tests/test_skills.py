@@ -260,6 +260,37 @@ def test_relabelled_transitions_end_where_they_reach_their_goal():
     assert np.all(np.abs(rewards[~reached]) <= step + 1e-6)
 
 
+def test_relabelled_rewards_are_the_step_reward_from_its_definition():
+    """Control cost, success and distance closed for the new goal; a buffer pickled before keeps success only."""
+    from stable_baselines3.common.monitor import Monitor
+
+    from rmdsl.learners.skills import _build, make_goal_env  # noqa: PLC2701 - the module's own builder
+    from rmdsl.runs.skill_config import make_skill_config
+
+    config = make_skill_config({"skill": "point1d", "learning_starts": 10_000, "net_arch": [8], "her_goals": 8})
+    model = _build(config, Monitor(make_goal_env(config)))
+    model.learn(600)
+    buffer = model.replay_buffer
+    batch = np.random.default_rng(1).integers(0, buffer.pos, size=256)
+    samples = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - the method under test
+    x = samples.observations["achieved_goal"].numpy().ravel()
+    x_next = samples.next_observations["achieved_goal"].numpy().ravel()
+    goal = samples.observations["desired_goal"].numpy().ravel()
+    action = samples.actions.numpy().ravel()
+    reached = np.abs(x_next - goal) <= 0.15
+    # The point mass's control cost is 0.1 a^2 (test_the_goal_reward_from_its_definition).
+    want = 0.01 * (-0.1 * action**2 + 1000.0 * reached + 100.0 * (np.abs(x - goal) - np.abs(x_next - goal)))
+    assert np.abs(action).max() > 0.1 and (np.abs(x - goal) != np.abs(x_next - goal)).any()
+    assert samples.rewards.numpy().ravel() == pytest.approx(want, abs=1e-5)
+    assert np.array_equal(samples.dones.numpy().ravel() > 0.5, reached)
+    # A buffer pickled before the control costs were kept: relabelled as its run was trained.
+    buffer.step_ctrl = None
+    old = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - goals drawn anew
+    old_reached = np.abs(old.next_observations["achieved_goal"].numpy().ravel()
+                         - old.observations["desired_goal"].numpy().ravel()) <= 0.15
+    assert old_reached.any() and old.rewards.numpy().ravel() == pytest.approx(0.01 * 1000.0 * old_reached, abs=1e-6)
+
+
 def test_the_goal_reward_from_its_definition():
     """Control cost, success and distance closed, step by step, against the formula in rmdsl.envs.goal_env."""
     from rmdsl.envs.goal_env import GoalReachEnv

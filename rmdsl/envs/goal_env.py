@@ -38,7 +38,10 @@ at speed and turned to the next (measured on Half-Cheetah task 1, README,
 ``position``, is always fresh, and so is one after an episode that did not
 reach its goal or that the environment itself ended.
 :meth:`GoalReachEnv.compute_reward` and :meth:`GoalReachEnv.compute_terminated`
-compute both for relabelled goals, vectorised, from the stored ``info``.
+compute both for relabelled goals, vectorised, from the stored ``info``
+(:meth:`GoalReachEnv.reward_of` from arrays), and ``info["env_terminated"]``
+says whether the environment itself ended the episode (a relabelled
+transition ends there too).
 
 So that the run layer logs skill episodes as it logs a task's
 (:class:`rmdsl.learners.callbacks.TrainingCallback`: ``episodes.csv`` with
@@ -169,7 +172,7 @@ class GoalReachEnv(gym.Env):
         reached = bool(self.compute_terminated(out["achieved_goal"], out["desired_goal"], info))
         reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
         info = dict(info, is_success=reached, rm_reward=reward, rm_state=0, rm_valuation=int(reached),
-                    rm_next_state=int(reached))
+                    rm_next_state=int(reached), env_terminated=bool(env_terminated))
         truncated = env_truncated or self._steps >= self.max_episode_steps
         self._carry = (reached and not env_terminated and not env_truncated
                        and self._chained + 1 < self.chain_goals)
@@ -180,17 +183,29 @@ class GoalReachEnv(gym.Env):
         return _distance(achieved_goal, desired_goal) <= self.tolerance
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
-        """``reward_ctrl + success_reward · reached`` for each row (``info``: one dict or a sequence of them)."""
-        reached = self.compute_terminated(achieved_goal, desired_goal)
+        """The step reward (module docstring) for each row, its control cost and previous position read from ``info``.
+
+        ``info`` is one dict or a sequence of them; a missing key counts as
+        no control cost and no distance closed.
+        """
         if isinstance(info, dict):
             ctrl = float(info.get("reward_ctrl", 0.0))
             before = info.get("previous_achieved_goal", achieved_goal)
         else:
             ctrl = np.array([float(i.get("reward_ctrl", 0.0)) for i in info])
             before = np.array([i.get("previous_achieved_goal", a) for i, a in zip(info, achieved_goal)])
-        reward = ctrl + self.success_reward * reached
+        return self.reward_of(achieved_goal, desired_goal, ctrl, before)
+
+    def reward_of(self, achieved_goal, desired_goal, ctrl, previous_achieved_goal) -> np.ndarray | float:
+        """The step reward from plain arrays: ``ctrl + success_reward · reached + progress_reward · closed``.
+
+        The one owner of the formula, for real steps (:meth:`compute_reward`)
+        and for relabelled ones, whose control cost and previous position a
+        replay buffer keeps as arrays (:class:`rmdsl.learners.skills.ReachHerBuffer`).
+        """
+        reward = ctrl + self.success_reward * self.compute_terminated(achieved_goal, desired_goal)
         if self.progress_reward:
-            closed = _distance(before, desired_goal) - _distance(achieved_goal, desired_goal)
+            closed = _distance(previous_achieved_goal, desired_goal) - _distance(achieved_goal, desired_goal)
             reward = reward + self.progress_reward * closed
         return reward
 

@@ -6,9 +6,12 @@ sample time with goals achieved later in the same episode, ``future``).
 Deliberate departures from SB3's buffer (:class:`ReachHerBuffer`): a
 relabelled transition that reaches its new goal is *terminal*, as the real
 episode would have been; SB3 keeps the stored flag, which lets the critic
-bootstrap past a goal the episode ends on. And the buffer scales every
-reward it hands the learner by ``reward_scale`` (the environment's rewards,
-and so the logged returns, stay as the tasks pay them).
+bootstrap past a goal the episode ends on. Relabelled rewards are computed
+from the step's own control cost (kept as an array) and previous position
+(SB3 passes ``compute_reward`` empty ``info`` dicts by default, which
+dropped both terms until 2026-12-21). And the buffer scales every reward it
+hands the learner by ``reward_scale`` (the environment's rewards, and so
+the logged returns, stay as the tasks pay them).
 
 The networks see, beside the observation and the goal, the goal's offset
 ``desired − achieved`` (:class:`GoalOffsetExtractor`): the one input the
@@ -65,7 +68,21 @@ class GoalOffsetExtractor(BaseFeaturesExtractor):
 
 
 class ReachHerBuffer(HerReplayBuffer):
-    """SB3's HER buffer whose relabelled transitions end where they reach their goal, its rewards scaled.
+    """SB3's HER buffer whose relabelled transitions get the whole step reward and end where they should.
+
+    A relabelled transition is *terminal* where it reaches its new goal or
+    where the environment itself ended the episode (a fall), as the real
+    episode would have been; SB3 keeps the stored flag. Its reward is the
+    environment's formula (:meth:`rmdsl.envs.goal_env.GoalReachEnv.reward_of`)
+    with the step's own control cost, which this buffer keeps as an array,
+    and its previous position, the stored observation's: SB3 hands ``compute_reward`` empty ``info``
+    dicts unless it deep-copies every step's (``copy_info_dict``, slow and
+    large), so relabelled rewards had neither term. Every reward the learner
+    samples is scaled by ``reward_scale``.
+
+    A buffer pickled before the array existed (a run started before
+    2026-12-21) keeps relabelling as it was trained: success only, no control cost and
+    no progress term.
 
     Args:
         *args: SB3's.
@@ -74,12 +91,19 @@ class ReachHerBuffer(HerReplayBuffer):
     """
 
     reward_scale = 1.0  # what a buffer pickled before the scale existed reads
+    step_ctrl: np.ndarray | None = None  # what a buffer pickled before the array existed reads
 
     def __init__(self, *args, reward_scale: float = 1.0, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.reward_scale = float(reward_scale)
+        self.step_ctrl = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+        self.env_terminated = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        if self.step_ctrl is not None:
+            for e, info in enumerate(infos):
+                self.step_ctrl[self.pos, e] = info.get("reward_ctrl", 0.0)
+                self.env_terminated[self.pos, e] = info.get("env_terminated", False)
         super().add(obs, next_obs, action, reward * self.reward_scale, done, infos)
 
     def _sample_goals(self, batch_indices, env_indices):
@@ -90,9 +114,18 @@ class ReachHerBuffer(HerReplayBuffer):
     def _get_virtual_samples(self, batch_indices, env_indices, env=None):
         samples = super()._get_virtual_samples(batch_indices, env_indices, env)
         achieved = self.next_observations["achieved_goal"][batch_indices, env_indices]
-        reached = self.env.env_method("compute_terminated", achieved, self._relabelled, None, indices=[0])[0]
+        reached = np.asarray(self.env.env_method("compute_terminated", achieved, self._relabelled, None, indices=[0])[0])
+        if self.step_ctrl is None:
+            rewards = samples.rewards
+        else:
+            reached = reached | self.env_terminated[batch_indices, env_indices]
+            # The position before the step is the stored observation's (the env's previous_achieved_goal).
+            before = self.observations["achieved_goal"][batch_indices, env_indices]
+            rewards = self.env.env_method("reward_of", achieved, self._relabelled,
+                                          self.step_ctrl[batch_indices, env_indices], before, indices=[0])[0]
+            rewards = self.to_torch(np.asarray(rewards, dtype=np.float32).reshape(-1, 1))
         return samples._replace(dones=self.to_torch(np.asarray(reached, dtype=np.float32).reshape(-1, 1)),
-                                rewards=samples.rewards * self.reward_scale)
+                                rewards=rewards * self.reward_scale)
 
 
 def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalReachEnv:

@@ -284,6 +284,12 @@ def test_relabelled_rewards_are_the_step_reward_from_its_definition():
     assert samples.rewards.numpy().ravel() == pytest.approx(want, abs=1e-5)
     assert np.array_equal(samples.dones.numpy().ravel() > 0.5, reached)
     # A buffer pickled before the control costs were kept: relabelled as its run was trained.
+    # A step the environment itself ended (a fall) ends every relabelled copy of it, reached or not.
+    buffer.env_terminated[batch[:8], 0] = True
+    fell = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - goals drawn anew
+    fell_reached = np.abs(fell.next_observations["achieved_goal"].numpy().ravel()
+                          - fell.observations["desired_goal"].numpy().ravel()) <= 0.15
+    assert np.array_equal(fell.dones.numpy().ravel() > 0.5, fell_reached | np.isin(batch, batch[:8]))
     buffer.step_ctrl = None
     old = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - goals drawn anew
     old_reached = np.abs(old.next_observations["achieved_goal"].numpy().ravel()
@@ -351,6 +357,32 @@ def test_chained_goals_carry_the_robot_over_to_the_next_goal():
         GoalReachEnv(SKILL_DOMAINS["point1d"], 0.15, 1000.0, 8, chain_goals=0)
 
 
+def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way():
+    from rmdsl.learners.composed import check_domain
+    from rmdsl.learners.skills import make_goal_env
+
+    config = make_skill_config({"skill": "ant"})
+    assert config.end_on_fall  # the Ant domain's default
+    env = make_goal_env(config)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(500):  # random actions turn the ant over within ~100 steps (examples/tasks/ant_task1_upright.rm)
+        _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, size=8).astype(np.float32))
+        if terminated or truncated:
+            break
+    assert terminated and info["env_terminated"] and not info["is_success"], (t, info)
+    env.close()
+    standing = make_goal_env(make_skill_config({"skill": "ant", "end_on_fall": False}))
+    assert standing.env.spec.kwargs["terminate_when_unhealthy"] is False
+    standing.close()
+    # Tasks with the fall on (the upright examples) or off (the shipped ones) compose from the same skill.
+    domain = SKILL_DOMAINS["ant"]
+    for path in ("examples/tasks/ant_task1_upright.rm", "tasks/ant/task1.rm"):
+        check_domain(parse_and_compile(open(path).read(), path), None, domain, path)
+    with pytest.raises(RmdslError, match="cannot fall"):
+        make_skill_config({"skill": "half_cheetah", "end_on_fall": True})
+
+
 def test_the_networks_see_the_goal_offset():
     import torch as th
 
@@ -370,7 +402,8 @@ def test_a_run_stored_before_a_setting_existed_keeps_its_learner():
 
     old = {k: v for k, v in yaml_config(make_skill_config({"skill": "point1d"})).items() if k not in LEGACY}
     config = make_skill_config(LEGACY, old)
-    assert (config.reward_scale, config.progress_reward, config.goal_offset, config.chain_goals) == (1.0, 0.0, False, 1)
+    assert (config.reward_scale, config.progress_reward, config.goal_offset, config.chain_goals, config.end_on_fall) == (
+        1.0, 0.0, False, 1, False)
     assert make_skill_config(LEGACY, yaml_config(SkillConfig(skill="point1d"))) == SkillConfig(skill="point1d")
 
 

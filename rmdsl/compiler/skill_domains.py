@@ -54,6 +54,11 @@ class SkillDomain:
         max_episode_steps: A skill episode's time limit, by default.
         learner_defaults: Skill settings (:class:`rmdsl.runs.skill_config.SkillConfig`
             keys) that replace the general defaults for this domain's new runs.
+        fall_kwargs: Environment keywords that make the environment end an
+            episode when the robot falls (the skill setting ``end_on_fall``).
+            They decide when episodes end, not what is observed, so a task
+            may set them either way and still be composed from the skill
+            (:attr:`termination_keys`).
     """
 
     name: str
@@ -62,6 +67,12 @@ class SkillDomain:
     tolerance: float
     max_episode_steps: int
     learner_defaults: tuple[tuple[str, object], ...] = ()
+    fall_kwargs: tuple[tuple[str, object], ...] = ()
+
+    @property
+    def termination_keys(self) -> tuple[str, ...]:
+        """The environment keywords a task may set otherwise than the skill's runs (:attr:`fall_kwargs`'s)."""
+        return tuple(k for k, _ in self.fall_kwargs)
 
     @functools.cached_property
     def quantities(self) -> EnvQuantities:
@@ -123,7 +134,12 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
         SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=(
             ("net_arch", [256, 256]), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
             ("learning_starts", 5000))),
-        SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500),
+        # The fall of examples/tasks/ant_task1_upright.rm: with termination off (the shipped tasks) random
+        # actions turn the ant onto its back within ~100 steps in most episodes, where it stays and learns
+        # nothing; ending the episode there made Ant task 1 learnable (benchmarks/README.md). Its skill runs
+        # end on a fall by default for the same reason (not yet measured on a skill).
+        SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500, learner_defaults=(("end_on_fall", True),),
+                    fall_kwargs=(("terminate_when_unhealthy", True), ("healthy_z_range", [0.3, 10.0]))),
     )
 }
 

@@ -93,17 +93,21 @@ class GoalReachEnv(gym.Env):
         render_mode: Passed to the environment.
         progress_reward: The reward per unit of distance closed (0: none).
         chain_goals: Goals per physical episode (see the module docstring; 1: every episode starts fresh).
+        end_on_fall: Make the environment with the domain's ``fall_kwargs``, so that a fall ends the episode.
 
     Raises:
         ValueError: ``chain_goals`` or ``max_episode_steps`` below 1.
     """
 
     def __init__(self, domain: SkillDomain, tolerance: float, success_reward: float, max_episode_steps: int,
-                 render_mode: str | None = None, progress_reward: float = 0.0, chain_goals: int = 1) -> None:
+                 render_mode: str | None = None, progress_reward: float = 0.0, chain_goals: int = 1,
+                 end_on_fall: bool = False) -> None:
         super().__init__()
         if int(chain_goals) < 1 or int(max_episode_steps) < 1:
             raise ValueError(f"chain_goals and max_episode_steps must be >= 1, got {chain_goals} and {max_episode_steps}")
         kwargs = dict(domain.env_kwargs)
+        if end_on_fall:
+            kwargs.update(domain.fall_kwargs)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
         self.chain_goals = int(chain_goals)

@@ -41,6 +41,10 @@ MARGIN_FACTOR = 2.0
 def check_domain(task: Task, env_id: str | None, domain: SkillDomain, name: str) -> None:
     """Fails unless the task runs on the skill's environment, made as the skill's was.
 
+    Settings that only decide when the environment ends an episode (the
+    domain's :attr:`~rmdsl.compiler.skill_domains.SkillDomain.termination_keys`:
+    the Ant's fall) may differ: they change no observation.
+
     Raises:
         RmdslError: Another environment or other settings (naming both).
     """
@@ -48,7 +52,11 @@ def check_domain(task: Task, env_id: str | None, domain: SkillDomain, name: str)
     if target != domain.env_id:
         raise RmdslError(f"{name} runs on {target}; the skill was trained on {domain.env_id} (domain {domain.name})")
     kwargs = dict(task.env_kwargs)
-    if kwargs != domain.env_kwargs:
+
+    def observed(settings: dict) -> dict:
+        return {k: v for k, v in settings.items() if k not in domain.termination_keys}
+
+    if observed(kwargs) != observed(domain.env_kwargs):
         raise RmdslError(f"{name} makes {target} with {kwargs}; the skill's observations come from {domain.env_kwargs}")
 
 

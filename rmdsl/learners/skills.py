@@ -139,6 +139,7 @@ def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalRe
         render_mode=render_mode,
         progress_reward=config.progress_reward,
         chain_goals=config.chain_goals,
+        end_on_fall=config.end_on_fall,
     )
 
 

@@ -45,7 +45,7 @@ SKILL_KEY = "skill"
 #: Keys a resumed skill run may change.
 RESUMABLE = ("total_steps", "progress")
 #: The values of keys added after the first skill runs, as those runs were trained (applied under a stored config).
-LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1}
+LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1, "end_on_fall": False}
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,8 @@ class SkillConfig:
     max_episode_steps: int | None = setting(None, low=1, high=MAX_TIME_LIMIT, why="null: the domain's")
     # goals per physical episode: after reaching one, the next starts where the robot is (rmdsl.envs.goal_env)
     chain_goals: int = setting(1, low=1, high=1000)
+    # the environment ends an episode when the robot falls (the domain's fall_kwargs; the Ant's default)
+    end_on_fall: bool = setting(False)
     # the learner's rewards are the environment's times this: a critic fits values of ~10 within a few thousand
     # steps, values of ~1000 not (logged returns stay unscaled)
     reward_scale: float = setting(0.01, low=0.0, high=1e9, low_open=True)
@@ -129,6 +131,9 @@ def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
             values[key] = check_value(value, SKILL_RULES[key], key)
     config = SkillConfig(**values)
     domain = skill_domain(config.skill)
+    if config.end_on_fall and not domain.fall_kwargs:
+        raise RmdslError(f"end_on_fall: the {domain.name} domain's robot cannot fall (its environment has no "
+                         "setting that ends an episode on a fall); remove it")
     episode = config.max_episode_steps or domain.max_episode_steps
     if config.learning_starts < episode:
         # Hindsight relabelling draws goals from finished episodes: SB3's HER buffer cannot sample before one ends.

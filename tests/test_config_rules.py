@@ -128,6 +128,8 @@ def refusals(c: TrainConfig) -> list[str]:
                                "sac td3 ddpg dqn tqc crossq")}
     rules += [(c.algo not in who.split() and getattr(c, k) != defaults[k], f"{k} is read by")
               for k, who in readers.items()]
+    rules.append((c.param_noise_interval != defaults["param_noise_interval"] and not c.param_noise,
+                  "param_noise_interval applies with param_noise > 0"))
     seeds = c.init_from_skills is not None
     rules += [
         (seeds and not c.init_from_skills.strip(), "init_from_skills names no skill run"),

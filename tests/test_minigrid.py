@@ -277,8 +277,10 @@ def test_with_no_algo_named_discrete_actions_get_dqn(tmp_path, capsys, monkeypat
     from rmdsl.runs.config import make_config
 
     monkeypatch.chdir(tmp_path)  # the default run folder, runs/..., with the algorithm in its name
+    # DQN's own settings are not refused as settings the derived default would ignore.
     code = main(["train", "rmdsl/MiniGrid-Office-Task1-v0", "--method", method, "--steps", "60", "--no-progress",
-                 "--set", "learning_starts=1000", "--set", "eval_every=0", "--set", "checkpoint_every=0"])
+                 "--set", "learning_starts=1000", "--set", "eval_every=0", "--set", "checkpoint_every=0",
+                 "--set", "exploration_fraction=0.3"])
     err = capsys.readouterr().err
     assert code == 0, err
     assert f"has discrete actions (Discrete(3)): dqn instead of {'ddpg' if method == 'hrm' else 'sac'}" in err

@@ -196,6 +196,8 @@ def test_solve_counts_where_the_episodes_spend_their_steps(tmp_path, capsys):
     hand = Visits({0: 1, 1: 1}, {(0, 0): 3, (0, 1): 1, (1, 1): 6}, 1)
     assert hand.steps_in() == {0: 4, 1: 6}
     assert steps_by_state(hand) == "u0 40% (entered 1\u00d7), u1 60% (entered 1\u00d7)"
+    assert steps_by_state(hand, {0: "start", 1: "at_b"}).startswith("start 40% (entered 1\u00d7), at_b 60%")
+    assert report["state_labels"] == {0: "u0", 1: "u1"}
 
 
 def test_a_task_written_only_here_is_solved_zero_shot(tmp_path):
@@ -271,6 +273,13 @@ def test_relabelled_rewards_are_the_step_reward_from_its_definition():
     model = _build(config, Monitor(make_goal_env(config)))
     model.learn(600)
     buffer = model.replay_buffer
+    # The buffer's arrays give back every real reward the env paid (which read the position before each step from
+    # its info): so the stored observation is that position.
+    n = buffer.pos
+    env = model.env.envs[0].unwrapped
+    real = env.reward_of(buffer.next_observations["achieved_goal"][:n, 0], buffer.observations["desired_goal"][:n, 0],
+                         buffer.step_ctrl[:n, 0], buffer.observations["achieved_goal"][:n, 0])
+    assert buffer.rewards[:n, 0] == pytest.approx(0.01 * real, abs=1e-5)
     batch = np.random.default_rng(1).integers(0, buffer.pos, size=256)
     samples = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - the method under test
     x = samples.observations["achieved_goal"].numpy().ravel()
@@ -383,6 +392,28 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
         make_skill_config({"skill": "half_cheetah", "end_on_fall": True})
 
 
+def test_chained_goals_through_sb3_s_auto_reset():
+    """In DummyVecEnv + Monitor, as training steps it: two goals carried on from where the last was reached, then fresh."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rmdsl.envs.goal_env import GoalReachEnv
+
+    venv = DummyVecEnv([lambda: Monitor(GoalReachEnv(SKILL_DOMAINS["point1d"], 0.15, 1000.0, 60, chain_goals=3))])
+    venv.seed(0)
+    obs = venv.reset()
+    oracle = Oracle(0.15)
+    carried = []
+    while len(carried) < 9:
+        obs, _, done, infos = venv.step(oracle.predict({k: v[0] for k, v in obs.items()})[None])
+        if done[0]:
+            assert infos[0]["is_success"]  # the oracle reaches every goal well within 60 steps
+            carried.append(bool(np.allclose(obs["achieved_goal"][0], infos[0]["terminal_observation"]["achieved_goal"])))
+    assert carried == [True, True, False] * 3
+    assert len(venv.envs[0].get_episode_rewards()) == 9  # Monitor counts each goal as an episode
+    venv.close()
+
+
 def test_the_networks_see_the_goal_offset():
     import torch as th
 
@@ -417,8 +448,11 @@ def test_a_domain_s_learner_defaults_lie_under_every_layer():
     # A run stored with the general defaults keeps them when it is resumed or loaded.
     stored = yaml_config(make_skill_config({"skill": "half_cheetah", "net_arch": [64, 64], "batch_size": 128,
                                             "gradient_steps": 2, "learning_rate": 1e-3, "learning_starts": 1000}))
-    again = make_skill_config(LEGACY, stored)
+    again = make_skill_config(LEGACY, stored, domain_defaults=False)
     assert (again.net_arch, again.batch_size, again.gradient_steps, again.learning_starts) == ([64, 64], 128, 2, 1000)
+    # Even a stored config that lacked a key the domain sets keeps the general default when read as stored.
+    stored.pop("net_arch")
+    assert make_skill_config(LEGACY, stored, domain_defaults=False).net_arch == [64, 64]
 
 
 def yaml_config(config) -> dict:

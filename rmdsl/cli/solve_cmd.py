@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if not report["repeating"]:
         print(f"  successes:   {report['successes']} of {episodes}")
     print(f"  solved:      {'yes' if solved else 'no'} (rmdsl.runs.solved)")
-    print(f"  steps by state: {steps_by_state(report['visits'])}")
+    print(f"  steps by state: {steps_by_state(report['visits'], report['state_labels'])}")
     if args.video:
         print(f"  video:       {args.video}", file=sys.stderr)
     if args.trace:
@@ -63,13 +63,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def steps_by_state(visits) -> str:
-    """Where the episodes spent their steps, by machine state: ``u0 8% (entered 10x), u1 92% (13x)``.
+def steps_by_state(visits, labels=None) -> str:
+    """Where the episodes spent their steps, by machine state: ``u0 8% (entered 10×), u1 92% (entered 13×)``.
 
     A composed policy that stalls shows it here: the state it could not
-    leave holds most of the steps.
+    leave holds most of the steps. ``labels`` names the states as the
+    machine's diagrams do (default ``u<index>``).
     """
     steps = visits.steps_in()
     total = sum(steps.values()) or 1
-    return ", ".join(f"u{u} {100 * n / total:.0f}% (entered {visits.states.get(u, 0)}\u00d7)"
+    name = (labels or {}).get
+    return ", ".join(f"{name(u, f'u{u}')} {100 * n / total:.0f}% (entered {visits.states.get(u, 0)}\u00d7)"
                      for u, n in sorted(steps.items()))

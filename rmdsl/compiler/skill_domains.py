@@ -132,14 +132,14 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
         # gradient steps per step the cheetah's skill never reached more than 4 of 10 goals by 113.7k steps;
         # with these it reached 10 of 10 from 100k on and solved tasks 3-5 zero-shot.
         SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=(
-            ("net_arch", [256, 256]), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
+            ("net_arch", (256, 256)), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
             ("learning_starts", 5000))),
         # The fall of examples/tasks/ant_task1_upright.rm: with termination off (the shipped tasks) random
         # actions turn the ant onto its back within ~100 steps in most episodes, where it stays and learns
         # nothing; ending the episode there made Ant task 1 learnable (benchmarks/README.md). Its skill runs
         # end on a fall by default for the same reason (not yet measured on a skill).
         SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500, learner_defaults=(("end_on_fall", True),),
-                    fall_kwargs=(("terminate_when_unhealthy", True), ("healthy_z_range", [0.3, 10.0]))),
+                    fall_kwargs=(("terminate_when_unhealthy", True), ("healthy_z_range", (0.3, 10.0)))),
     )
 }
 

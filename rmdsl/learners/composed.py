@@ -104,7 +104,8 @@ def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed
 
     The report also holds ``visits`` (:class:`rmdsl.render.dot.Visits`: how
     often the episodes entered each machine state and took each arrow), which
-    says where a composed policy spends its time, and so where it stalls.
+    says where a composed policy spends its time, and so where it stalls,
+    and ``state_labels`` (state index -> the name diagrams give it).
 
     Args:
         task_name: A task file or registered id.
@@ -131,6 +132,7 @@ def solve(task_name: str | Path, skill, domain: SkillDomain, episodes: int, seed
         env.close()
     report["repeating"] = not run.task.machine.terminal
     report["visits"] = counter.visits()
+    report["state_labels"] = {u: run.task.machine.state_label(u) for u in range(run.task.machine.num_states)}
     if trace:
         from rmdsl.render import graphviz_render
 

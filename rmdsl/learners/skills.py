@@ -210,7 +210,7 @@ def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = Fals
         if not is_skill_config(stored):
             raise RmdslError(f"{rundir.path} is a task's run, not a skill run; resume it with rmc train --resume {rundir.path}")
         changes = {k: v for k, v in (("total_steps", total_steps), ("progress", progress)) if v is not None}
-        config = make_skill_config(LEGACY, stored, changes)
+        config = make_skill_config(LEGACY, stored, changes, domain_defaults=False)
         if config.total_steps < int(stored["total_steps"]):
             raise RmdslError(f"{rundir.path} trains to {stored['total_steps']} steps; a resume may train longer, not shorter")
     assert config is not None
@@ -311,7 +311,7 @@ def load_skill(path: str | Path) -> Skill:
     stored = rundir.read_config()
     if not is_skill_config(stored):
         raise RmdslError(f"{rundir.path} is a task's run, not a skill run (made by rmc skills DOMAIN)")
-    config = replace(make_skill_config(LEGACY, stored), progress=False)
+    config = replace(make_skill_config(LEGACY, stored, domain_defaults=False), progress=False)
     final = rundir.path / FINAL_MODEL
     candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in rundir.checkpoint_dirs()]
     problems = []

@@ -49,7 +49,7 @@ from rmdsl.runs.rules import Rule, check_value, parse_scalar, shown
 
 __all__ = [
     "ALGOS", "BACKENDS", "INIT_FROM_SKILLS_ALGOS", "INIT_KEYS", "KEYS", "METHODS", "RULES", "Checked", "TrainConfig",
-    "FORMER_DEFAULTS", "check_key", "coerce",
+    "FORMER_DEFAULTS", "check_key", "coerce", "derived_algo",
     "load_yaml", "make_config", "parse_set", "rule_of", "setting",
 ]
 
@@ -294,6 +294,9 @@ class TrainConfig:
         so a user who set it (``--set tau=0.02`` with CrossQ, which has no
         target networks) learns that here instead of from a result.
         """
+        if self._changed("param_noise_interval") and not self.param_noise:
+            raise RmdslError("param_noise_interval applies with param_noise > 0 (DDPG as baselines ran it); "
+                             "without it nothing reads it (it would be ignored)")
         for key, readers in SETTING_READERS.items():
             if self.algo not in readers and self._changed(key):
                 who = ", ".join(readers[:-1]) + f" and {readers[-1]}" if len(readers) > 1 else readers[0]
@@ -525,5 +528,10 @@ def make_config(*layers: Mapping[str, Any]) -> TrainConfig:
             else:
                 values[key] = value if checked else coerce(key, value)
     if values.get("algo") is None:
-        values["algo"] = "ddpg" if values.get("method") == "hrm" else "sac"
+        values["algo"] = derived_algo(values.get("method"))
     return TrainConfig(**values).validate()
+
+
+def derived_algo(method: str | None) -> str:
+    """The algorithm a config gets when no layer names one: ``ddpg`` for HRM (the study's option learner), else ``sac``."""
+    return "ddpg" if method == "hrm" else "sac"

@@ -107,11 +107,14 @@ def is_skill_config(stored: Mapping[str, Any]) -> bool:
     return SKILL_KEY in stored
 
 
-def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
+def make_skill_config(*layers: Mapping[str, Any], domain_defaults: bool = True) -> SkillConfig:
     """A validated skill configuration from layers applied in order (later wins), each value coerced once.
 
     Under the first layer lie the named domain's
-    :attr:`~rmdsl.compiler.skill_domains.SkillDomain.learner_defaults`.
+    :attr:`~rmdsl.compiler.skill_domains.SkillDomain.learner_defaults`,
+    unless ``domain_defaults`` is false: a stored run's configuration is
+    read with it false, so that it never takes a default it was not trained
+    with.
 
     Raises:
         RmdslError: An unknown key (naming the nearest), a value outside its
@@ -120,7 +123,7 @@ def make_skill_config(*layers: Mapping[str, Any]) -> SkillConfig:
     from rmdsl.compiler.skill_domains import SKILL_DOMAINS, skill_domain
 
     names = [layer[SKILL_KEY] for layer in layers if SKILL_KEY in layer]
-    if names and isinstance(names[-1], str) and names[-1] in SKILL_DOMAINS:
+    if domain_defaults and names and isinstance(names[-1], str) and names[-1] in SKILL_DOMAINS:
         # The domain's own defaults lie under every given layer (a stored run names each key, so keeps its own).
         layers = (dict(SKILL_DOMAINS[names[-1]].learner_defaults), *layers)
     values: dict[str, Any] = {}

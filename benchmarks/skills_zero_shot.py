@@ -51,6 +51,13 @@ def skill_steps(run: Path) -> int:
     return int(newest[0].name.split("-")[-1]) if newest else 0  # step-N
 
 
+def most_steps(report: dict) -> str:
+    """The machine state the episodes spent most of their steps in, and its share: where a composition stalls."""
+    steps = report["visits"].steps_in()
+    u = max(steps, key=steps.get)
+    return f"{report['state_labels'][u]} ({100 * steps[u] / sum(steps.values()):.0f}%)"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/skills-benchmark"))
@@ -61,7 +68,8 @@ def main() -> None:
     parser.add_argument("--domains", nargs="+", choices=("half_cheetah", "ant"), default=["half_cheetah", "ant"])
     parser.add_argument("--no-train", action="store_true", help="evaluate the skill runs as they stand")
     args = parser.parse_args()
-    print(f"{'task':28} {'steps':>8} {'completions':>12} {'min':>4} {'return':>9} {'successes':>9}  solved")
+    print(f"{'task':28} {'steps':>8} {'completions':>12} {'min':>4} {'return':>9} {'successes':>9}  solved  "
+          "most steps in")
     budgets = {"half_cheetah": min(args.cheetah_steps, 300_000), "ant": min(args.ant_steps, 1_000_000)}
     for domain in args.domains:
         if args.no_train:
@@ -74,8 +82,9 @@ def main() -> None:
             r = solve(task, skill, skill.domain, args.episodes, seed=12345)
             solved = is_solved(r["min_completions"], r["successes"], r["repeating"], args.episodes)
             successes = "-" if r["repeating"] else f"{r['successes']}/{args.episodes}"
+            where = most_steps(r)
             print(f"{task:28} {steps:>8} {r['mean_completions']:>12.2f} {r['min_completions']:>4} "
-                  f"{r['mean_return']:>9.1f} {successes:>9}  {'yes' if solved else 'no'}", flush=True)
+                  f"{r['mean_return']:>9.1f} {successes:>9}  {'yes' if solved else 'no ':6}  {where}", flush=True)
 
 
 if __name__ == "__main__":

@@ -442,7 +442,7 @@ def test_a_domain_s_learner_defaults_lie_under_every_layer():
     from rmdsl.runs.skill_config import LEGACY, make_skill_config
 
     cheetah = make_skill_config({"skill": "half_cheetah"})
-    assert (cheetah.net_arch, cheetah.batch_size, cheetah.gradient_steps) == ([256, 256], 256, 1)
+    assert (cheetah.net_arch, cheetah.batch_size, cheetah.gradient_steps, cheetah.chain_goals) == ([256, 256], 256, 1, 5)
     assert make_skill_config({"skill": "point1d"}).net_arch == [64, 64]  # the general defaults
     assert make_skill_config({"skill": "half_cheetah"}, {"batch_size": 64}).batch_size == 64  # --set wins
     # A run stored with the general defaults keeps them when it is resumed or loaded.

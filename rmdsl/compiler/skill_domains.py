@@ -128,12 +128,14 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
     d.name: d for d in (
         SkillDomain("point1d", "rmdsl/PointMass1D-v0", _ids("Point1D"), 0.15, 200),
         SkillDomain("point2d", "rmdsl/PointMass2D-v0", _ids("Point2D"), 0.2, 200),
-        # Measured (README, "New tasks without new training"): with the point masses' 64x64 network and two
-        # gradient steps per step the cheetah's skill never reached more than 4 of 10 goals by 113.7k steps;
-        # with these it reached 10 of 10 from 100k on and solved tasks 3-5 zero-shot.
+        # Measured (benchmarks/README.md, "Zero-shot tasks from one skill per domain"): with the point masses'
+        # 64x64 network and two gradient steps per step the cheetah's skill never reached more than 4 of 10
+        # goals by 113.7k steps; with this learner it reached 10 of 10 from 100k on and solved tasks 3-5
+        # zero-shot; with five chained goals per episode too (and relabelled rewards fixed), 10 of 10 from
+        # 70k on and tasks 2-5 zero-shot from 100k.
         SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=(
             ("net_arch", (256, 256)), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
-            ("learning_starts", 5000))),
+            ("learning_starts", 5000), ("chain_goals", 5))),
         # The fall of examples/tasks/ant_task1_upright.rm: with termination off (the shipped tasks) random
         # actions turn the ant onto its back within ~100 steps in most episodes, where it stays and learns
         # nothing; ending the episode there made Ant task 1 learnable (benchmarks/README.md). Its skill runs

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import rmdsl
@@ -249,6 +249,13 @@ def _line_samples_around() -> list[float]:
         centres |= {d / k for k in ks} | {d * k for k in ks}
         centres |= {c + d for c in consts} | {c - d for c in consts}
     values = set(LINE_SAMPLES) | set(np.random.default_rng(1).uniform(-50, 50, 200).tolist())
+    # x - c and c - x round at the scale of c, not of the centre c + d: x - (-2.0) <= 2.0 holds up to
+    # x = 2.2e-16 (half an ulp of 2.0), where -1.5 - x < -1.5 already holds, so both hold there.
+    for c in consts:
+        for d in consts:
+            for centre in (c + d, c - d, d - c):
+                step = math.ulp(max(abs(c), abs(d), abs(centre))) / 2
+                values |= {centre + j * step for j in range(-8, 9)}
     for centre in centres:
         for direction in (-math.inf, math.inf):
             v = centre
@@ -263,6 +270,8 @@ LINEAR_SAMPLES = _line_samples_around()
 
 @settings(max_examples=40, **SETTINGS)
 @given(text=linear_tasks())
+# Found by hypothesis: both hold for 1.1e-16 < x <= 2.2e-16, where the samples used to miss them.
+@example(text='task linear\nenv "HalfCheetah-v5"\nprop p0 = x - -2.0 <= 2.0\nprop p1 = -1.5 - x < -1.5\nspec F p0 | F p1\n')
 def test_linear_predicates_get_an_exact_line_domain(text):
     try:
         task = rmdsl.parse_and_compile(text)

@@ -98,45 +98,46 @@ def default_out(config) -> Path:
 DISCRETE_DEFAULT_ALGO = "dqn"
 
 
-def default_algo_for_actions(layers: list[dict]) -> dict:
-    """The layer ``{"algo": "dqn"}`` when the run's environment has discrete actions and no layer names an algorithm, else ``{}``.
+def default_algo_for_actions(run):
+    """``run`` (its config not yet validated) with a validated config: DQN instead of the derived default on discrete actions.
 
     ``make_config`` derives ``algo`` without the environment (``sac``; ``ddpg``
     for HRM): both need continuous actions. For a run whose algorithm no
     layer names, on an environment with discrete actions, the run gets
     :data:`DISCRETE_DEFAULT_ALGO` when it fits the method and the other
-    settings (said on stderr); otherwise nothing changes, and the learner's
-    check names what fits. It is decided before the derived default is
-    validated, so that DQN's own settings (``exploration_fraction``) are
-    not refused as settings SAC would ignore. Only ``rmc train`` does this:
-    the Python API's ``make_config`` derives its default without an
-    environment.
+    settings (said on stderr); otherwise the derived default is validated,
+    and the learner's check names what fits. The choice comes before
+    validation, so that DQN's own settings (``exploration_fraction``) are not
+    refused as settings SAC would ignore; the task is compiled once. Only
+    ``rmc train`` does this: the Python API's ``make_config`` derives its
+    default without an environment.
+
+    Raises:
+        RmdslError: The config breaks a rule between keys.
     """
+    from dataclasses import replace
+
     import gymnasium
 
     from rmdsl.learners.factory import fitting_algos
-    from rmdsl.learners.resolved_run import ResolvedRun
-    from rmdsl.runs.config import derived_algo, make_config
 
-    if any("algo" in layer for layer in layers):
-        return {}
-    layer = {"algo": DISCRETE_DEFAULT_ALGO}
-    try:
-        probe = ResolvedRun.resolve(make_config(*layers, layer))
-    except RmdslError:
-        # Another setting rules DQN out (a backend, init_from_skills, a key DQN ignores): the derived default,
-        # and the learner's own check, say what fits.
-        return {}
-    env = probe.make_env()
+    env = run.make_env()
     try:
         space = env.action_space
     finally:
         env.close()
-    if not isinstance(space, gymnasium.spaces.Discrete) or DISCRETE_DEFAULT_ALGO not in fitting_algos(probe.config, space):
-        return {}
-    print(f"rmc train: {probe.env_id or probe.task.env_id} has discrete actions ({space}): {DISCRETE_DEFAULT_ALGO} "
-          f"instead of {derived_algo(probe.config.method)} (--algo picks another)", file=sys.stderr)
-    return layer
+    derived = run.config
+    if isinstance(space, gymnasium.spaces.Discrete):
+        try:
+            config = replace(derived, algo=DISCRETE_DEFAULT_ALGO).validate()
+        except RmdslError:
+            # Another setting rules DQN out (a backend, init_from_skills): the derived default's check says what fits.
+            config = None
+        if config is not None and DISCRETE_DEFAULT_ALGO in fitting_algos(config, space):
+            print(f"rmc train: {run.env_id or run.task.env_id} has discrete actions ({space}): {DISCRETE_DEFAULT_ALGO} "
+                  f"instead of {derived.algo} (--algo picks another)", file=sys.stderr)
+            return replace(run, config=config)
+    return replace(run, config=derived.validate())
 
 
 def coerce_key(key: str, value):
@@ -219,8 +220,11 @@ def run(args: argparse.Namespace) -> int:
         run = ResolvedRun.stored(out, total_steps=flags.get("total_steps"), progress=flags.get("progress"))
         config = run.config
     else:
-        config = make_config(*layers, default_algo_for_actions(layers))
-        run = ResolvedRun.resolve(config)
+        if any("algo" in layer for layer in layers):
+            run = ResolvedRun.resolve(make_config(*layers))
+        else:
+            run = default_algo_for_actions(ResolvedRun.resolve(make_config(*layers, validate=False)))
+        config = run.config
         out = Path(args.out) if args.out else default_out(config)
         check_out_dir(out)
         if config.learning_starts is not None and config.learning_starts >= config.total_steps:

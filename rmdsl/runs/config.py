@@ -508,11 +508,13 @@ def load_yaml(path: str | Path) -> Checked:
     return out
 
 
-def make_config(*layers: Mapping[str, Any]) -> TrainConfig:
+def make_config(*layers: Mapping[str, Any], validate: bool = True) -> TrainConfig:
     """Builds a validated config from layers applied in order (later wins): each value coerced once.
 
     ``algo`` is derived when no layer names one: ``ddpg`` for HRM (the
-    study's option learner), else ``sac``.
+    study's option learner), else ``sac``. With ``validate`` false the rules
+    between keys are left for the caller's :meth:`TrainConfig.validate`
+    (``rmc train`` picks the algorithm from the environment first).
 
     Raises:
         RmdslError: An unknown key, or a value outside its rule (see :data:`RULES`).
@@ -529,7 +531,8 @@ def make_config(*layers: Mapping[str, Any]) -> TrainConfig:
                 values[key] = value if checked else coerce(key, value)
     if values.get("algo") is None:
         values["algo"] = derived_algo(values.get("method"))
-    return TrainConfig(**values).validate()
+    config = TrainConfig(**values)
+    return config.validate() if validate else config
 
 
 def derived_algo(method: str | None) -> str:

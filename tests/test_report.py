@@ -537,3 +537,23 @@ def test_runs_without_a_finished_episode_draw_a_figure_that_says_so(tmp_path, ca
     assert code == 0, err
     (svg,) = (tmp_path / "out").glob("*.svg")
     assert "no finished episodes yet" in svg.read_text()
+
+
+def test_where_fewer_seeds_count_the_curve_is_dotted_not_solid():
+    """A seed that ends early makes the mean jump; the solid line covers only the steps every seed reached."""
+    from rmdsl.report.curves import Curve
+    from rmdsl.report.figures import plot_task
+
+    step = np.arange(1, 7) * 1000
+    per_seed = np.array([[1, 2, 3, 4, np.nan, np.nan], [5, 6, 7, 8, 9, 10]], dtype=float)
+    mean = np.nanmean(per_seed, axis=0)
+    curve = Curve("t", "m", step, (~np.isnan(per_seed)).sum(axis=0), mean, np.nanmin(per_seed, axis=0),
+                  np.nanmax(per_seed, axis=0), per_seed=per_seed)
+    ax = plot_task("t", {"m": curve}).axes[0]
+    solid = [line for line in ax.get_lines() if line.get_linestyle() == "-"]
+    dotted = [line for line in ax.get_lines() if line.get_linestyle() == ":"]
+    assert len(solid) == 1 and list(solid[0].get_xdata()) == [1000, 2000, 3000, 4000]
+    assert len(dotted) == 1 and list(dotted[0].get_ydata()) == list(mean)
+    assert "dotted: fewer seeds there" in ax.get_legend().get_title().get_text()
+    both = Curve("t", "m", step[:4], np.full(4, 2), mean[:4], mean[:4], mean[:4], per_seed=per_seed[:, :4])
+    assert [line.get_linestyle() for line in plot_task("t", {"m": both}).axes[0].get_lines()] == ["-"]

@@ -70,6 +70,7 @@ def plot_task(
     fig = Figure(figsize=(10, 4.8), dpi=120)
     ax = fig.add_subplot()
     last = max((int(c.step[-1]) for c in ours.values() if len(c.step)), default=None)
+    fewer = False
     for method in sorted(ours):
         c = ours[method]
         if not len(c.step):
@@ -78,7 +79,13 @@ def plot_task(
         seeds = len(c.runs)
         unfinished = sum(not r.complete for r in c.runs)
         label = f"{method} ({seeds} seed{'s' if seeds != 1 else ''}" + (f", {unfinished} incomplete)" if unfinished else ")")
-        ax.plot(c.step, centre, color=palette[method], linewidth=1.8, label=label)
+        common = c.common
+        if not common.all():
+            # Where some seeds have no point yet (or any more) the statistic is over fewer seeds, and it jumps
+            # where a seed ends: drawn thin and dotted, the solid line only where every seed counts.
+            ax.plot(c.step, centre, color=palette[method], linewidth=1.0, linestyle=":")
+            fewer = True
+        ax.plot(c.step[common], centre[common], color=palette[method], linewidth=1.8, label=label)
         ax.fill_between(c.step, lo, hi, color=palette[method], alpha=0.2, linewidth=0)
     reference_band = False
     for method in sorted(reference):
@@ -97,7 +104,8 @@ def plot_task(
     ax.grid(alpha=0.3)
     ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 300k, 3M
     drawn_reference = any(line.get_label().startswith(REFERENCE_PREFIX) for line in ax.get_lines())
-    header = (f"solid: ours ({centre_word},\nband {band_word})" + ("\ndashed: reference" if drawn_reference else "")
+    header = (f"solid: ours ({centre_word},\nband {band_word})" + ("\ndotted: fewer seeds there" if fewer else "")
+              + ("\ndashed: reference" if drawn_reference else "")
               + ("\nfaint band: reference min–max" if reference_band else ""))
     if ax.get_lines():
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,

@@ -244,3 +244,6 @@ def test_the_eight_tasks_study_has_the_issue_budgets():
     assert all(v == 1_000_000 for k, v in budgets.items() if "Ant" in k)
     crossq = [r.config for r in study.runs if r.method_label == "sbx-crossq-crm"]
     assert len(crossq) == 16 and all(c.learning_rate == 1e-3 and c.backend == "sbx" for c in crossq)
+    hrm = [r.config for r in study.runs if r.method_label == "ddpg-hrm"]  # the preset original-ddpg-hrm
+    assert len(hrm) == 16 and all(c.method == "hrm" and c.algo == "ddpg" and c.param_noise == 0.2
+                                  and c.hrm_r_max == 1000.0 and c.eval_every == 10_000 for c in hrm)

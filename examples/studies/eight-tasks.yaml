@@ -1,6 +1,7 @@
 # All eight benchmark tasks solved (issue: "All eight tasks solved"): the
 # project's fastest learner, SBX CrossQ-CRM (CrossQ's own learning rate,
-# 1e-3), and the study's SAC-CRM (SB3, the defaults), two seeds each, with a
+# 1e-3), the study's SAC-CRM (SB3, the defaults) and HRM-DDPG (the preset
+# original-ddpg-hrm), two seeds each, with a
 # deterministic evaluation of 5 episodes every 10k steps (eval.csv, which
 # also records the wall-clock hours each run has trained).
 # Budgets: 400k steps on Half-Cheetah, 1M on the Ant.
@@ -12,7 +13,7 @@
 # The committed evidence (small files only) is under results/eight-tasks:
 #   rmc report results/eight-tasks -o report/eight-tasks
 name: eight-tasks
-description: "The eight benchmark tasks: SBX CrossQ-CRM and SAC-CRM, time to solve"
+description: "The eight benchmark tasks: SBX CrossQ-CRM, SAC-CRM and HRM-DDPG, time to solve"
 tasks:
   - {task: rmdsl/HalfCheetah-Task1-v0, steps: 400000}
   - {task: rmdsl/HalfCheetah-Task2-v0, steps: 400000}
@@ -26,6 +27,11 @@ methods:
   - name: sbx-crossq-crm
     set: {learning_rate: 1e-3}
   - sac-crm
+  # HRM with DDPG options, as the original code trained it on Half-Cheetah
+  # (strong on its forward task 5); run for the terminating tasks 3-5, where
+  # CRM from scratch never reached the final point by 100k steps.
+  - name: ddpg-hrm
+    preset: original-ddpg-hrm
 seeds: 2
 steps: 400000
 set:

@@ -443,6 +443,8 @@ def test_a_domain_s_learner_defaults_lie_under_every_layer():
 
     cheetah = make_skill_config({"skill": "half_cheetah"})
     assert (cheetah.net_arch, cheetah.batch_size, cheetah.gradient_steps, cheetah.chain_goals) == ([256, 256], 256, 1, 5)
+    ant = make_skill_config({"skill": "ant"})
+    assert (ant.net_arch, ant.batch_size, ant.gradient_steps, ant.chain_goals, ant.end_on_fall) == ([256, 256], 256, 1, 5, True)
     assert make_skill_config({"skill": "point1d"}).net_arch == [64, 64]  # the general defaults
     assert make_skill_config({"skill": "half_cheetah"}, {"batch_size": 64}).batch_size == 64  # --set wins
     # A run stored with the general defaults keeps them when it is resumed or loaded.

@@ -123,6 +123,11 @@ def _ids(prefix: str) -> tuple[str, ...]:
     return tuple(t for t in SHIPPED_TASKS if t.startswith(f"rmdsl/{prefix}-Task"))
 
 
+#: The learner of the MuJoCo robots' skills (Half-Cheetah's measured one): wider networks, one
+#: gradient step per step at SAC's usual rate, and five chained goals per physical episode.
+_MUJOCO_LEARNER = (("net_arch", (256, 256)), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
+                   ("learning_starts", 5000), ("chain_goals", 5))
+
 #: The domains, by name.
 SKILL_DOMAINS: dict[str, SkillDomain] = {
     d.name: d for d in (
@@ -133,14 +138,13 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
         # goals by 113.7k steps; with this learner it reached 10 of 10 from 100k on and solved tasks 3-5
         # zero-shot; with five chained goals per episode too (and relabelled rewards fixed), 10 of 10 from
         # 70k on and tasks 2-5 zero-shot from 100k.
-        SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=(
-            ("net_arch", (256, 256)), ("batch_size", 256), ("gradient_steps", 1), ("learning_rate", 3e-4),
-            ("learning_starts", 5000), ("chain_goals", 5))),
+        SkillDomain("half_cheetah", "HalfCheetah-v5", _ids("HalfCheetah"), 0.3, 500, learner_defaults=_MUJOCO_LEARNER),
         # The fall of examples/tasks/ant_task1_upright.rm: with termination off (the shipped tasks) random
         # actions turn the ant onto its back within ~100 steps in most episodes, where it stays and learns
         # nothing; ending the episode there made Ant task 1 learnable (benchmarks/README.md). Its skill runs
-        # end on a fall by default for the same reason (not yet measured on a skill).
-        SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500, learner_defaults=(("end_on_fall", True),),
+        # end on a fall by default for the same reason. Its learner is the cheetah's (by analogy: the point
+        # masses' settings were not stable on the cheetah; measured on the Ant only as benchmarks/README.md says).
+        SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500, learner_defaults=(*_MUJOCO_LEARNER, ("end_on_fall", True)),
                     fall_kwargs=(("terminate_when_unhealthy", True), ("healthy_z_range", (0.3, 10.0)))),
     )
 }

@@ -501,6 +501,15 @@ def test_a_skill_run_is_an_ordinary_run_directory(request, which):
     assert [int(r["step"]) for r in rows] == [400]
 
 
+def test_a_skill_learner_updates_with_fused_adam_and_keeps_it_when_loaded(skill1d):
+    from rmdsl.learners.skills import load_skill
+
+    model = load_skill(skill1d).model
+    for optimizer in (model.actor.optimizer, model.critic.optimizer):
+        assert optimizer.defaults["fused"] is True
+        assert optimizer.state  # the loaded optimizer state is the trained one
+
+
 def test_a_skill_run_resumes_longer(skill1d, tmp_path, capsys):
     import shutil
 

@@ -144,7 +144,9 @@ def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalRe
 
 
 def _build(config: SkillConfig, env) -> SAC:
-    policy_kwargs: dict = {"net_arch": list(config.net_arch)}
+    # Fused Adam: one kernel per parameter group instead of a Python loop over tensors, about 9% off each
+    # update at these sizes (benchmarks/fused_adam.py). A stored run is loaded with the kwargs it was saved with.
+    policy_kwargs: dict = {"net_arch": list(config.net_arch), "optimizer_kwargs": {"fused": True}}
     if config.goal_offset:
         policy_kwargs["features_extractor_class"] = GoalOffsetExtractor
     return SAC(

@@ -19,7 +19,8 @@ after a resume is counted once).
   (terminal and accepting: ``successes``).
 
 Reported per run: the steps reached, steps and hours to solved (and the
-return there), the evaluation return at 100k, 150k and 300k steps, and the
+return there), how many of the evaluations from that one on also meet the
+criterion (*held*: whether it stayed solved), the evaluation return at 100k, 150k and 300k steps, and the
 best evaluation return with its step. For Half-Cheetah task 1 also the first
 evaluation with return >= 8000, the study's claim for SAC-CRM at 150k steps,
 and the reference DDPG-CRM training return (``--reference``, the original
@@ -96,6 +97,7 @@ class Outcome:
     budget: int
     steps_done: int
     solved: Evaluation | None
+    held: tuple[int, int]  # evaluations from the first solved one on: (solved, all); (0, 0) when never solved
     return_goal: Evaluation | None
     at: dict[int, float]
     best: Evaluation | None
@@ -137,11 +139,13 @@ def outcome(path: Path, milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> Out
     evals = read_evaluations(path)
     episodes = int(run.config.get("eval_episodes", 5))
     solved = next((e for e in evals if is_solved(e, repeating, episodes)), None)
+    since = [e for e in evals if solved is not None and e.step >= solved.step]
+    held = (sum(is_solved(e, repeating, episodes) for e in since), len(since))
     goal = next((e for e in evals if e.mean_return >= RETURN_GOAL), None) if run.task == REFERENCE_TASK else None
     at = {e.step: e.mean_return for e in evals if e.step in milestones}
     best = max(evals, key=lambda e: e.mean_return, default=None)
-    return Outcome(run.task, run.method, run.seed, repeating, run.total_steps, run.steps_done, solved, goal, at, best,
-                   milestones)
+    return Outcome(run.task, run.method, run.seed, repeating, run.total_steps, run.steps_done, solved, held, goal, at,
+                   best, milestones)
 
 
 def outcomes(root: Path, tasks: set[str] | None, methods: set[str] | None,
@@ -180,17 +184,18 @@ def table(found: list[Outcome], reference: dict[int, float], milestones: tuple[i
     lines = [
         "Solved: repeating tasks, every deterministic evaluation episode completes >= 3 cycles; terminating tasks, "
         ">= 4 of 5 episodes end in the success state. Cells: steps / wall-clock hours trained (mean evaluation "
-        "return there).",
+        "return there). Held: of the evaluations from the first solved one on, how many are solved too.",
         "",
-        f"| run | kind | steps reached / budget | solved | {heads} | best eval |",
-        "| --- | --- | --- | --- | " + " | ".join("---" for _ in MILESTONES) + " | --- |",
+        f"| run | kind | steps reached / budget | solved | held | {heads} | best eval |",
+        "| --- | --- | --- | --- | --- | " + " | ".join("---" for _ in MILESTONES) + " | --- |",
     ]
     for o in found:
         best = "-" if o.best is None else f"{o.best.mean_return:.0f} @{_k(o.best.step)}"
         cells = " | ".join(f"{o.at[s]:.0f}" if s in o.at else "-" for s in MILESTONES)
         kind = "repeating" if o.repeating else "terminating"
+        held = "-" if o.solved is None else f"{o.held[0]} of {o.held[1]}"
         lines.append(f"| {o.name} | {kind} | {_k(o.steps_done)} / {_k(o.budget)} | {_reached(o.solved, o.steps_done)} "
-                     f"| {cells} | {best} |")
+                     f"| {held} | {cells} | {best} |")
     hc1 = [o for o in found if o.task == REFERENCE_TASK]
     if hc1:
         lines += ["", f"Half-Cheetah task 1: first evaluation with mean return >= {RETURN_GOAL:.0f} (the study's claim "

@@ -11,6 +11,11 @@ benchmarks/README.md lists the runs.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
 import pytest
 
 from rmdsl.compiler.shipped import resolve_task
@@ -34,8 +39,8 @@ SETTINGS = {
 }
 
 
-def _final_eval(tmp_path, method: str, seed: int) -> dict:
-    out = tmp_path / f"{method}-{seed}"
+def _final_eval(tmp_path: Path, method: str, seed: int) -> dict:
+    out = Path(tmp_path) / f"{method}-{seed}"
     config = make_config(SETTINGS, {"method": method, "seed": seed})
     result = train(config, out)
     assert result.steps == BUDGET
@@ -52,7 +57,12 @@ SEEDS = (0, 1, 2)
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("learning")
-    return {(m, s): _final_eval(tmp, m, s) for m in ("crm", "cross") for s in SEEDS}
+    runs = [(m, s) for m in ("crm", "cross") for s in SEEDS]
+    # The suite runs on one core; these six runs (seeded, one torch thread each as training sets it, so a
+    # run's result does not depend on the process it runs in) take the machine's idle cores too.
+    workers = min(len(runs), len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        return dict(zip(runs, pool.map(_final_eval, [tmp] * len(runs), *zip(*runs))))
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -557,3 +557,23 @@ def test_where_fewer_seeds_count_the_curve_is_dotted_not_solid():
     assert "dotted: fewer seeds there" in ax.get_legend().get_title().get_text()
     both = Curve("t", "m", step[:4], np.full(4, 2), mean[:4], mean[:4], mean[:4], per_seed=per_seed[:, :4])
     assert [line.get_linestyle() for line in plot_task("t", {"m": both}).axes[0].get_lines()] == ["-"]
+
+
+def test_a_setting_no_run_of_a_method_reads_is_not_reported_as_a_difference():
+    from rmdsl.report.runs import Run
+    from rmdsl.report.summary import differing_settings
+    from rmdsl.runs.config import FORMER_DEFAULTS, unread_settings
+
+    def run(seed, **config):
+        return Run(Path(f"r{seed}"), "t", "m", seed, 10, 10, None, config)
+
+    crm = dict(algo="sac", method="crm", learning_rate=1e-3, hrm_r_max=None, tau=0.005)
+    old_crm = dict(crm, hrm_r_max=FORMER_DEFAULTS["hrm_r_max"])  # a run stored before hrm_r_max's default changed
+    assert differing_settings([run(0, **crm), run(1, **old_crm)]) == []
+    assert differing_settings([run(0, **crm), run(1, **dict(old_crm, learning_rate=3e-4))]) == ["learning_rate"]
+    hrm = dict(crm, method="hrm", algo="ddpg")
+    assert differing_settings([run(0, **hrm), run(1, **dict(hrm, hrm_r_max=1000.0))]) == ["hrm_r_max"]
+    # CrossQ has no target networks: tau is never read by it, always by SAC.
+    assert "tau" in unread_settings("crossq", "crm") and "tau" not in unread_settings("sac", "crm")
+    assert "crm_prune" in unread_settings("sac", "hrm") and "crm_prune" not in unread_settings("sac", "crm")
+    assert differing_settings([]) == []

@@ -38,6 +38,7 @@ import numpy as np
 from rmdsl.report.curves import Curve, final_window_mean
 from rmdsl.report.runs import Run
 from rmdsl.report.stats import DEFAULT_REPS, iqm, stratified_bootstrap_ci
+from rmdsl.runs.config import unread_settings
 
 __all__ = ["Row", "aggregate_rows", "differing_settings", "summarise", "summary_csv_text", "summary_markdown"]
 
@@ -172,8 +173,15 @@ def aggregate_rows(
 
 
 def differing_settings(runs: Sequence[Run]) -> list[str]:
-    """The settings (other than :data:`RUN_ONLY_SETTINGS`) that differ between runs grouped as one method."""
-    keys = sorted({k for r in runs for k in r.config} - RUN_ONLY_SETTINGS)
+    """The settings that differ between runs grouped as one method.
+
+    Left out: :data:`RUN_ONLY_SETTINGS` and the keys none of the runs' learners
+    reads (:func:`rmdsl.runs.config.unread_settings`: an HRM key that changed
+    its default between two CRM runs changed nothing they learned).
+    """
+    unread = frozenset.intersection(*[unread_settings(str(r.config.get("algo")), str(r.config.get("method")))
+                                      for r in runs]) if runs else frozenset()
+    keys = sorted({k for r in runs for k in r.config} - RUN_ONLY_SETTINGS - unread)
     return [k for k in keys if len({repr(r.config.get(k)) for r in runs}) > 1]
 
 

@@ -386,6 +386,23 @@ METHOD_KEYS = {
 #: when any is set to something other than null or 0.
 BASELINES_DDPG_KEYS = ("actor_lr", "critic_lr", "critic_l2", "param_noise")
 
+def unread_settings(algo: str, method: str) -> frozenset[str]:
+    """The config keys that a run of ``algo`` with ``method`` never reads.
+
+    The settings of another method (:data:`METHOD_KEYS`), those only other
+    learners read (:data:`~rmdsl.runs.algorithms.SETTING_READERS`) and DDPG
+    as baselines ran it (:data:`BASELINES_DDPG_KEYS`) for any other
+    algorithm. Validation refuses such keys set to anything but their
+    default; a stored run may still hold a former default (:data:`FORMER_DEFAULTS`),
+    which is why a report comparing runs asks this instead of comparing every key.
+    """
+    keys = {k for prefix, ks in METHOD_KEYS.items() if method != prefix.rstrip("_") for k in ks}
+    keys |= {k for k, readers in SETTING_READERS.items() if algo not in readers}
+    if algo != "ddpg":
+        keys |= set(BASELINES_DDPG_KEYS)
+    return frozenset(keys)
+
+
 #: Keys whose default changed: name -> the former default. Every run directory written before
 #: stores it, so a run of another method than the key's is not refused for holding it (it applied
 #: to nothing there), and a run of the key's method keeps the value it was trained with.

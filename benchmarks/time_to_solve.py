@@ -1,7 +1,7 @@
 """Time to a solved task: steps and wall-clock hours until each benchmark task is solved, per learner and seed.
 
 The runs are a study's (``--study``, default ``examples/studies/eight-tasks.yaml``:
-the eight tasks x SBX CrossQ-CRM and SAC-CRM x 2 seeds, 400k steps on
+the eight tasks x SBX CrossQ-CRM, SAC-CRM and HRM-DDPG x 2 seeds, 400k steps on
 Half-Cheetah and 1M on the Ant, a deterministic evaluation of 5 episodes
 every 10k steps). This script makes or continues them with ``rmc sweep``
 (resumable: rerun it to go on) and then reads each run's ``eval.csv``, which

@@ -43,7 +43,7 @@ def _final_eval(tmp_path: Path, method: str, seed: int) -> dict:
     out = Path(tmp_path) / f"{method}-{seed}"
     config = make_config(SETTINGS, {"method": method, "seed": seed})
     result = train(config, out)
-    assert result.steps == BUDGET
+    assert result.steps == BUDGET, (method, seed, result.steps)  # in a worker: no assertion rewriting
     task_config = make_config(SETTINGS, {"method": method, "seed": seed, "max_episode_steps": 1000})
     task = resolve_task(task_config.task)
     env = build_env(ResolvedRun.resolve(task_config, task), shaped=False)

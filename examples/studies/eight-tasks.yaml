@@ -28,8 +28,10 @@ methods:
     set: {learning_rate: 1e-3}
   - sac-crm
   # HRM with DDPG options, as the original code trained it on Half-Cheetah
-  # (strong on its forward task 5); run for the terminating tasks 3-5, where
-  # CRM from scratch never reached the final point by 100k steps.
+  # (strong on its forward task 5). Like every method it spans the whole grid;
+  # so far it has been run on the terminating tasks, where CRM from scratch
+  # never reached the final point by 100k steps:
+  #   rmc sweep examples/studies/eight-tasks.yaml --only 'half_cheetah_task[345]/ddpg-hrm/*'
   - name: ddpg-hrm
     preset: original-ddpg-hrm
 seeds: 2

@@ -1,0 +1,45 @@
+"""benchmarks/time_to_solve.py's reading of a run: first solved evaluation and whether it held."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "results" / "eight-tasks" / "half_cheetah_task4" / "ddpg-hrm" / "seed0"  # a terminating task, 5 episodes
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("time_to_solve", ROOT / "benchmarks" / "time_to_solve.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run_with_successes(tmp_path: Path, successes: list[int]) -> Path:
+    run = tmp_path / "half_cheetah_task4" / "ddpg-hrm" / "seed0"
+    shutil.copytree(RUN, run)
+    rows = ["step,mean_return,min_return,max_return,mean_completions,min_completions,successes,hours"]
+    rows += [f"{10_000 * (i + 1)},{200.0 * k},0,0,{k / 5},{int(k == 5)},{k},{0.01 * (i + 1)}" for i, k in enumerate(successes)]
+    (run / "eval.csv").write_text("\n".join(rows) + "\n")
+    return run
+
+
+def test_solved_is_the_first_evaluation_that_meets_the_criterion_and_held_counts_the_rest(tmp_path):
+    tts = _script()
+    # 4 of 5 episodes done solves a terminating task; 3 does not.
+    o = tts.outcome(_run_with_successes(tmp_path, [0, 3, 4, 5, 2, 0, 4, 5]))
+    assert o.solved.step == 30_000 and o.solved.hours == 0.03
+    assert o.held == (4, 6)  # 30k, 40k, 70k, 80k of the six evaluations from 30k on
+    assert "| 4 of 6 |" in tts.table([o], {})
+
+
+def test_a_run_never_solved_has_nothing_held(tmp_path):
+    tts = _script()
+    o = tts.outcome(_run_with_successes(tmp_path, [0, 1, 3, 2]))
+    assert o.solved is None and o.held == (0, 0)
+    row = [line for line in tts.table([o], {}).splitlines() if line.startswith("| half_cheetah_task4")][0]
+    assert "not by" in row and "| - |" in row

@@ -386,6 +386,7 @@ METHOD_KEYS = {
 #: when any is set to something other than null or 0.
 BASELINES_DDPG_KEYS = ("actor_lr", "critic_lr", "critic_l2", "param_noise")
 
+
 def unread_settings(algo: str, method: str) -> frozenset[str]:
     """The config keys that a run of ``algo`` with ``method`` never reads.
 

@@ -20,8 +20,8 @@ after a resume is counted once).
 
 Reported per run: the steps reached, steps and hours to solved (and the
 return there), how many of the evaluations from that one on also meet the
-criterion (*held*: whether it stayed solved), the evaluation return at 100k, 150k and 300k steps, and the
-best evaluation return with its step. For Half-Cheetah task 1 also the first
+criterion (*held*: whether it stayed solved), the evaluation return at
+100k, 150k and 300k steps, and the best evaluation return with its step. For Half-Cheetah task 1 also the first
 evaluation with return >= 8000, the study's claim for SAC-CRM at 150k steps,
 and the reference DDPG-CRM training return (``--reference``, the original
 code's 20 published seeds) at the same steps.
@@ -138,9 +138,10 @@ def outcome(path: Path, milestones: tuple[int, ...] = DEFAULT_MILESTONES) -> Out
     repeating = not load_task(path / TASK).machine.terminal
     evals = read_evaluations(path)
     episodes = int(run.config.get("eval_episodes", 5))
-    solved = next((e for e in evals if is_solved(e, repeating, episodes)), None)
-    since = [e for e in evals if solved is not None and e.step >= solved.step]
-    held = (sum(is_solved(e, repeating, episodes) for e in since), len(since))
+    flags = [is_solved(e, repeating, episodes) for e in evals]
+    first = flags.index(True) if True in flags else len(flags)
+    solved = evals[first] if first < len(evals) else None
+    held = (sum(flags[first:]), len(flags) - first)
     goal = next((e for e in evals if e.mean_return >= RETURN_GOAL), None) if run.task == REFERENCE_TASK else None
     at = {e.step: e.mean_return for e in evals if e.step in milestones}
     best = max(evals, key=lambda e: e.mean_return, default=None)

@@ -244,13 +244,11 @@ class TrainConfig:
             verb = "applies" if len(baselines) == 1 else "apply"
             raise RmdslError(f"{', '.join(baselines)} {verb} only to --algo ddpg (DDPG as baselines ran it), not {self.algo}")
         # Settings of another method than the run's are never silently ignored (the sweep refused them, rmc train did not).
-        for prefix, methods in (("crm_", ("crm",)), ("hrm_", ("hrm",))):
-            if self.method in methods:
-                continue
-            stray = [k for k in METHOD_KEYS.get(prefix, ()) if self._changed(k)]
+        for owner, keys in other_methods_keys(self.method).items():
+            stray = [k for k in keys if self._changed(k)]
             if stray:
                 verb = "applies" if len(stray) == 1 else "apply"
-                raise RmdslError(f"{', '.join(stray)} {verb} to --method {methods[0]}, not {self.method}; remove "
+                raise RmdslError(f"{', '.join(stray)} {verb} to --method {owner}, not {self.method}; remove "
                                  f"{'it' if len(stray) == 1 else 'them'} (a preset of the other method?)")
         self._check_learner_settings()
         if self.shaping_potential == "geometry":
@@ -387,6 +385,11 @@ METHOD_KEYS = {
 BASELINES_DDPG_KEYS = ("actor_lr", "critic_lr", "critic_l2", "param_noise")
 
 
+def other_methods_keys(method: str) -> dict[str, tuple[str, ...]]:
+    """:data:`METHOD_KEYS` of the methods other than ``method``, by the method that reads them."""
+    return {prefix.rstrip("_"): keys for prefix, keys in METHOD_KEYS.items() if prefix.rstrip("_") != method}
+
+
 def unread_settings(algo: str, method: str) -> frozenset[str]:
     """The config keys that a run of ``algo`` with ``method`` never reads.
 
@@ -397,7 +400,7 @@ def unread_settings(algo: str, method: str) -> frozenset[str]:
     default; a stored run may still hold a former default (:data:`FORMER_DEFAULTS`),
     which is why a report comparing runs asks this instead of comparing every key.
     """
-    keys = {k for prefix, ks in METHOD_KEYS.items() if method != prefix.rstrip("_") for k in ks}
+    keys = {k for ks in other_methods_keys(method).values() for k in ks}
     keys |= {k for k, readers in SETTING_READERS.items() if algo not in readers}
     if algo != "ddpg":
         keys |= set(BASELINES_DDPG_KEYS)

@@ -523,6 +523,27 @@ def test_a_skill_run_resumes_longer(skill1d, tmp_path, capsys):
     assert main(["skills", "--resume", str(copy), "--seed", "3"]) == 2
 
 
+def test_a_resumed_skill_run_loads_its_model_onto_the_configured_device(skill1d, tmp_path, monkeypatch):
+    # SB3's load defaults to device "auto" (a GPU where there is one), so a
+    # run configured for the CPU must say so when its checkpoint is loaded.
+    import shutil
+
+    from stable_baselines3 import SAC
+
+    copy = tmp_path / "copy"
+    shutil.copytree(skill1d, copy)
+    devices = []
+    load = SAC.load.__func__
+
+    def spying_load(cls, path, *args, **kwargs):
+        devices.append(kwargs.get("device"))
+        return load(cls, path, *args, **kwargs)
+
+    monkeypatch.setattr(SAC, "load", classmethod(spying_load))
+    assert main(["skills", "--resume", str(copy), "--steps", "600", "--no-progress"]) == 0
+    assert devices == ["cpu"]
+
+
 def test_rmc_eval_and_train_on_a_skill_run_point_to_rmc_solve(skill1d, capsys):
     assert main(["eval", str(skill1d), "--episodes", "1"]) == 2
     err = capsys.readouterr().err

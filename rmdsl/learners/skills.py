@@ -226,7 +226,7 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
     env = Monitor(make_goal_env(config))
     episodes_done, hours = 0, 0.0
     if resume:
-        model, state = _restore(rundir, env)
+        model, state = _restore(rundir, env, config.device)
         rundir.extend(config.to_yaml(), config.total_steps, stored_steps)
         episodes_done, hours = state["episodes"], state["hours"]
         rundir.truncate_log(EPISODES, state["step"], max_episode=episodes_done)
@@ -260,15 +260,15 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
     return TrainResult(rundir.path, model.num_timesteps, callback.episodes, interrupted)
 
 
-def _restore(rundir: RunDir, env) -> tuple[SAC, dict]:
-    """The model (with its replay buffer) and ``state.json`` of the newest checkpoint that verifies and loads."""
+def _restore(rundir: RunDir, env, device: str) -> tuple[SAC, dict]:
+    """The model (with its replay buffer, on ``device``) and ``state.json`` of the newest checkpoint that verifies and loads."""
     problems = []
     for ckpt in rundir.checkpoint_dirs():
         try:
             checkpoint_manifest.verify(ckpt)
             state = rundir.read_state(ckpt)
             try:
-                model = SAC.load(ckpt / "model.zip", env=env)
+                model = SAC.load(ckpt / "model.zip", env=env, device=device)
                 model.load_replay_buffer(ckpt / "replay_buffer.pkl")
             except Exception as exc:  # bad bytes fail in zipfile, torch, pickle or SB3 with many types
                 raise CheckpointDamaged(ckpt, [("model.zip", f"cannot be loaded ({type(exc).__name__}: {exc})")]) from exc

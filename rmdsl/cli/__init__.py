@@ -26,6 +26,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from rmdsl.cli.preload import libraries_for, preload_libraries
 from rmdsl.errors import RmdslError, SourceError
 from rmdsl.extras import missing_extra
 
@@ -64,6 +65,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("rmc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     try:
+        # Torch, MuJoCo & co. with Ctrl-C deferred: one inside their C extensions' imports comes out garbled.
+        preload_libraries(libraries_for(args.command, getattr(args, "backend", None)))
         code = int(args.run(args) or 0)
         sys.stdout.flush()  # a full disk behind `> file` must fail here, not silently at exit
         return code

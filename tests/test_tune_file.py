@@ -123,6 +123,27 @@ def test_objectives_read_the_evaluations():
     assert trial_value(Objective("final"), [run, _run([(300, 40.0, 0, 0)])]) == 30.0
 
 
+def test_a_value_is_settled_once_no_later_evaluation_can_change_it():
+    from dataclasses import replace
+
+    unsolved = _run([(100, 10.0, 2, 0), (200, 30.0, 2, 0)], budget=500, finished=False)
+    solved = _run([(100, 10.0, 2, 0), (200, 30.0, 3, 0)], budget=500, finished=False)
+    # From the definition: a settled value is the one every continuation of the evaluations gives.
+    later = [(300, -5.0, 0, 0), (400, 99.0, 9, 5)]
+    for name in ("final", "auc", "solved"):
+        objective = Objective(name)
+        for run in (unsolved, solved):
+            if objective.settled(run):
+                for tail in (later[:1], later):
+                    longer = replace(run, evaluations=run.evaluations + _run(tail).evaluations)
+                    assert objective.run_value(longer) == objective.run_value(run), (name, run, tail)
+    assert Objective("solved").settled(solved) and not Objective("solved").settled(unsolved)
+    assert not Objective("final").settled(solved) and not Objective("auc").settled(solved)
+    assert all(Objective(n).settled(replace(unsolved, finished=True)) for n in ("final", "auc", "solved"))
+    terminating = _run([(100, 0.0, 0, 4)], finished=False, repeating=False)
+    assert Objective("solved").settled(terminating)
+
+
 def test_a_trial_is_valued_at_a_step_only_once_every_run_got_there():
     a = _run([(100, 10.0, 0, 0), (200, 30.0, 0, 0)], finished=False)
     b = _run([(100, 20.0, 0, 0)], finished=False)

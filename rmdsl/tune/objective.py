@@ -24,6 +24,12 @@ cycles (``min_completions``); a terminating task by one in which at least
 
 A trial of several runs (tasks × seeds) scores the mean of its runs'
 values. Everything here is plain data: no Optuna, no torch.
+
+A run's value is **settled** (:meth:`Objective.settled`) when no later
+evaluation can change it: when the run has finished, and for ``solved``
+as soon as one evaluation is solved (later ones do not count). The search
+stops a settled run at once (:mod:`rmdsl.tune.search`): training on would
+cost steps and change nothing the search reads.
 """
 
 from __future__ import annotations
@@ -122,6 +128,12 @@ class Objective:
             if self.is_solved(e, run.repeating, run.episodes):
                 return float(e.step)
         return float(UNSOLVED_FACTOR * run.budget)
+
+    def settled(self, run: RunEvaluations) -> bool:
+        """Whether no later evaluation can change the run's value (see the module docstring)."""
+        if run.finished:
+            return True
+        return self.name == "solved" and any(self.is_solved(e, run.repeating, run.episodes) for e in run.evaluations)
 
     def value_at(self, runs: Sequence[RunEvaluations], step: int) -> float | None:
         """A trial's value at ``step``: the mean over its runs, once every run has got that far.

@@ -24,6 +24,11 @@
    so, the trial's runs get their own stop request: each saves a checkpoint
    and stops, exactly as a Ctrl-C of ``rmc train`` does, and the trial is
    told ``PRUNED`` (its run directories end early, with that checkpoint).
+   A run whose value is *settled* (:meth:`~rmdsl.tune.objective.Objective.settled`:
+   for ``solved``, its first solved evaluation) is stopped the same way, on
+   its own, and counts as finished: the trial completes with the value it
+   would have had at the budget, without the steps. A resumed trial does not
+   train its settled runs again.
 5. **Tell** a trial whose runs all finished its value
    (:func:`~rmdsl.tune.objective.trial_value`); one whose runs failed, ``FAIL``
    with the reason (it does not count towards ``trials``; after
@@ -72,6 +77,9 @@ MAX_FAILED_IN_A_ROW = 3
 TAIL_LINES = 15
 
 _QUEUED, _ACTIVE, _DONE, _STOPPED, _FAILED = "queued", "active", "done", "stopped", "failed"
+#: Stopped (or never started again) because its value is settled: finished, for the search.
+_SETTLED = "settled"
+_ENDED = (_DONE, _SETTLED)
 
 
 @dataclass
@@ -107,6 +115,7 @@ class _Run:
     message: str = ""
     size: int = -1  # eval.csv's size when last read
     evaluations: tuple = ()
+    settling: bool = False  # asked to stop because its value is settled
 
 
 @dataclass
@@ -254,6 +263,9 @@ class _Driver:
                 if is_done(run_facts(run_dir), spec.total_steps):
                     run.state = _DONE
                     continue
+                if self.tuning.objective.settled(self._run_evaluations(run)):
+                    run.state = _SETTLED
+                    continue
             self.queue.append(spec.id)
             todo += 1
         verb = "resumed" if resumed else "started"
@@ -302,7 +314,10 @@ class _Driver:
             run.state = _DONE
             return
         if outcome.status in (INTERRUPTED, SKIPPED):
-            run.state = _STOPPED
+            run.state = _SETTLED if run.settling else _STOPPED
+            return
+        if run.settling:  # stopped, or crashed on the way out: the evaluations that settle it are written
+            run.state = _SETTLED
             return
         if outcome.status == CRASH and run.attempt <= self.tuning.retries and not self.stopping and t.prune_step is None:
             run.state = _QUEUED
@@ -328,21 +343,39 @@ class _Driver:
             self.pool.interrupt()
 
     # -- evaluations and pruning -----------------------------------------------------------
+    def _run_evaluations(self, run: _Run) -> RunEvaluations:
+        """The run's evaluations so far (``eval.csv`` read again only when its size changed)."""
+        path = self.layout.run_dir(run.spec.id) / "eval.csv"
+        try:
+            size = path.stat().st_size
+        except OSError:
+            size = -1
+        if size != run.size:
+            run.size = size
+            run.evaluations = read_evaluations(self.layout.run_dir(run.spec.id))
+        task = next(x for x in self.tuning.tasks if x.label == run.spec.task_label)
+        return RunEvaluations(run.evaluations, run.spec.total_steps, run.state in _ENDED, task.repeating,
+                              run.spec.config.eval_episodes)
+
     def _evaluations(self, t: _Trial) -> list[RunEvaluations]:
-        out = []
-        for run_id, run in t.runs.items():
-            path = self.layout.run_dir(run_id) / "eval.csv"
-            try:
-                size = path.stat().st_size
-            except OSError:
-                size = -1
-            if size != run.size:
-                run.size = size
-                run.evaluations = read_evaluations(self.layout.run_dir(run_id))
-            task = next(x for x in self.tuning.tasks if x.label == run.spec.task_label)
-            out.append(RunEvaluations(run.evaluations, run.spec.total_steps, run.state == _DONE, task.repeating,
-                                      run.spec.config.eval_episodes))
-        return out
+        return [self._run_evaluations(run) for run in t.runs.values()]
+
+    def settle(self, t: _Trial, runs: list[RunEvaluations]) -> None:
+        """Stops each running or queued run of the trial whose value is settled (see the module docstring)."""
+        for (run_id, run), evaluations in zip(t.runs.items(), runs):
+            if run.settling or run.state not in (_QUEUED, _ACTIVE) or not self.tuning.objective.settled(evaluations):
+                continue
+            run.settling = True
+            value = self.tuning.objective.run_value(evaluations)
+            self.say(f"{run_id}: its value is settled ({self.tuning.objective.name} {value:.6g}); "
+                     "it saves a checkpoint and stops")
+            if run.state == _ACTIVE:
+                path = self.layout.stop_request(run_id)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_text(path, self.session + "\n")
+            else:
+                run.state = _SETTLED
+                self.queue = deque(r for r in self.queue if r != run_id)
 
     def look(self, t: _Trial) -> None:
         """Reports the trial's new evaluation steps; starts pruning it when the pruner says so."""
@@ -352,7 +385,7 @@ class _Driver:
         steps = sorted({e.step for r in runs for e in r.evaluations} - t.reported)
         # At the budget a trial is as good as finished: stopping it there would save nothing.
         budget = max(run.spec.total_steps for run in t.runs.values())
-        finished = all(run.state == _DONE for run in t.runs.values())
+        finished = all(run.state in _ENDED for run in t.runs.values())
         objective = self.tuning.objective
         for step in steps:
             value = objective.value_at(runs, step)
@@ -365,6 +398,7 @@ class _Driver:
                          "its runs save a checkpoint and stop")
                 self.stop_runs(t)
                 return
+        self.settle(t, runs)
         if time.monotonic() - t.beat >= OWNER_BEAT:
             self.search.own(t.trial, self.session)
             t.beat = time.monotonic()
@@ -373,7 +407,7 @@ class _Driver:
         """Tells the storage about every trial whose runs have all ended."""
         for number in [n for n, t in self.active.items() if not any(r.state in (_QUEUED, _ACTIVE) for r in t.runs.values())]:
             t = self.active[number]
-            if not t.failed and t.prune_step is None and t.runs and all(r.state == _DONE for r in t.runs.values()):
+            if not t.failed and t.prune_step is None and t.runs and all(r.state in _ENDED for r in t.runs.values()):
                 self.look(t)  # the last evaluations, written as the runs ended
             try:
                 self._tell(t)
@@ -397,7 +431,7 @@ class _Driver:
             self.result.pruned.append(t.number)
             self.failed_in_a_row = 0
             return
-        if all(r.state == _DONE for r in t.runs.values()):
+        if all(r.state in _ENDED for r in t.runs.values()):
             value = trial_value(self.tuning.objective, self._evaluations(t))
             if value is None:
                 t.failed = "its runs wrote no evaluation (eval.csv)"

@@ -5,7 +5,8 @@ trial) and the trials' run directories (how far each run got, its last
 evaluation), so it works from any shell while a search runs, after it ended
 or was killed. A trial is
 
-* ``complete`` — told its value;
+* ``complete`` — told its value (with the ``solved`` objective its runs
+  stop at their first solved evaluation, so ``steps`` can be under the budget);
 * ``pruned`` — stopped by the pruner (``pruned at`` says at which step);
 * ``failed`` — a run failed (the reason is shown);
 * ``running`` — a driver that is alive runs it;

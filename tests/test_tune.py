@@ -87,18 +87,29 @@ def test_a_search_over_the_learning_rate_finds_one_that_solves_the_task(searched
     assert best.values["learning_rate"] > 100 * worst.values["learning_rate"]
     # The run directories say the same: the best has an evaluation with >= 3 round trips in every episode.
     best_evals = read_evaluations(run_dir(searched, best.number))
-    assert [e.step for e in best_evals if e.min_completions >= 3] == [best.value]
+    assert next(e.step for e in best_evals if e.min_completions >= 3) == best.value
     assert not any(e.min_completions >= 3 for e in read_evaluations(run_dir(searched, worst.number)))
     assert (run_dir(searched, worst.number) / "final_model.zip").is_file()  # the worst trained its whole budget
 
 
 def test_a_run_stops_at_its_first_solved_evaluation_with_a_checkpoint(searched):
     # Its value (steps to solved) is settled there: the rest of the budget would change nothing.
+    # (The stop request lands a moment after the evaluation: one more may be written before it, not many.)
     best = min(trials(searched), key=lambda t: t.value)
     run = run_dir(searched, best.number)
-    assert read_evaluations(run)[-1].step == best.value < 2500
+    evals = read_evaluations(run)
+    assert next(e.step for e in evals if e.min_completions >= 3) == best.value
+    assert evals[-1].step <= best.value + 250 < 2500
     assert not (run / "final_model.zip").exists()
     assert RunDir(run).checkpoint_dirs(), "stopped like a Ctrl-C'd rmc train: resumable"
+
+
+def test_a_settled_trial_reports_its_value_up_to_the_budget_for_the_pruners(searched):
+    # A pruner leaves out trials without a value at the step it compares: the settled value stands in for
+    # the evaluations the run no longer made, as the full run would have reported it.
+    best = min(trials(searched), key=lambda t: t.value)
+    assert max(best.intermediate) == 2500
+    assert all(best.intermediate[k] == best.value for k in best.intermediate if k >= best.value)
 
 
 def test_status_lists_every_trial(searched, capsys):
@@ -110,7 +121,8 @@ def test_status_lists_every_trial(searched, capsys):
     steps = {int(r[0]): int(r[2].split("/")[0]) for r in rows}
     assert all(r[2].endswith("/2500") for r in rows), out
     for t in trials(searched):  # unsolved ones train the budget; a solved one stopped where it was solved
-        assert (steps[t.number] == 2500) if t.value == 5000 else (t.value <= steps[t.number] < 2500), (t, out)
+        assert (steps[t.number] == 2500) if t.value == 5000 else (t.value <= steps[t.number] <= 2500), (t, out)
+    assert min(steps.values()) < 2500, out
     assert "3 trials (3 of 3 finished): 3 complete" in out and "best: trial " in out
 
 

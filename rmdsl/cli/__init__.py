@@ -66,7 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     try:
         # Torch, MuJoCo & co. with Ctrl-C deferred: one inside their C extensions' imports comes out garbled.
-        preload_libraries(libraries_for(args.command, getattr(args, "backend", None)))
+        preload_libraries(libraries_for(args.command, getattr(args, "backend", None), bool(getattr(args, "video", None))))
         code = int(args.run(args) or 0)
         sys.stdout.flush()  # a full disk behind `> file` must fail here, not silently at exit
         return code

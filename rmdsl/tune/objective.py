@@ -71,7 +71,8 @@ class RunEvaluations:
     Attributes:
         evaluations: Its evaluations, in step order.
         budget: Its step budget (``total_steps``).
-        finished: It trained its whole budget (no later evaluation will come).
+        finished: No later evaluation will come: it trained its whole budget, or
+            the search stopped it because its value is settled.
         repeating: Its task has no terminal machine state (for ``solved``).
         episodes: Episodes per evaluation (``eval_episodes``, for ``solved``).
     """
@@ -139,7 +140,8 @@ class Objective:
         """A trial's value at ``step``: the mean over its runs, once every run has got that far.
 
         A run has got to ``step`` when it has evaluated at ``step`` or later,
-        or has finished (a shorter budget: its last value counts).
+        or has finished (a shorter budget, or stopped with its value settled:
+        its last value counts).
         """
         values = []
         for run in runs:

@@ -313,11 +313,22 @@ class _Driver:
         if outcome.status == DONE:
             run.state = _DONE
             return
+        if run.settling:
+            # Read afresh: a run resumed after a crash truncates eval.csv to its checkpoint, which may
+            # drop the evaluation that settled it. Then it was stopped for nothing and trains on.
+            run.size = -1
+            if self.tuning.objective.settled(self._run_evaluations(run)):
+                run.state = _SETTLED
+                if outcome.status not in (INTERRUPTED, SKIPPED):
+                    self.say(f"{outcome.run_id} ended badly while it stopped ({outcome.message}); its value is settled")
+                return
+            run.settling = False
+            if outcome.status in (INTERRUPTED, SKIPPED) and not self.stopping and t.prune_step is None and not t.failed:
+                run.state = _QUEUED
+                self.queue.appendleft(outcome.run_id)
+                return
         if outcome.status in (INTERRUPTED, SKIPPED):
-            run.state = _SETTLED if run.settling else _STOPPED
-            return
-        if run.settling:  # stopped, or crashed on the way out: the evaluations that settle it are written
-            run.state = _SETTLED
+            run.state = _STOPPED
             return
         if outcome.status == CRASH and run.attempt <= self.tuning.retries and not self.stopping and t.prune_step is None:
             run.state = _QUEUED
@@ -382,10 +393,16 @@ class _Driver:
         if t.failed or t.prune_step is not None or not t.runs:
             return
         runs = self._evaluations(t)
-        steps = sorted({e.step for r in runs for e in r.evaluations} - t.reported)
+        steps = {e.step for r in runs for e in r.evaluations}
         # At the budget a trial is as good as finished: stopping it there would save nothing.
         budget = max(run.spec.total_steps for run in t.runs.values())
         finished = all(run.state in _ENDED for run in t.runs.values())
+        if finished and any(run.state == _SETTLED for run in t.runs.values()):
+            # The values its settled runs would have reported up to the budget (value_at gives them): pruners
+            # compare later trials with earlier ones at each step, and leave out trials without a value there.
+            steps |= {k for run in t.runs.values() if run.spec.config.eval_every
+                      for k in range(run.spec.config.eval_every, budget + 1, run.spec.config.eval_every)}
+        steps = sorted(steps - t.reported)
         objective = self.tuning.objective
         for step in steps:
             value = objective.value_at(runs, step)

@@ -43,3 +43,19 @@ def test_a_run_never_solved_has_nothing_held(tmp_path):
     assert o.solved is None and o.held == (0, 0)
     row = [line for line in tts.table([o], {}).splitlines() if line.startswith("| half_cheetah_task4")][0]
     assert "not by" in row and "| - |" in row
+
+
+def test_collect_never_replaces_a_copy_that_got_further(tmp_path, capsys):
+    tts = _script()
+    longer = _run_with_successes(tmp_path / "results", [0, 1, 3, 2])  # 40k steps of evaluations
+    shorter = _run_with_successes(tmp_path / "runs", [0])  # the same run id, started again: 10k
+    (shorter / "episodes.csv").write_text("step,episode,return\n10000,10,-5.0\n")
+    (longer / "episodes.csv").write_text("step,episode,return\n40000,40,-5.0\n")
+    kept = (longer / "eval.csv").read_text()
+    assert tts.collect(tmp_path / "runs", tmp_path / "results") == []
+    assert (longer / "eval.csv").read_text() == kept
+    assert "kept" in capsys.readouterr().err
+    # Once the new run has got further, it is collected.
+    (shorter / "episodes.csv").write_text("step,episode,return\n50000,50,-5.0\n")
+    assert tts.collect(tmp_path / "runs", tmp_path / "results") == [longer]
+    assert (longer / "episodes.csv").read_text().startswith("step,episode,return\n50000")

@@ -23,7 +23,9 @@ command:
 - --cpus
 - '0'
 - --only
-- half_cheetah_task1/ddpg-hrm/seed0
-- --only
 - half_cheetah_task4/ddpg-hrm/seed1
+- --only
+- half_cheetah_task5/ddpg-hrm/seed0
+- --only
+- half_cheetah_task5/ddpg-hrm/seed1
 - --no-progress

@@ -294,11 +294,20 @@ def test_relabelled_rewards_are_the_step_reward_from_its_definition():
     assert np.array_equal(samples.dones.numpy().ravel() > 0.5, reached)
     # A buffer pickled before the control costs were kept: relabelled as its run was trained.
     # A step the environment itself ended (a fall) ends every relabelled copy of it, reached or not.
+    # And, with a fall_reward, pays it where the relabelled goal is not reached.
     buffer.env_terminated[batch[:8], 0] = True
+    env.fall_reward = -700.0
     fell = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - goals drawn anew
-    fell_reached = np.abs(fell.next_observations["achieved_goal"].numpy().ravel()
-                          - fell.observations["desired_goal"].numpy().ravel()) <= 0.15
-    assert np.array_equal(fell.dones.numpy().ravel() > 0.5, fell_reached | np.isin(batch, batch[:8]))
+    fell_x_next = fell.next_observations["achieved_goal"].numpy().ravel()
+    fell_goal = fell.observations["desired_goal"].numpy().ravel()
+    fell_x = fell.observations["achieved_goal"].numpy().ravel()
+    fell_reached = np.abs(fell_x_next - fell_goal) <= 0.15
+    ended = np.isin(batch, batch[:8])
+    assert np.array_equal(fell.dones.numpy().ravel() > 0.5, fell_reached | ended)
+    want = 0.01 * (-0.1 * fell.actions.numpy().ravel()**2 + 1000.0 * fell_reached
+                   + 100.0 * (np.abs(fell_x - fell_goal) - np.abs(fell_x_next - fell_goal)) - 700.0 * (ended & ~fell_reached))
+    assert (ended & ~fell_reached).any() and fell.rewards.numpy().ravel() == pytest.approx(want, abs=1e-5)
+    env.fall_reward = 0.0
     buffer.step_ctrl = None
     old = buffer._get_virtual_samples(batch, np.zeros_like(batch))  # noqa: SLF001 - goals drawn anew
     old_reached = np.abs(old.next_observations["achieved_goal"].numpy().ravel()
@@ -376,12 +385,16 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for t in range(500):  # random actions turn the ant over within ~100 steps (examples/tasks/ant_task1_upright.rm)
-        _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, size=8).astype(np.float32))
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, size=8).astype(np.float32))
         if terminated or truncated:
             break
     assert terminated and info["env_terminated"] and not info["is_success"], (t, info)
+    # The fall is priced (the Ant's default fall_reward): the step's reward without the price, less 1000.
+    assert config.fall_reward == -1000.0
+    assert reward == pytest.approx(env.reward_of(obs["achieved_goal"], obs["desired_goal"], info["reward_ctrl"],
+                                                 info["previous_achieved_goal"]) - 1000.0)
     env.close()
-    standing = make_goal_env(make_skill_config({"skill": "ant", "end_on_fall": False}))
+    standing = make_goal_env(make_skill_config({"skill": "ant", "end_on_fall": False, "fall_reward": 0.0}))
     assert standing.env.spec.kwargs["terminate_when_unhealthy"] is False
     standing.close()
     # Tasks with the fall on (the upright examples) or off (the shipped ones) compose from the same skill.
@@ -390,6 +403,29 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
         check_domain(parse_and_compile(open(path).read(), path), None, domain, path)
     with pytest.raises(RmdslError, match="cannot fall"):
         make_skill_config({"skill": "half_cheetah", "end_on_fall": True})
+    with pytest.raises(RmdslError, match="only end_on_fall"):
+        make_skill_config({"skill": "ant", "end_on_fall": False})  # the default fall_reward would never be paid
+    with pytest.raises(RmdslError, match="fall_reward"):
+        make_skill_config({"skill": "ant", "fall_reward": 5.0})  # a price, not a prize
+
+
+def test_a_fall_is_priced_on_real_and_relabelled_steps_unless_the_goal_is_reached():
+    from rmdsl.envs.goal_env import GoalReachEnv
+
+    env = GoalReachEnv(SKILL_DOMAINS["point2d"], 0.2, 1000.0, 50, progress_reward=100.0, fall_reward=-700.0)
+    achieved = np.array([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0], [1.0, 1.0]])
+    goal = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0]])
+    before = np.array([[0.0, 0.5], [1.0, 0.5], [0.0, 0.5], [1.0, 0.5]])
+    ctrl = np.array([-0.5, -0.5, -0.5, -0.5])
+    ended = np.array([True, True, False, False])
+    def by_hand(i):  # the module docstring's formula, term by term
+        closed = np.linalg.norm(before[i] - goal[i]) - np.linalg.norm(achieved[i] - goal[i])
+        reached = np.linalg.norm(achieved[i] - goal[i]) <= 0.2
+        return ctrl[i] + 1000.0 * reached + 100.0 * closed - 700.0 * (ended[i] and not reached)
+    assert env.reward_of(achieved, goal, ctrl, before, ended) == pytest.approx([by_hand(i) for i in range(4)])
+    infos = [{"reward_ctrl": c, "previous_achieved_goal": b, "env_terminated": e} for c, b, e in zip(ctrl, before, ended)]
+    assert env.compute_reward(achieved, goal, infos) == pytest.approx([by_hand(i) for i in range(4)])
+    assert env.compute_reward(achieved[0], goal[0], infos[0]) == pytest.approx(by_hand(0))
 
 
 def test_chained_goals_through_sb3_s_auto_reset():

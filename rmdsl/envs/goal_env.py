@@ -14,6 +14,7 @@ Reward per step::
 
     r = reward_ctrl + success_reward · [‖achieved − goal‖ <= tolerance]
         + progress_reward · (‖achieved_before − goal‖ − ‖achieved − goal‖)
+        + fall_reward · [the environment ended the episode, the goal not reached]
 
 the environment's control cost (``info["reward_ctrl"]``, every domain here
 has one) kept as the step cost, a success reward, and a reward for the
@@ -25,6 +26,11 @@ in README, "New tasks without new training"). ``info`` carries the position
 before the step (``previous_achieved_goal``) so that relabelled goals get
 the same term. The episode ends
 (``terminated``) on reaching the goal, else at the time limit (truncated).
+``fall_reward`` (≤ 0) prices an end the environment makes itself (a fall,
+with ``end_on_fall``), as a task's ``reward env_end`` does: without it,
+every step costs control and only the goal pays, so ending the episode by
+falling beats every policy that has not yet learned to reach goals (the
+trap of issue 16, measured on the Ant skill in benchmarks/README.md).
 
 **Chained goals** (``chain_goals`` > 1): after an episode that reached its
 goal, the next :meth:`GoalReachEnv.reset` keeps the robot where it is,
@@ -94,6 +100,7 @@ class GoalReachEnv(gym.Env):
         progress_reward: The reward per unit of distance closed (0: none).
         chain_goals: Goals per physical episode (see the module docstring; 1: every episode starts fresh).
         end_on_fall: Make the environment with the domain's ``fall_kwargs``, so that a fall ends the episode.
+        fall_reward: The reward on a step the environment ends itself without the goal reached (≤ 0).
 
     Raises:
         ValueError: ``chain_goals`` or ``max_episode_steps`` below 1.
@@ -101,7 +108,7 @@ class GoalReachEnv(gym.Env):
 
     def __init__(self, domain: SkillDomain, tolerance: float, success_reward: float, max_episode_steps: int,
                  render_mode: str | None = None, progress_reward: float = 0.0, chain_goals: int = 1,
-                 end_on_fall: bool = False) -> None:
+                 end_on_fall: bool = False, fall_reward: float = 0.0) -> None:
         super().__init__()
         if int(chain_goals) < 1 or int(max_episode_steps) < 1:
             raise ValueError(f"chain_goals and max_episode_steps must be >= 1, got {chain_goals} and {max_episode_steps}")
@@ -119,6 +126,7 @@ class GoalReachEnv(gym.Env):
         self.tolerance = float(tolerance)
         self.success_reward = float(success_reward)
         self.progress_reward = float(progress_reward)
+        self.fall_reward = float(fall_reward)
         self.box = np.asarray(domain.goal_box, dtype=np.float64)
         walls = getattr(self.env.unwrapped, "bounds", None)
         if walls is not None:
@@ -171,12 +179,12 @@ class GoalReachEnv(gym.Env):
         self._last_obs = obs
         out = skill_observation(obs, self.columns, self.goal)
         # The position before the step, for the progress term of relabelled goals too (HER passes the stored info).
-        info = dict(info, previous_achieved_goal=self._position)
+        info = dict(info, previous_achieved_goal=self._position, env_terminated=bool(env_terminated))
         self._position = out["achieved_goal"]
         reached = bool(self.compute_terminated(out["achieved_goal"], out["desired_goal"], info))
         reward = float(self.compute_reward(out["achieved_goal"], out["desired_goal"], info))
         info = dict(info, is_success=reached, rm_reward=reward, rm_state=0, rm_valuation=int(reached),
-                    rm_next_state=int(reached), env_terminated=bool(env_terminated))
+                    rm_next_state=int(reached))
         truncated = env_truncated or self._steps >= self.max_episode_steps
         self._carry = (reached and not env_terminated and not env_truncated
                        and self._chained + 1 < self.chain_goals)
@@ -190,24 +198,30 @@ class GoalReachEnv(gym.Env):
         """The step reward (module docstring) for each row, its control cost and previous position read from ``info``.
 
         ``info`` is one dict or a sequence of them; a missing key counts as
-        no control cost and no distance closed.
+        no control cost, no distance closed and no end by the environment.
         """
         if isinstance(info, dict):
             ctrl = float(info.get("reward_ctrl", 0.0))
             before = info.get("previous_achieved_goal", achieved_goal)
+            ended = bool(info.get("env_terminated", False))
         else:
             ctrl = np.array([float(i.get("reward_ctrl", 0.0)) for i in info])
             before = np.array([i.get("previous_achieved_goal", a) for i, a in zip(info, achieved_goal)])
-        return self.reward_of(achieved_goal, desired_goal, ctrl, before)
+            ended = np.array([bool(i.get("env_terminated", False)) for i in info])
+        return self.reward_of(achieved_goal, desired_goal, ctrl, before, ended)
 
-    def reward_of(self, achieved_goal, desired_goal, ctrl, previous_achieved_goal) -> np.ndarray | float:
-        """The step reward from plain arrays: ``ctrl + success_reward · reached + progress_reward · closed``.
+    def reward_of(self, achieved_goal, desired_goal, ctrl, previous_achieved_goal,
+                  env_terminated=False) -> np.ndarray | float:
+        """The step reward from plain arrays (the module docstring's formula).
 
         The one owner of the formula, for real steps (:meth:`compute_reward`)
         and for relabelled ones, whose control cost and previous position a
         replay buffer keeps as arrays (:class:`rmdsl.learners.skills.ReachHerBuffer`).
         """
-        reward = ctrl + self.success_reward * self.compute_terminated(achieved_goal, desired_goal)
+        reached = self.compute_terminated(achieved_goal, desired_goal)
+        reward = ctrl + self.success_reward * reached
+        if self.fall_reward:
+            reward = reward + self.fall_reward * (np.asarray(env_terminated, dtype=bool) & ~np.asarray(reached, dtype=bool))
         if self.progress_reward:
             closed = _distance(previous_achieved_goal, desired_goal) - _distance(achieved_goal, desired_goal)
             reward = reward + self.progress_reward * closed

@@ -122,7 +122,8 @@ class ReachHerBuffer(HerReplayBuffer):
             # The position before the step is the stored observation's (the env's previous_achieved_goal).
             before = self.observations["achieved_goal"][batch_indices, env_indices]
             rewards = self.env.env_method("reward_of", achieved, self._relabelled,
-                                          self.step_ctrl[batch_indices, env_indices], before, indices=[0])[0]
+                                          self.step_ctrl[batch_indices, env_indices], before,
+                                          self.env_terminated[batch_indices, env_indices], indices=[0])[0]
             rewards = self.to_torch(np.asarray(rewards, dtype=np.float32).reshape(-1, 1))
         return samples._replace(dones=self.to_torch(np.asarray(reached, dtype=np.float32).reshape(-1, 1)),
                                 rewards=rewards * self.reward_scale)
@@ -140,6 +141,7 @@ def make_goal_env(config: SkillConfig, render_mode: str | None = None) -> GoalRe
         progress_reward=config.progress_reward,
         chain_goals=config.chain_goals,
         end_on_fall=config.end_on_fall,
+        fall_reward=config.fall_reward,
     )
 
 

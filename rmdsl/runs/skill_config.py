@@ -45,7 +45,8 @@ SKILL_KEY = "skill"
 #: Keys a resumed skill run may change.
 RESUMABLE = ("total_steps", "progress")
 #: The values of keys added after the first skill runs, as those runs were trained (applied under a stored config).
-LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1, "end_on_fall": False}
+LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1, "end_on_fall": False,
+          "fall_reward": 0.0}
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,9 @@ class SkillConfig:
     chain_goals: int = setting(1, low=1, high=1000)
     # the environment ends an episode when the robot falls (the domain's fall_kwargs; the Ant's default)
     end_on_fall: bool = setting(False)
+    # the reward on a step the environment ends itself, the goal not reached (a fall): the price that keeps
+    # falling from beating a policy that cannot reach goals yet (rmdsl.envs.goal_env; the Ant's default -1000)
+    fall_reward: float = setting(0.0, low=-1e9, high=0.0)
     # the learner's rewards are the environment's times this: a critic fits values of ~10 within a few thousand
     # steps, values of ~1000 not (logged returns stay unscaled)
     reward_scale: float = setting(0.01, low=0.0, high=1e9, low_open=True)
@@ -137,6 +141,9 @@ def make_skill_config(*layers: Mapping[str, Any], domain_defaults: bool = True) 
     if config.end_on_fall and not domain.fall_kwargs:
         raise RmdslError(f"end_on_fall: the {domain.name} domain's robot cannot fall (its environment has no "
                          "setting that ends an episode on a fall); remove it")
+    if config.fall_reward and not config.end_on_fall:
+        raise RmdslError(f"fall_reward: it is paid when a fall ends the episode, which only end_on_fall makes it do; "
+                         "set end_on_fall=true or remove fall_reward")
     episode = config.max_episode_steps or domain.max_episode_steps
     if config.learning_starts < episode:
         # Hindsight relabelling draws goals from finished episodes: SB3's HER buffer cannot sample before one ends.

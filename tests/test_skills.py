@@ -379,7 +379,7 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
     from rmdsl.learners.composed import check_domain
     from rmdsl.learners.skills import make_goal_env
 
-    config = make_skill_config({"skill": "ant"})
+    config = make_skill_config({"skill": "ant", "fall_reward": -1000.0})
     assert config.end_on_fall  # the Ant domain's default
     env = make_goal_env(config)
     env.reset(seed=0)
@@ -389,12 +389,11 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
         if terminated or truncated:
             break
     assert terminated and info["env_terminated"] and not info["is_success"], (t, info)
-    # The fall is priced (the Ant's default fall_reward): the step's reward without the price, less 1000.
-    assert config.fall_reward == -1000.0
+    # The fall is priced (fall_reward): the step's reward without the price, less 1000.
     assert reward == pytest.approx(env.reward_of(obs["achieved_goal"], obs["desired_goal"], info["reward_ctrl"],
                                                  info["previous_achieved_goal"]) - 1000.0)
     env.close()
-    standing = make_goal_env(make_skill_config({"skill": "ant", "end_on_fall": False, "fall_reward": 0.0}))
+    standing = make_goal_env(make_skill_config({"skill": "ant", "end_on_fall": False}))
     assert standing.env.spec.kwargs["terminate_when_unhealthy"] is False
     standing.close()
     # Tasks with the fall on (the upright examples) or off (the shipped ones) compose from the same skill.
@@ -404,7 +403,7 @@ def test_an_ant_skill_ends_its_episodes_on_a_fall_and_composes_tasks_either_way(
     with pytest.raises(RmdslError, match="cannot fall"):
         make_skill_config({"skill": "half_cheetah", "end_on_fall": True})
     with pytest.raises(RmdslError, match="only end_on_fall"):
-        make_skill_config({"skill": "ant", "end_on_fall": False})  # the default fall_reward would never be paid
+        make_skill_config({"skill": "ant", "end_on_fall": False, "fall_reward": -10.0})  # never paid
     with pytest.raises(RmdslError, match="fall_reward"):
         make_skill_config({"skill": "ant", "fall_reward": 5.0})  # a price, not a prize
 

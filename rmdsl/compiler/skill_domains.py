@@ -142,12 +142,13 @@ SKILL_DOMAINS: dict[str, SkillDomain] = {
         # The fall of examples/tasks/ant_task1_upright.rm: with termination off (the shipped tasks) random
         # actions turn the ant onto its back within ~100 steps in most episodes, where it stays and learns
         # nothing; ending the episode there made Ant task 1 learnable (benchmarks/README.md). Its skill runs
-        # end on a fall by default for the same reason, and the fall is priced as the upright tasks price it
-        # (reward env_end -1000): unpriced, falling ended the control cost and 60 of 65 skill episodes did
-        # (2026-12-24). Its learner is the cheetah's (by analogy: the point masses' settings were not stable on
-        # the cheetah; measured on the Ant only as benchmarks/README.md says).
+        # end on a fall by default for the same reason. The fall is not priced by default: pricing it as the
+        # upright tasks do (fall_reward -1000) left 85% of episodes ending in a fall and reached 0 of 10
+        # evaluation goals at 100k, against 2 of 10 unpriced (seed 0, 2026-12-24, benchmarks/README.md).
+        # Its learner is the cheetah's (by analogy: the point masses' settings were not stable on the
+        # cheetah; measured on the Ant only as benchmarks/README.md says).
         SkillDomain("ant", "Ant-v5", _ids("Ant"), 0.25, 500,
-                    learner_defaults=(*_MUJOCO_LEARNER, ("end_on_fall", True), ("fall_reward", -1000.0)),
+                    learner_defaults=(*_MUJOCO_LEARNER, ("end_on_fall", True)),
                     fall_kwargs=(("terminate_when_unhealthy", True), ("healthy_z_range", (0.3, 10.0)))),
     )
 }

@@ -30,7 +30,8 @@ the same term. The episode ends
 with ``end_on_fall``), as a task's ``reward env_end`` does: without it,
 every step costs control and only the goal pays, so ending the episode by
 falling beats every policy that has not yet learned to reach goals (the
-trap of issue 16, measured on the Ant skill in benchmarks/README.md).
+trap of the Ant tasks, issue 16). Off by default: on the Ant skill it did
+not make falls rarer in 100k steps (benchmarks/README.md).
 
 **Chained goals** (``chain_goals`` > 1): after an episode that reached its
 goal, the next :meth:`GoalReachEnv.reset` keeps the robot where it is,

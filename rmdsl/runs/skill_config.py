@@ -69,7 +69,7 @@ class SkillConfig:
     # the environment ends an episode when the robot falls (the domain's fall_kwargs; the Ant's default)
     end_on_fall: bool = setting(False)
     # the reward on a step the environment ends itself, the goal not reached (a fall): the price that keeps
-    # falling from beating a policy that cannot reach goals yet (rmdsl.envs.goal_env; the Ant's default -1000)
+    # falling from beating a policy that cannot reach goals yet (rmdsl.envs.goal_env; e.g. -1000 on the Ant)
     fall_reward: float = setting(0.0, low=-1e9, high=0.0)
     # the learner's rewards are the environment's times this: a critic fits values of ~10 within a few thousand
     # steps, values of ~1000 not (logged returns stay unscaled)

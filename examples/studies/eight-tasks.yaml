@@ -29,8 +29,8 @@ methods:
   - sac-crm
   # HRM with DDPG options, as the original code trained it on Half-Cheetah
   # (strong on its forward task 5). Like every method it spans the whole grid;
-  # so far it has been run on the terminating tasks, where CRM from scratch
-  # never reached the final point by 100k steps:
+  # so far it has been run on Half-Cheetah (tasks 1, 3-5; on 3 and 4 CRM from
+  # scratch never reached the final point by 100k steps):
   #   rmc sweep examples/studies/eight-tasks.yaml --only 'half_cheetah_task[345]/ddpg-hrm/*'
   - name: ddpg-hrm
     preset: original-ddpg-hrm

@@ -293,13 +293,17 @@ class _Driver:
             self.pool.submit(self._job(run))
             self.jobs[run_id] = number
 
+    def _request_stop(self, run_id: str) -> None:
+        """Asks the worker running ``run_id`` to save a checkpoint and stop (its stop request file)."""
+        path = self.layout.stop_request(run_id)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, self.session + "\n")
+
     def stop_runs(self, t: _Trial) -> None:
         """Asks the trial's running runs to checkpoint and stop; drops its queued ones."""
         for run_id, run in t.runs.items():
             if run.state == _ACTIVE:
-                path = self.layout.stop_request(run_id)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                write_text(path, self.session + "\n")
+                self._request_stop(run_id)
             elif run.state == _QUEUED:
                 run.state = _STOPPED
         self.queue = deque(r for r in self.queue if not r.startswith(self.layout.trial_prefix(t.number) + "/"))
@@ -381,9 +385,7 @@ class _Driver:
             self.say(f"{run_id}: its value is settled ({self.tuning.objective.name} {value:.6g}); "
                      "it saves a checkpoint and stops")
             if run.state == _ACTIVE:
-                path = self.layout.stop_request(run_id)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                write_text(path, self.session + "\n")
+                self._request_stop(run_id)
             else:
                 run.state = _SETTLED
                 self.queue = deque(r for r in self.queue if r != run_id)

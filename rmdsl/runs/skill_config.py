@@ -142,7 +142,7 @@ def make_skill_config(*layers: Mapping[str, Any], domain_defaults: bool = True) 
         raise RmdslError(f"end_on_fall: the {domain.name} domain's robot cannot fall (its environment has no "
                          "setting that ends an episode on a fall); remove it")
     if config.fall_reward and not config.end_on_fall:
-        raise RmdslError(f"fall_reward: it is paid when a fall ends the episode, which only end_on_fall makes it do; "
+        raise RmdslError("fall_reward: it is paid when a fall ends the episode, which only end_on_fall makes it do; "
                          "set end_on_fall=true or remove fall_reward")
     episode = config.max_episode_steps or domain.max_episode_steps
     if config.learning_starts < episode:

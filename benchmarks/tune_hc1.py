@@ -12,6 +12,10 @@ Runs, each resumable (rerun the script to go on; Ctrl-C checkpoints):
    ``runs/tune/hc1-crossq-crm-defaults.yaml`` (the eight-tasks
    recipe at the same budget and evaluations).
 
+Every run stops at its first solved evaluation (``stop_when_solved``, which
+the search and ``--confirm`` set for the ``solved`` objective), so a run
+costs its steps to solved, or the budget when it is not solved.
+
 Then a table per settings and seed: the steps and wall-clock hours to
 *solved* (the first evaluation in which every episode makes at least 3
 round trips, benchmarks/time_to_solve.py's criterion) and the final
@@ -69,7 +73,9 @@ def defaults_study(tuning, seeds: list[int]) -> Path:
         "methods": [{"name": tuning.method, "set": dict(DEFAULTS)}],
         "seeds": seeds,
         "steps": tuning.steps,
-        "set": {k: fixed[k] for k in ("eval_every", "eval_episodes", "checkpoint_every") if k in fixed},
+        # Stopped at the first solved evaluation, as the confirmation's runs are: the table reads nothing later.
+        "set": {**{k: fixed[k] for k in ("eval_every", "eval_episodes", "checkpoint_every") if k in fixed},
+                "stop_when_solved": tuning.objective.name == "solved"},
         "out": f"{tuning.name}-defaults",
     }
     path = tuning.out.parent / f"{tuning.name}-defaults.yaml"  # beside its sweep directory, which must hold only runs

@@ -134,6 +134,14 @@ def test_the_seeded_policy_solves_the_task_at_its_first_step_and_an_unseeded_one
     assert not _solved(report), report
 
 
+def test_with_stop_when_solved_a_run_the_seeding_solved_ends_after_the_seeding(tmp_path):
+    out, result = _seeded(tmp_path, total_steps=5000, stop_when_solved=True)
+    record = json.loads((out / SEEDED).read_text())
+    (row,) = RunDir(out).read_rows("eval.csv")
+    assert _solved(row) and result.solved_at == result.steps == record["steps"] < 5000
+    assert (out / "final_model.zip").is_file() and RunDir(out).latest_checkpoint().name == f"step-{result.steps:09d}"
+
+
 def test_resume_does_not_seed_again(tmp_path, capsys):
     out, _ = _seeded(tmp_path)
     capsys.readouterr()

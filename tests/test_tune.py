@@ -93,15 +93,15 @@ def test_a_search_over_the_learning_rate_finds_one_that_solves_the_task(searched
 
 
 def test_a_run_stops_at_its_first_solved_evaluation_with_a_checkpoint(searched):
-    # Its value (steps to solved) is settled there: the rest of the budget would change nothing.
-    # (The stop request lands a moment after the evaluation: one more may be written before it, not many.)
+    # Its value (steps to solved) is settled there: the rest of the budget would change nothing. With the solved
+    # objective the trials' runs train with stop_when_solved, so training itself ends at that evaluation, done.
     best = min(trials(searched), key=lambda t: t.value)
     run = run_dir(searched, best.number)
     evals = read_evaluations(run)
-    assert next(e.step for e in evals if e.min_completions >= 3) == best.value
-    assert evals[-1].step <= best.value + 250 < 2500
-    assert not (run / "final_model.zip").exists()
-    assert RunDir(run).checkpoint_dirs(), "stopped like a Ctrl-C'd rmc train: resumable"
+    assert next(e.step for e in evals if e.min_completions >= 3) == best.value == evals[-1].step < 2500
+    assert RunDir(run).read_config()["stop_when_solved"] is True
+    assert (run / "final_model.zip").is_file()
+    assert RunDir(run).latest_checkpoint().name == f"step-{int(best.value):09d}"
 
 
 def test_a_settled_trial_reports_its_value_up_to_the_budget_for_the_pruners(searched):

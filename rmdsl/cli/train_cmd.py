@@ -51,6 +51,10 @@ def register(sub) -> None:
     p.add_argument("--resume", type=nonempty, metavar="RUN", help="continue the run in RUN from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override any config key")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--stop-when-solved", action=argparse.BooleanOptionalAction, default=None,
+                   help="end training at the first evaluation that meets the solved criterion (every episode >= 3 "
+                        "cycles of a repeating task, >= 80%% of episodes succeed on a terminating one); with --resume, "
+                        "--no-stop-when-solved trains a run that stopped there on to its budget")
     p.set_defaults(run=run)
 
 
@@ -181,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
             # Never silently mixed settings: a resumed run keeps the ones it was started with.
             raise RmdslError(
                 f"--resume continues {args.resume} with its stored settings; {', '.join(given)} cannot change them "
-                "(only --steps, to train longer, and --no-progress apply); start a new run with --out instead"
+                "(only --steps, to train longer, --no-progress and --[no-]stop-when-solved apply); start a new run "
+                "with --out instead"
             )
     layers: list[dict] = []
     if args.preset:
@@ -211,13 +216,16 @@ def run(args: argparse.Namespace) -> int:
         flags["total_steps"] = _parse_steps(args.steps)
     if args.no_progress or not sys.stderr.isatty():
         flags["progress"] = False
+    if args.stop_when_solved is not None:
+        flags["stop_when_solved"] = args.stop_when_solved
     layers.append(flags)
     layers.append(parse_set(args.set))
     from rmdsl.learners.resolved_run import ResolvedRun
 
     if args.resume:
         out = Path(args.resume)
-        run = ResolvedRun.stored(out, total_steps=flags.get("total_steps"), progress=flags.get("progress"))
+        run = ResolvedRun.stored(out, total_steps=flags.get("total_steps"), progress=flags.get("progress"),
+                                 stop_when_solved=flags.get("stop_when_solved"))
         config = run.config
     else:
         if any("algo" in layer for layer in layers):
@@ -246,7 +254,12 @@ def run(args: argparse.Namespace) -> int:
             f"gamma {config.gamma:g}); start a new run with a lower learning_rate (its checkpoints may "
             f"already hold NaN weights)"
         ) from None
-    state = "interrupted; checkpoint saved" if result.interrupted else "done"
+    if result.interrupted:
+        state = "interrupted; checkpoint saved"
+    elif result.solved_at is not None:
+        state = "solved, so stopped (stop_when_solved): done"
+    else:
+        state = "done"
     print(f"rmc train: {state} at step {result.steps} ({result.episodes} episodes); run in {result.run_dir}", file=sys.stderr)
     if result.interrupted:
         print(f"  resume with: rmc train --resume {result.run_dir}", file=sys.stderr)

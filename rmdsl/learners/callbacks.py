@@ -101,6 +101,21 @@ def episode_row(step: int, episode: int, ep: dict, steps_per_s: float, num_state
     return row
 
 
+class SolvedStop(Exception):
+    """Raised by :class:`TrainingCallback` at the end of a rollout after a solved evaluation (``stop_when_solved``).
+
+    Raised where a Ctrl-C stops training, so the model, its replay buffer
+    and the step count agree when the caller saves the final checkpoint.
+
+    Attributes:
+        step: The step of the solved evaluation.
+    """
+
+    def __init__(self, step: int) -> None:
+        super().__init__(f"solved at step {step}")
+        self.step = step
+
+
 class TrainingCallback(BaseCallback):
     """Logs episodes (CSV + TensorBoard), shows progress, checkpoints and evaluates.
 
@@ -114,6 +129,9 @@ class TrainingCallback(BaseCallback):
         evaluate: Called with the model; returns evaluation statistics.
         progress: Show a progress bar.
         episodes_done: Episodes logged before (when resuming).
+        solved: With ``stop_when_solved``: whether an evaluation's statistics
+            meet the solved criterion; training then ends at the end of that
+            rollout (:class:`SolvedStop`). ``None``: train the whole budget.
     """
 
     def __init__(
@@ -129,6 +147,7 @@ class TrainingCallback(BaseCallback):
         episodes_done: int = 0,
         log_every: int = 1000,
         hours_done: float = 0.0,
+        solved: Callable[[dict], bool] | None = None,
     ) -> None:
         super().__init__()
         self.run = run
@@ -153,6 +172,9 @@ class TrainingCallback(BaseCallback):
         self._next_log = 0
         #: Set by the Ctrl-C handler; honoured at the next consistent point.
         self.stop_requested = False
+        self.solved = solved
+        #: The step of the evaluation that met ``solved`` (then training stops at the end of the rollout).
+        self.solved_at: int | None = None
 
     def _on_training_start(self) -> None:
         n_envs = self.training_env.num_envs
@@ -220,6 +242,8 @@ class TrainingCallback(BaseCallback):
                 self._next_ckpt += self.checkpoint_every
         if self.stop_requested:
             raise KeyboardInterrupt
+        if self.solved_at is not None:
+            raise SolvedStop(self.solved_at)
 
     def run_evaluation(self) -> dict:
         stats = self.evaluate(self.model)
@@ -227,6 +251,8 @@ class TrainingCallback(BaseCallback):
         self.run.append_row(EVAL, row)
         for k, v in stats.items():
             self.logger.record(f"eval/{k}", v)
+        if self.solved is not None and self.solved_at is None and self.solved(stats):
+            self.solved_at = self.num_timesteps
         return stats
 
     def checkpoint_state(self) -> dict:

@@ -7,6 +7,13 @@ damaged ones are reported (which file, and why) and set aside as
 :class:`~rmdsl.errors.RmdslError` listing every damaged file. Checkpoints
 written before manifests existed are unverified: they are tried, and a
 failure to load one counts as damage like a manifest mismatch.
+
+With ``stop_when_solved`` a run ends at the end of the rollout whose
+evaluation first meets the solved criterion (:mod:`rmdsl.runs.solved`):
+its last checkpoint and final model are then at that step, below the
+budget, and it is done (a sweep skips it). Resumed with the setting on, a
+run whose logged evaluations are solved already ends at once; resumed
+with it off, it trains on to its budget.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ import numpy as np
 from stable_baselines3.common.logger import configure
 
 from rmdsl.errors import RmdslError
-from rmdsl.learners.callbacks import TrainingCallback
+from rmdsl.learners.callbacks import SolvedStop, TrainingCallback
 from rmdsl.runs.config import TrainConfig
 from rmdsl.learners.factory import build, build_env, load_model
 from rmdsl.learners.obs_normalization import ObsNormalizationCallback
@@ -31,6 +38,7 @@ from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
 from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
+from rmdsl.runs.csv_log import log_dicts
 from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 from rmdsl.runs.solved import is_solved
 
@@ -43,6 +51,8 @@ class TrainResult:
     steps: int
     episodes: int
     interrupted: bool
+    #: With ``stop_when_solved``: the step of the solved evaluation training stopped at (``None``: not solved).
+    solved_at: int | None = None
 
 
 def evaluate(model, env, episodes: int, seed: int | None = None, visits=None) -> dict:
@@ -191,6 +201,11 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     from rmdsl.learners import skill_init
 
     config, task = run.config, run.task
+    repeating = not task.machine.terminal
+
+    def solved(stats: dict) -> bool:
+        return is_solved(stats["min_completions"], stats["successes"], repeating, config.eval_episodes)
+
     seeding = config.init_from_skills is not None and not resume
     if seeding:  # checked before the run directory exists, so that a bad skill run leaves nothing behind
         if skill is None:
@@ -214,18 +229,22 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         except RmdslError:
             setup.env.close()
             raise
+        stopping_before = bool(rundir.read_config().get("stop_when_solved", False))
         rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
+        if config.stop_when_solved != stopping_before:
+            rundir.set_stop_when_solved(config.to_yaml(), config.stop_when_solved)
         episodes_done = state["episodes"]
         step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.
         rundir.truncate_log(EPISODES, step, max_episode=episodes_done)
         rundir.truncate_log(EVAL, step)
-        if step >= config.total_steps:
+        solved_at = _first_solved(rundir, solved) if config.stop_when_solved else None
+        if step >= config.total_steps or solved_at is not None:
             # Nothing to train, but a stop after the last checkpoint (Ctrl-C on the last step, a kill)
             # left no final model, or the one of a shorter earlier target: the final model is this one.
             rundir.save_final(model)
             setup.env.close()
-            return TrainResult(rundir.path, step, episodes_done, False)
+            return TrainResult(rundir.path, step, episodes_done, False, solved_at)
         in_progress = state["in_progress"]
         hours_done = state["hours"]
     model.set_logger(configure(str(rundir.path / "tb"), ["tensorboard"]))
@@ -237,8 +256,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     if seeding:
         seeded = skill_init.seed_run(run, model, setup.env, rundir, skill, do_eval)
         ev = seeded.evaluation
-        skill_init.say(seeded, is_solved(ev["min_completions"], ev["successes"], not task.machine.terminal,
-                                         config.eval_episodes), config.total_steps)
+        skill_init.say(seeded, solved(ev), config.total_steps)
         episodes_done, hours_done = seeded.episodes, seeded.hours
         rundir.save_checkpoint(model, model.num_timesteps, {"episodes": episodes_done, "in_progress": [],
                                                             "hours": hours_done})
@@ -257,10 +275,15 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         episodes_done,
         config.log_every,
         hours_done,
+        solved if config.stop_when_solved else None,
     )
     # The environment restarts now: the episodes running at the checkpoint end here.
     callback.log_interrupted(in_progress, model.num_timesteps)
     remaining = config.total_steps - model.num_timesteps
+    if config.stop_when_solved and seeding:
+        callback.solved_at = _first_solved(rundir, solved)  # the seeded policy's evaluation may solve the task
+        if callback.solved_at is not None:
+            remaining = 0
     interrupted = False
     with graceful_interrupt(callback):
         try:
@@ -273,13 +296,31 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
                             log_interval=None)
         except KeyboardInterrupt:
             interrupted = True
+        except SolvedStop:
+            pass  # callback.solved_at says where: the run is done
     # Final (or interrupted) state: always leave a checkpoint behind.
     rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
     if not interrupted:
         rundir.save_final(model)
     setup.env.close()
     eval_env.close()
-    return TrainResult(rundir.path, model.num_timesteps, callback.episodes, interrupted)
+    return TrainResult(rundir.path, model.num_timesteps, callback.episodes, interrupted, callback.solved_at)
+
+
+def _first_solved(rundir: RunDir, solved) -> int | None:
+    """The step of the first evaluation in the run's ``eval.csv`` that ``solved`` accepts (``None``: none)."""
+    path = rundir.path / EVAL
+    if not path.is_file():
+        return None
+    for row in log_dicts(path):
+        try:
+            stats = {"min_completions": float(row["min_completions"]), "successes": float(row["successes"])}
+            step = int(float(row["step"]))
+        except (KeyError, TypeError, ValueError):
+            continue  # a row cut short by a kill says nothing
+        if solved(stats):
+            return step
+    return None
 
 
 def _check_is_stored(run: ResolvedRun, rundir: RunDir) -> None:

@@ -93,8 +93,13 @@ class Run:
 
     @property
     def complete(self) -> bool:
-        """Whether the run reached its configured steps."""
-        return self.steps_done >= self.total_steps
+        """Whether the run reached its configured steps, or stopped where ``stop_when_solved`` ends it.
+
+        A run that stopped at its first solved evaluation has its final model
+        (in a copy without models, such as ``results/``, it counts as incomplete).
+        """
+        return self.steps_done >= self.total_steps or (bool(self.config.get("stop_when_solved"))
+                                                      and self.finished_training)
 
     @property
     def finished_training(self) -> bool:

@@ -203,6 +203,9 @@ class TrainConfig:
     checkpoint_every: int = _count(50_000, 0, why="0 never checkpoints before the end")
     eval_every: int = _count(50_000, 0, why="0 never evaluates")
     eval_episodes: int = _count(5, 1, 10**6)
+    # End training at the first evaluation that meets the solved criterion (rmdsl.runs.solved), its
+    # final model then the solved one; needs eval_every. A run may turn it on or off when it resumes.
+    stop_when_solved: bool = setting(False)
     log_every: int = _count(1000)
     progress: bool = setting(True)
     max_episode_steps: int | None = _count(None, 1, MAX_TIME_LIMIT, why="null keeps the task's max_steps")
@@ -251,6 +254,8 @@ class TrainConfig:
                 raise RmdslError(f"{', '.join(stray)} {verb} to --method {owner}, not {self.method}; remove "
                                  f"{'it' if len(stray) == 1 else 'them'} (a preset of the other method?)")
         self._check_learner_settings()
+        if self.stop_when_solved and not self.eval_every:
+            raise RmdslError("stop_when_solved stops at an evaluation: give eval_every (it is 0, never evaluating)")
         if self.shaping_potential == "geometry":
             if not self.shaping:
                 raise RmdslError("shaping_potential geometry needs shaping on (--shaping geometry)")

@@ -189,6 +189,23 @@ class RunDir:
         write_text_atomic(self.path / CONFIG, config_yaml)
         (self.path / FINAL_MODEL).unlink(missing_ok=True)
 
+    def set_stop_when_solved(self, config_yaml: str, on: bool) -> None:
+        """Records that a resumed run now has ``stop_when_solved`` ``on`` (it had the other value).
+
+        ``config.yaml`` is rewritten with it, so sweeps, reports and later
+        resumes see what the run does now. Turned off, a final model written
+        at the first solved evaluation, before the budget, stops being final,
+        as in :meth:`extend`: the run trains on from the checkpoint at the
+        same step.
+
+        Args:
+            config_yaml: The run's configuration with the new value.
+            on: The new value.
+        """
+        write_text_atomic(self.path / CONFIG, config_yaml)
+        if not on:
+            (self.path / FINAL_MODEL).unlink(missing_ok=True)
+
     def read_config(self) -> dict[str, Any]:
         """The stored configuration."""
         p = self.path / CONFIG

@@ -97,7 +97,7 @@ def plan_study(study) -> list[Planned]:
             problems.extend(diff)
             continue
         facts = run_facts(run_dir)
-        planned.append(Planned(spec, SKIP if is_done(facts, spec.total_steps) else RESUME, facts.checkpoint_step))
+        planned.append(Planned(spec, SKIP if is_done(facts, spec.total_steps, spec.config.stop_when_solved) else RESUME, facts.checkpoint_step))
     if problems:
         shown = problems[:MAX_LISTED]
         more = f"\n  ... and {len(problems) - MAX_LISTED} more" if len(problems) > MAX_LISTED else ""

@@ -76,9 +76,14 @@ def run_facts(run_dir: Path) -> RunFacts:
     )
 
 
-def is_done(facts: RunFacts, total_steps: int) -> bool:
-    """Whether a run has finished the study's step count (its final model written, its logs or checkpoints that far)."""
-    return facts.final and facts.steps >= total_steps
+def is_done(facts: RunFacts, total_steps: int, stop_when_solved: bool = False) -> bool:
+    """Whether a run has finished: its final model written, and its logs or checkpoints at the study's step count.
+
+    With ``stop_when_solved`` (the study's setting) a final model is enough:
+    training writes one before the budget only when it stopped at a solved
+    evaluation (:mod:`rmdsl.learners.training`).
+    """
+    return facts.final and (facts.steps >= total_steps or stop_when_solved)
 
 
 def heartbeat_alive(layout: SweepLayout, run_id: str, now: float | None = None) -> dict | None:
@@ -117,7 +122,7 @@ def sweep_status(study) -> list[RunStatus]:
         facts = run_facts(layout.run_dir(spec.id))
         entry = recorded.get(spec.id) if isinstance(recorded.get(spec.id), dict) else {}
         message = ""
-        if is_done(facts, spec.total_steps):
+        if is_done(facts, spec.total_steps, spec.config.stop_when_solved):
             s = DONE
         elif heartbeat_alive(layout, spec.id, now) is not None:
             s = RUNNING

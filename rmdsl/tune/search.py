@@ -28,7 +28,10 @@
    for ``solved``, its first solved evaluation) is stopped the same way, on
    its own, and counts as finished: the trial completes with the value it
    would have had at the budget, without the steps. A resumed trial does not
-   train its settled runs again.
+   train its settled runs again. With ``solved`` the runs also train with
+   ``stop_when_solved``, so each stops at that evaluation by itself, even
+   where a stop request cannot reach it (a Ray worker off its process's
+   main thread).
 5. **Tell** a trial whose runs all finished its value
    (:func:`~rmdsl.tune.objective.trial_value`); one whose runs failed, ``FAIL``
    with the reason (it does not count towards ``trials``; after
@@ -247,7 +250,8 @@ class _Driver:
         t = _Trial(trial, number, values, {}, claim, set(reported or {}), beat=time.monotonic())
         self.active[number] = t
         try:
-            specs = self.tuning.runs(self.layout.trial_prefix(number), values)
+            specs = self.tuning.runs(self.layout.trial_prefix(number), values,
+                                     stop_when_solved=self.tuning.objective.name == "solved")
         except RmdslError as exc:  # a drawn combination rmc train refuses (the corners passed at parse time)
             t.failed = f"its settings are refused: {exc}"
             return 0
@@ -260,7 +264,7 @@ class _Driver:
                 diff = differences(spec, run_dir)
                 if diff:
                     raise RmdslError(f"trial {number}'s run {run_dir} does not match the tuning file:\n  " + "\n  ".join(diff))
-                if is_done(run_facts(run_dir), spec.total_steps):
+                if is_done(run_facts(run_dir), spec.total_steps, spec.config.stop_when_solved):
                     run.state = _DONE
                     continue
                 if self.tuning.objective.settled(self._run_evaluations(run)):
@@ -399,9 +403,10 @@ class _Driver:
         # At the budget a trial is as good as finished: stopping it there would save nothing.
         budget = max(run.spec.total_steps for run in t.runs.values())
         finished = all(run.state in _ENDED for run in t.runs.values())
-        if finished and any(run.state == _SETTLED for run in t.runs.values()):
-            # The values its settled runs would have reported up to the budget (value_at gives them): pruners
-            # compare later trials with earlier ones at each step, and leave out trials without a value there.
+        if finished:
+            # The values its runs that ended early (settled, or stopped by stop_when_solved) would have reported up
+            # to the budget (value_at gives them): pruners compare later trials with earlier ones at each step, and
+            # leave out trials without a value there.
             steps |= {k for run in t.runs.values() if run.spec.config.eval_every
                       for k in range(run.spec.config.eval_every, budget + 1, run.spec.config.eval_every)}
         steps = sorted(steps - t.reported)

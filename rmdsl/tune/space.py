@@ -48,6 +48,8 @@ FIXED_KEYS = {
     "eval_every": "trials are compared at their evaluations: put eval_every in set:",
     "eval_episodes": "trials are compared by their evaluations: put eval_episodes in set:",
     "progress": "search runs log to files",
+    "stop_when_solved": "it decides when a run stops, not how it learns (with objective solved the search stops a "
+                        "run at its first solved evaluation itself)",
 }
 #: Options a distribution may take besides its range.
 OPTIONS = {"log_uniform": (), "uniform": ("step",), "int": ("log", "step"), "categorical": ()}

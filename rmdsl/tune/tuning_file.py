@@ -194,17 +194,32 @@ class Tuning:
                 return d
         raise KeyError(key)
 
-    def config(self, task: TuningTask, seed: int, values: dict[str, Any]) -> TrainConfig:
+    def config(self, task: TuningTask, seed: int, values: dict[str, Any], stop_when_solved: bool = False) -> TrainConfig:
         """The configuration of one run: the layers, then the trial's ``values``, then what the search fixes.
+
+        Args:
+            task: The run's task.
+            seed: Its seed.
+            values: The trial's values of the searched keys.
+            stop_when_solved: Turn ``stop_when_solved`` on (else the layers' value stands).
 
         Raises:
             RmdslError: ``rmc train`` would refuse it.
         """
         fixed = {"task": task.config_task, **self.grid, "seed": seed, "total_steps": task.steps, "progress": False}
+        if stop_when_solved:
+            fixed["stop_when_solved"] = True
         return make_config(*self.layers, values, fixed)
 
-    def runs(self, prefix: str, values: dict[str, Any], seeds: tuple[int, ...] | None = None) -> tuple[RunSpec, ...]:
+    def runs(self, prefix: str, values: dict[str, Any], seeds: tuple[int, ...] | None = None,
+             stop_when_solved: bool = False) -> tuple[RunSpec, ...]:
         """The runs of one trial (tasks × seeds, task-major), with ids ``<prefix>/<task>/seed<k>``.
+
+        Args:
+            prefix: The ids' first part (the trial's number).
+            values: The trial's values of the searched keys.
+            seeds: The seeds (default: the search's).
+            stop_when_solved: As for :meth:`config`.
 
         Raises:
             RmdslError: ``rmc train`` would refuse a run's settings.
@@ -212,7 +227,7 @@ class Tuning:
         out = []
         for task in self.tasks:
             for seed in seeds if seeds is not None else self.seeds:
-                config = self.config(task, seed, values)
+                config = self.config(task, seed, values, stop_when_solved)
                 out.append(RunSpec(f"{prefix}/{task.label}/seed{seed}", task.label, self.method, seed, config,
                                    task.source, 0))
         return tuple(out)

@@ -1,0 +1,163 @@
+"""``stop_when_solved``: training ends at the first evaluation that meets the solved criterion.
+
+The runs here are on tasks that every policy solves: two marks that hold
+everywhere on the 1-D point mass, so a repeating task completes a cycle
+every two steps and a terminating one succeeds on its second step. The
+first evaluation is then solved whatever was learned, and the runs take no
+gradient step (``learning_starts`` beyond the budget): these tests are about
+where training stops and what it leaves behind, at a second or two a run.
+Whether an evaluation is solved is decided here from the criterion's
+definition (``benchmarks/time_to_solve.py``: every episode >= 3 cycles, or
+>= 80% of the episodes end in the success state), not by the code under test.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import pytest
+import yaml
+
+from rmdsl.cli import main
+from rmdsl.errors import RmdslError
+from rmdsl.learners import make_config, train
+from rmdsl.learners.resolved_run import ResolvedRun
+from rmdsl.report.runs import read_run
+from rmdsl.runs.run_dir import Progress, RunDir
+from rmdsl.sweep import load_study
+from rmdsl.sweep.plan import RESUME, SKIP, plan_study
+from rmdsl.sweep.status import RunFacts, is_done
+
+MARKS = """task {name} "Two marks that hold everywhere: any policy meets them at once."
+env "rmdsl/PointMass1D-v0"
+max_steps 20
+prop p = x >= -100
+prop q = x <= 100
+spec {spec}
+reward {reward} 1
+"""
+#: The repeating task completes a cycle every two steps (10 per 20-step episode); the terminating one ends in
+#: its success state on its second step.
+TASKS = {"repeating": MARKS.format(name="marks_forever", spec="forever(p then q)", reward="cycle"),
+         "terminating": MARKS.format(name="marks_once", spec="p then q", reward="complete")}
+EPISODES = 2
+FAST = {"algo": "sac", "net_arch": [16, 16], "learning_starts": 1_000_000, "buffer_size": 3000, "eval_every": 100,
+        "eval_episodes": EPISODES, "checkpoint_every": 0, "total_steps": 1000, "progress": False}
+
+
+def _task(tmp_path, kind: str):
+    path = tmp_path / f"{kind}.rm"
+    path.write_text(TASKS[kind], encoding="utf-8")
+    return str(path)
+
+
+def _solved_by_definition(row: dict, kind: str) -> bool:
+    if kind == "repeating":
+        return int(row["min_completions"]) >= 3
+    return int(row["successes"]) >= math.ceil(0.8 * EPISODES)
+
+
+def _buffer_size(ckpt) -> int:
+    with open(ckpt / "replay_buffer.pkl", "rb") as f:
+        return pickle.load(f).pos
+
+
+@pytest.mark.parametrize("kind", ["repeating", "terminating"])
+def test_a_run_stops_at_its_first_solved_evaluation_and_is_done(tmp_path, kind):
+    out = tmp_path / "run"
+    result = train(make_config(FAST, {"task": _task(tmp_path, kind), "stop_when_solved": True}), out)
+    rows = RunDir(out).read_rows("eval.csv")
+    first = next(int(r["step"]) for r in rows if _solved_by_definition(r, kind))
+    assert first == 100  # the first evaluation: every policy solves these tasks
+    assert [int(r["step"]) for r in rows] == [first], rows  # nothing evaluated after it
+    assert result.solved_at == result.steps == first and not result.interrupted
+    # Done, not interrupted: its final model, and a checkpoint whose buffer holds exactly its steps.
+    assert (out / "final_model.zip").is_file()
+    ckpt = RunDir(out).latest_checkpoint()
+    assert ckpt.name == f"step-{first:09d}" and _buffer_size(ckpt) == first
+    assert read_run(out).complete
+
+
+@pytest.mark.parametrize("algo,method,settings", [
+    ("ddpg", "hrm", {"learning_starts": 1_000_000, "buffer_size": 3000}),
+    ("ppo", "crm", {"n_steps": 64}),
+])
+def test_hrm_and_ppo_stop_there_too(tmp_path, algo, method, settings):
+    # Their loops end a rollout elsewhere (HRM steps the env itself; PPO's rollouts are n_steps long).
+    base = {k: v for k, v in FAST.items() if k not in ("learning_starts", "buffer_size")}
+    out = tmp_path / "run"
+    result = train(make_config(base, settings, {"task": _task(tmp_path, "repeating"), "algo": algo, "method": method,
+                                                "stop_when_solved": True}), out)
+    (row,) = RunDir(out).read_rows("eval.csv")
+    assert _solved_by_definition(row, "repeating")
+    assert result.solved_at == result.steps == int(row["step"]) < 1000 and (out / "final_model.zip").is_file()
+    assert RunDir(out).latest_checkpoint().name == f"step-{result.steps:09d}"
+
+
+def test_without_it_the_run_trains_its_budget(tmp_path):
+    out = tmp_path / "run"
+    result = train(make_config(FAST, {"task": _task(tmp_path, "repeating")}), out)
+    rows = RunDir(out).read_rows("eval.csv")
+    assert result.steps == 1000 and result.solved_at is None
+    assert len(rows) == 10 and all(_solved_by_definition(r, "repeating") for r in rows)
+
+
+def test_resuming_a_solved_run_ends_at_once_and_turned_off_it_trains_on(tmp_path):
+    out = tmp_path / "run"
+    train(make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True}), out)
+    # Resumed as stored: its evaluations are solved already, so it ends where it is, evaluating nothing new.
+    again = train(ResolvedRun.stored(out), out, resume=True)
+    assert (again.steps, again.solved_at) == (100, 100)
+    assert len(RunDir(out).read_rows("eval.csv")) == 1 and (out / "final_model.zip").is_file()
+    # Turned off, it trains on to its budget, and the run says so (sweeps, reports and later resumes read it).
+    on = train(ResolvedRun.stored(out, stop_when_solved=False), out, resume=True)
+    assert (on.steps, on.solved_at) == (1000, None)
+    assert RunDir(out).read_config()["stop_when_solved"] is False
+    assert [int(r["step"]) for r in RunDir(out).read_rows("eval.csv")] == list(range(100, 1001, 100))
+    assert RunDir(out).latest_checkpoint().name == "step-000001000"
+
+
+def test_turned_off_the_final_model_of_the_solved_step_stops_being_final(tmp_path):
+    out = tmp_path / "run"
+    train(make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True}), out)
+    RunDir(out).set_stop_when_solved(make_config(FAST, {"task": _task(tmp_path, "repeating")}).to_yaml(), False)
+    # As a longer budget does: until the run ends again, rmc eval uses the newest checkpoint (the same model).
+    assert not (out / "final_model.zip").exists() and RunDir(out).latest_checkpoint().name == "step-000000100"
+    assert not read_run(out).complete
+
+
+def test_a_sweep_counts_a_run_stopped_when_solved_as_done(tmp_path):
+    study = {"tasks": [_task(tmp_path, "repeating")], "methods": ["sac-crm"], "seeds": 1, "steps": 1000,
+             "set": {k: v for k, v in FAST.items() if k not in ("algo", "total_steps", "progress")}, "out": "runs"}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({**study, "set": {**study["set"], "stop_when_solved": True}}), encoding="utf-8")
+    (spec,) = load_study(path).runs
+    train(ResolvedRun.resolve(spec.config, task=spec.task_source), tmp_path / "runs" / spec.id)
+    assert [p.action for p in plan_study(load_study(path))] == [SKIP]
+    # The same study without it: the run has 900 steps of its budget to go.
+    path.write_text(yaml.safe_dump(study), encoding="utf-8")
+    assert [p.action for p in plan_study(load_study(path))] == [RESUME]
+
+
+def test_done_means_the_final_model_and_the_budget_or_stopping_when_solved():
+    for final in (False, True):
+        for steps in (100, 1000):
+            for stop in (False, True):
+                facts = RunFacts(True, Progress(steps, steps, None), final, None, None)
+                assert is_done(facts, 1000, stop) == (final and (steps >= 1000 or stop)), (final, steps, stop)
+
+
+def test_it_needs_evaluations(tmp_path):
+    with pytest.raises(RmdslError, match="stop_when_solved stops at an evaluation: give eval_every"):
+        make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True, "eval_every": 0})
+
+
+def test_the_cli_flag_stops_a_run_and_with_resume_turns_it_off(tmp_path, capsys):
+    out = tmp_path / "run"
+    sets = [f"--set={k}={v}" for k, v in FAST.items() if k not in ("algo", "total_steps", "progress")]
+    assert main(["train", _task(tmp_path, "repeating"), "--algo", "sac", "--steps", "300", "--out", str(out),
+                 "--no-progress", "--stop-when-solved", *sets]) == 0
+    assert "solved, so stopped (stop_when_solved): done at step 100" in capsys.readouterr().err
+    assert main(["train", "--resume", str(out), "--no-stop-when-solved", "--no-progress"]) == 0
+    assert "done at step 300" in capsys.readouterr().err

@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -60,9 +59,10 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 from rmdsl.compiler.task import load_task  # noqa: E402
 from rmdsl.errors import RmdslError  # noqa: E402
 from rmdsl.fileio import write_text_atomic  # noqa: E402
-from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir, read_progress  # noqa: E402
+from rmdsl.runs.run_dir import EVAL, TASK, RunDir  # noqa: E402
 from rmdsl.runs.solved import is_solved as criterion  # noqa: E402
 from rmdsl.report.curves import read_reference  # noqa: E402
+from rmdsl.report.evidence import collect  # noqa: E402
 from rmdsl.report.runs import find_runs, read_run  # noqa: E402
 from rmdsl.sweep.study import load_study  # noqa: E402
 
@@ -71,8 +71,6 @@ DEFAULT_REFERENCE = ROOT / "examples" / "reference" / "ddpg_crm_halfcheetah.csv"
 REFERENCE_TASK, REFERENCE_METHOD = "half_cheetah_task1", "ddpg-crm"
 RETURN_GOAL = 8000.0
 DEFAULT_MILESTONES = (100_000, 150_000, 300_000)
-#: The files of a run that are evidence (small); everything else (models, buffers, tb/) is not copied.
-EVIDENCE = (CONFIG, TASK, VERSIONS, EPISODES, EVAL)
 
 
 @dataclass(frozen=True)
@@ -211,29 +209,6 @@ def table(found: list[Outcome], reference: dict[int, float], milestones: tuple[i
             cells = " | ".join(f"{o.at[s]:.0f}" if s in o.at else "-" for s in MILESTONES)
             lines.append(f"| {o.name} (eval) | {_reached(o.return_goal, o.steps_done)} | {cells} |")
     return "\n".join(lines) + "\n"
-
-
-def collect(source: Path, dest: Path, stream=sys.stderr) -> list[Path]:
-    """Copies the evidence files of every run under ``source`` to the same place under ``dest``.
-
-    A run whose copy in ``dest`` got further (more steps logged) is left
-    out, with a warning: a run started again from scratch on a new machine,
-    with the id of one collected in an earlier session, would otherwise
-    replace the longer evidence with its own first steps.
-    """
-    copied = []
-    for run in find_runs(source):
-        target = dest / run.relative_to(source)
-        here, there = read_progress(RunDir(run)).steps, read_progress(RunDir(target)).steps if target.is_dir() else 0
-        if there > here:
-            print(f"collect: kept {target} ({there} steps) over {run} ({here} steps): it got further", file=stream)
-            continue
-        target.mkdir(parents=True, exist_ok=True)
-        for name in EVIDENCE:
-            if (run / name).is_file():
-                shutil.copyfile(run / name, target / name)
-        copied.append(target)
-    return copied
 
 
 def main() -> int:

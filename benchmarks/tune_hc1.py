@@ -26,6 +26,17 @@ Meant to run in the background, for hours on 2 cores::
     nohup nice -n 19 .venv/bin/python benchmarks/tune_hc1.py > runs/tune/hc1.log 2>&1 &
     .venv/bin/rmc tune examples/tuning/hc1-crossq-crm.yaml --status    # meanwhile, from any shell
     .venv/bin/python benchmarks/tune_hc1.py --table                     # the comparison so far
+    .venv/bin/python benchmarks/tune_hc1.py --collect                   # its evidence into results/tune
+
+The search outlives the machine it ran on through its evidence:
+``--collect`` copies the Optuna storage (a consistent snapshot of
+``study.db``) and every run's small files (:mod:`rmdsl.report.evidence`)
+to ``results/tune``. On a machine without the search (a fresh clone), the
+script first restores them from there (``--no-restore``: start afresh), so
+finished trials are kept and never drawn again; a trial that was running
+is resumed with its number and values, its runs from step 0 (no
+checkpoints are kept), or counted settled when its evidence already holds
+a solved evaluation.
 
 Exit status: that of the first step that did not finish (130: interrupted), else 0.
 """
@@ -44,12 +55,16 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
+from rmdsl.report.evidence import collect  # noqa: E402
 from rmdsl.tune import load_tuning  # noqa: E402
+from rmdsl.tune.layout import STORAGE_FILE  # noqa: E402
 from rmdsl.tune.objective import Objective  # noqa: E402
+from rmdsl.fileio import write_text_atomic  # noqa: E402
 from rmdsl.runs.csv_log import log_dicts  # noqa: E402
 from rmdsl.runs.run_dir import EVAL  # noqa: E402
 
 TUNING = ROOT / "examples" / "tuning" / "hc1-crossq-crm.yaml"
+RESULTS = ROOT / "results" / "tune"
 #: examples/studies/eight-tasks.yaml's recipe for SBX CrossQ-CRM (everything else: the defaults).
 DEFAULTS = {"learning_rate": 1e-3}
 
@@ -81,6 +96,53 @@ def defaults_study(tuning, seeds: list[int]) -> Path:
     path = tuning.out.parent / f"{tuning.name}-defaults.yaml"  # beside its sweep directory, which must hold only runs
     path.write_text(yaml.safe_dump(study, sort_keys=False), encoding="utf-8")
     return path
+
+
+def _defaults_dir(tuning) -> Path:
+    return tuning.out.parent / f"{tuning.name}-defaults"
+
+
+def _storage_file(tuning) -> Path | None:
+    """The search's SQLite file when it uses the default storage (another URL's storage is not copied)."""
+    file = tuning.out / STORAGE_FILE
+    return file if tuning.storage == f"sqlite:///{file}" else None
+
+
+def _snapshot(source: Path, dest: Path) -> None:
+    """A consistent copy of an SQLite file, even while a search writes to it (SQLite's backup), replaced atomically."""
+    import contextlib
+    import sqlite3
+
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    tmp.unlink(missing_ok=True)
+    with contextlib.closing(sqlite3.connect(source)) as src, contextlib.closing(sqlite3.connect(tmp)) as dst:
+        src.backup(dst)
+    os.replace(tmp, dest)
+
+
+def collect_search(tuning, dest: Path) -> None:
+    """Copies the search's storage and the small files of its runs and the defaults' runs to ``dest``."""
+    storage = _storage_file(tuning)
+    if storage is not None and storage.is_file():
+        _snapshot(storage, dest / tuning.out.name / STORAGE_FILE)
+    for runs in (tuning.out, _defaults_dir(tuning)):
+        if runs.is_dir():
+            collect(runs, dest / runs.name)
+
+
+def restore_search(tuning, source: Path) -> bool:
+    """On a machine without the search: its storage and runs' evidence from ``source``; whether it restored them."""
+    storage = _storage_file(tuning)
+    saved = source / tuning.out.name / STORAGE_FILE
+    if storage is None or storage.exists() or not saved.is_file():
+        return False
+    for runs in (tuning.out, _defaults_dir(tuning)):
+        if (source / runs.name).is_dir():
+            collect(source / runs.name, runs)
+    _snapshot(saved, storage)
+    print(f"restored the search from {source} (its storage and its runs' small files)", file=sys.stderr)
+    return True
 
 
 def _row(label: str, run: Path, objective: Objective) -> str:
@@ -134,10 +196,25 @@ def main() -> int:
     parser.add_argument("--confirm", type=int, default=2, help="fresh seeds per confirmed trial (default: 2)")
     parser.add_argument("--top", type=int, default=3, help="trials confirmed (default: 3)")
     parser.add_argument("--table", action="store_true", help="only print the table of the runs on disk")
+    parser.add_argument("--collect", nargs="?", type=Path, const=RESULTS, default=None, metavar="DIR",
+                        help=f"only copy the search's evidence to DIR (default: {RESULTS.relative_to(ROOT)})")
+    parser.add_argument("--no-restore", action="store_true",
+                        help="on a machine without the search, start it afresh instead of from results/tune")
     args = parser.parse_args()
     tuning = load_tuning(TUNING)
     seeds = list(range(max(tuning.seeds) + 1, max(tuning.seeds) + 1 + args.confirm))
+    if args.collect is not None:
+        collect_search(tuning, args.collect)
+        status = subprocess.run([sys.executable, "-m", "rmdsl", "tune", str(TUNING), "--status"], cwd=ROOT,
+                                capture_output=True, text=True).stdout
+        write_text_atomic(args.collect / f"{tuning.name}.md",
+                          f"<!-- python benchmarks/tune_hc1.py --collect -->\n## The search (rmc tune --status)\n\n"
+                          f"```\n{status}```\n\n## The confirmation\n\n{table(tuning, seeds)}")
+        print(f"collected the search into {args.collect}", file=sys.stderr)
+        return 0
     if not args.table:
+        if not args.no_restore:
+            restore_search(tuning, RESULTS)
         for step in (("tune", str(TUNING), "--workers", str(args.workers)),
                      ("tune", str(TUNING), "--confirm", str(args.confirm), "--top", str(args.top), "--workers", str(args.workers)),
                      ("sweep", str(defaults_study(tuning, seeds)), "--workers", str(args.workers), "--no-progress")):

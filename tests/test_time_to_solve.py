@@ -1,4 +1,4 @@
-"""benchmarks/time_to_solve.py's reading of a run: first solved evaluation and whether it held."""
+"""benchmarks/time_to_solve.py's reading of a run (first solved evaluation, whether it held), and collecting evidence."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import importlib.util
 import shutil
 import sys
 from pathlib import Path
+
+from rmdsl.report.evidence import collect
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "results" / "eight-tasks" / "half_cheetah_task4" / "ddpg-hrm" / "seed0"  # a terminating task, 5 episodes
@@ -46,16 +48,15 @@ def test_a_run_never_solved_has_nothing_held(tmp_path):
 
 
 def test_collect_never_replaces_a_copy_that_got_further(tmp_path, capsys):
-    tts = _script()
     longer = _run_with_successes(tmp_path / "results", [0, 1, 3, 2])  # 40k steps of evaluations
     shorter = _run_with_successes(tmp_path / "runs", [0])  # the same run id, started again: 10k
     (shorter / "episodes.csv").write_text("step,episode,return\n10000,10,-5.0\n")
     (longer / "episodes.csv").write_text("step,episode,return\n40000,40,-5.0\n")
     kept = (longer / "eval.csv").read_text()
-    assert tts.collect(tmp_path / "runs", tmp_path / "results") == []
+    assert collect(tmp_path / "runs", tmp_path / "results") == []
     assert (longer / "eval.csv").read_text() == kept
     assert "kept" in capsys.readouterr().err
     # Once the new run has got further, it is collected.
     (shorter / "episodes.csv").write_text("step,episode,return\n50000,50,-5.0\n")
-    assert tts.collect(tmp_path / "runs", tmp_path / "results") == [longer]
+    assert collect(tmp_path / "runs", tmp_path / "results") == [longer]
     assert (longer / "episodes.csv").read_text().startswith("step,episode,return\n50000")

@@ -1,0 +1,73 @@
+"""benchmarks/tune_hc1.py keeps its search across machines: the storage and the runs' small files, out and back."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import sqlite3
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "results" / "eight-tasks" / "half_cheetah_task1" / "sbx-crossq-crm" / "seed1"  # any committed run
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("tune_hc1", ROOT / "benchmarks" / "tune_hc1.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _search(folder: Path):
+    """A search folder as the script sees it: an SQLite storage with one trial row, a trial run, a defaults run."""
+    out = folder / "tune" / "hc1"
+    tuning = SimpleNamespace(name="hc1", out=out, storage=f"sqlite:///{out / 'study.db'}")
+    out.mkdir(parents=True)
+    with contextlib.closing(sqlite3.connect(out / "study.db")) as db:
+        db.execute("create table trials (number integer, state text)")
+        db.execute("insert into trials values (0, 'COMPLETE')")
+        db.commit()
+    for run in (out / "trials" / "0" / "half_cheetah_task1" / "seed0", folder / "tune" / "hc1-defaults" / "x" / "seed1"):
+        run.mkdir(parents=True)
+        for name in ("config.yaml", "task.rm", "eval.csv", "episodes.csv"):
+            (run / name).write_bytes((RUN / name).read_bytes())
+        (run / "checkpoints").mkdir()
+        (run / "checkpoints" / "model.zip").write_bytes(b"not evidence")
+    return tuning
+
+
+def _rows(path: Path) -> list:
+    with contextlib.closing(sqlite3.connect(path)) as db:
+        return db.execute("select number, state from trials").fetchall()
+
+
+def test_collect_copies_the_storage_and_the_small_files_and_restore_brings_them_back(tmp_path):
+    tune = _script()
+    tuning = _search(tmp_path / "machine1")
+    results = tmp_path / "results"
+    tune.collect_search(tuning, results)
+    assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE")]
+    trial = results / "hc1" / "trials" / "0" / "half_cheetah_task1" / "seed0"
+    assert (trial / "eval.csv").read_bytes() == (RUN / "eval.csv").read_bytes()
+    assert not (trial / "checkpoints").exists()  # never models
+    assert (results / "hc1-defaults" / "x" / "seed1" / "eval.csv").is_file()
+    # A new machine: no search there yet, so it is restored; where one exists, nothing is touched.
+    fresh = SimpleNamespace(name="hc1", out=tmp_path / "machine2" / "tune" / "hc1",
+                            storage=f"sqlite:///{tmp_path / 'machine2' / 'tune' / 'hc1' / 'study.db'}")
+    assert tune.restore_search(fresh, results)
+    assert _rows(fresh.out / "study.db") == [(0, "COMPLETE")]
+    assert (fresh.out / "trials" / "0" / "half_cheetah_task1" / "seed0" / "eval.csv").is_file()
+    assert (fresh.out.parent / "hc1-defaults" / "x" / "seed1" / "config.yaml").is_file()
+    assert not tune.restore_search(fresh, results) and not tune.restore_search(tuning, results)
+
+
+def test_a_search_in_another_storage_is_not_copied(tmp_path):
+    tune = _script()
+    tuning = _search(tmp_path / "machine1")
+    tuning.storage = "postgresql://user@host/db"
+    tune.collect_search(tuning, tmp_path / "results")
+    assert not (tmp_path / "results" / "hc1" / "study.db").exists()
+    assert (tmp_path / "results" / "hc1" / "trials").is_dir()  # the runs' evidence still is

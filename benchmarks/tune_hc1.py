@@ -32,11 +32,13 @@ The search outlives the machine it ran on through its evidence:
 ``--collect`` copies the Optuna storage (a consistent snapshot of
 ``study.db``) and every run's small files (:mod:`rmdsl.report.evidence`)
 to ``results/tune``. On a machine without the search (a fresh clone), the
-script first restores them from there (``--no-restore``: start afresh), so
-finished trials are kept and never drawn again; a trial that was running
-is resumed with its number and values, its runs from step 0 (no
-checkpoints are kept), or counted settled when its evidence already holds
-a solved evaluation.
+script first restores the storage and the trials' files from there
+(``--no-restore``: start afresh), so finished trials are kept and never
+drawn again; a trial that was running is resumed with its number and
+values, its runs from step 0 (no checkpoints are kept), or counted settled
+when its evidence already holds a solved evaluation. The confirmation's
+and the defaults' runs train again on a new machine (their committed
+evidence is kept until a new run gets further).
 
 Exit status: that of the first step that did not finish (130: interrupted), else 0.
 """
@@ -57,7 +59,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from rmdsl.report.evidence import collect  # noqa: E402
 from rmdsl.tune import load_tuning  # noqa: E402
-from rmdsl.tune.layout import STORAGE_FILE  # noqa: E402
+from rmdsl.tune.layout import STORAGE_FILE, TRIALS  # noqa: E402
 from rmdsl.tune.objective import Objective  # noqa: E402
 from rmdsl.fileio import write_text_atomic  # noqa: E402
 from rmdsl.runs.csv_log import log_dicts  # noqa: E402
@@ -90,7 +92,7 @@ def defaults_study(tuning, seeds: list[int]) -> Path:
         "steps": tuning.steps,
         # Stopped at the first solved evaluation, as the confirmation's runs are: the table reads nothing later.
         "set": {**{k: fixed[k] for k in ("eval_every", "eval_episodes", "checkpoint_every") if k in fixed},
-                "stop_when_solved": tuning.objective.name == "solved"},
+                "stop_when_solved": tuning.objective.stops_training},
         "out": f"{tuning.name}-defaults",
     }
     path = tuning.out.parent / f"{tuning.name}-defaults.yaml"  # beside its sweep directory, which must hold only runs
@@ -137,11 +139,14 @@ def restore_search(tuning, source: Path) -> bool:
     saved = source / tuning.out.name / STORAGE_FILE
     if storage is None or storage.exists() or not saved.is_file():
         return False
-    for runs in (tuning.out, _defaults_dir(tuning)):
-        if (source / runs.name).is_dir():
-            collect(source / runs.name, runs)
+    # Only the trials' runs: the search reads their evaluations (a settled run is not trained again). The
+    # confirmation's and the defaults' sweeps would start a run without checkpoints afresh anyway; their
+    # evidence stays in source, which collect_search never overwrites with a run that got less far.
+    trials = source / tuning.out.name / TRIALS
+    if trials.is_dir():
+        collect(trials, tuning.out / TRIALS)
     _snapshot(saved, storage)
-    print(f"restored the search from {source} (its storage and its runs' small files)", file=sys.stderr)
+    print(f"restored the search from {source} (its storage and its trials' small files)", file=sys.stderr)
     return True
 
 

@@ -22,12 +22,14 @@ import yaml
 from rmdsl.cli import main
 from rmdsl.errors import RmdslError
 from rmdsl.learners import make_config, train
+from rmdsl.learners.callbacks import SolvedStop, TrainingCallback
 from rmdsl.learners.resolved_run import ResolvedRun
+from rmdsl.report.evidence import collect
 from rmdsl.report.runs import read_run
-from rmdsl.runs.run_dir import Progress, RunDir
+from rmdsl.runs.run_dir import SOLVED, RunDir
 from rmdsl.sweep import load_study
 from rmdsl.sweep.plan import RESUME, SKIP, plan_study
-from rmdsl.sweep.status import RunFacts, is_done
+from rmdsl.tune.objective import Objective
 
 MARKS = """task {name} "Two marks that hold everywhere: any policy meets them at once."
 env "rmdsl/PointMass1D-v0"
@@ -140,12 +142,54 @@ def test_a_sweep_counts_a_run_stopped_when_solved_as_done(tmp_path):
     assert [p.action for p in plan_study(load_study(path))] == [RESUME]
 
 
-def test_done_means_the_final_model_and_the_budget_or_stopping_when_solved():
-    for final in (False, True):
-        for steps in (100, 1000):
-            for stop in (False, True):
-                facts = RunFacts(True, Progress(steps, steps, None), final, None, None)
-                assert is_done(facts, 1000, stop) == (final and (steps >= 1000 or stop)), (final, steps, stop)
+def test_an_unsolved_run_trains_its_budget_and_a_longer_budget_resumes_it(tmp_path):
+    # A mark outside the arena: no evaluation is ever solved, so the setting never stops the run.
+    task = tmp_path / "never.rm"
+    task.write_text(MARKS.format(name="never", spec="forever(p then q)", reward="cycle").replace("x >= -100", "x >= 50"))
+    study = {"tasks": [str(task)], "methods": ["sac-crm"], "seeds": 1, "steps": 300,
+             "set": {**{k: v for k, v in FAST.items() if k not in ("algo", "total_steps", "progress")},
+                     "stop_when_solved": True}, "out": "runs"}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(study), encoding="utf-8")
+    (spec,) = load_study(path).runs
+    out = tmp_path / "runs" / spec.id
+    result = train(ResolvedRun.resolve(spec.config, task=spec.task_source), out)
+    rows = RunDir(out).read_rows("eval.csv")
+    assert (result.steps, result.solved_at) == (300, None) and len(rows) == 3
+    assert not any(_solved_by_definition(r, "repeating") for r in rows) and not (out / SOLVED).exists()
+    assert [p.action for p in plan_study(load_study(path))] == [SKIP]
+    # Its final model is the one of a budget it trained unsolved: with more steps it is not done.
+    path.write_text(yaml.safe_dump({**study, "steps": 600}), encoding="utf-8")
+    assert [p.action for p in plan_study(load_study(path))] == [RESUME]
+
+
+def test_the_evidence_of_a_solved_run_says_it_is_complete_without_its_models(tmp_path):
+    out = tmp_path / "runs" / "run"
+    train(make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True}), out)
+    assert RunDir(out).solved_step() == 100
+    copied = collect(tmp_path / "runs", tmp_path / "results")
+    assert copied == [tmp_path / "results" / "run"] and not (tmp_path / "results" / "run" / "final_model.zip").exists()
+    assert read_run(tmp_path / "results" / "run").complete
+    # Trained on past its solve, the run's evidence no longer says it stopped there.
+    train(ResolvedRun.stored(out, stop_when_solved=False), out, resume=True)
+    collect(tmp_path / "runs", tmp_path / "results")
+    assert not (tmp_path / "results" / "run" / SOLVED).exists()
+    assert read_run(tmp_path / "results" / "run").complete  # at its budget
+
+
+def test_a_solved_evaluation_wins_over_a_stop_asked_for_at_the_same_time(tmp_path):
+    # The tuner may ask a run to stop as it sees the solved row: the run must still end done, not interrupted.
+    callback = TrainingCallback(RunDir(tmp_path), 2, None, 1000, 0, 0, None, False)
+    callback.solved_at, callback.stop_requested = 100, True
+    with pytest.raises(SolvedStop):
+        callback._on_rollout_end()
+
+
+def test_the_tuner_stops_training_only_on_the_criterion_training_applies():
+    assert Objective("solved").stops_training
+    assert not Objective("solved", completions=5).stops_training
+    assert not Objective("solved", success_share=1.0).stops_training
+    assert not Objective("final").stops_training and not Objective("auc").stops_training
 
 
 def test_it_needs_evaluations(tmp_path):

@@ -228,7 +228,9 @@ def _worker_gone(path: Path, trial: int, timeout: float = 120.0) -> None:
 
 
 def test_an_interrupted_and_a_killed_search_resume_with_no_trial_lost_or_repeated(tmp_path, capsys):
-    total = 3000  # collecting only (~300 steps/s): no run finishes between its first checkpoint and the signal
+    # Collecting only (300 to 3000 steps/s on 2-core machines): no run finishes between its first checkpoint
+    # and the signal, which reaches the worker within a second (the driver polls at 0.5 s, the worker at 0.2 s).
+    total = 8000
     path = write_tuning(tmp_path, set=dict(COLLECT), steps=total, trials=3, objective="final",
                         sampler={"name": "random", "seed": 0})
     # Ctrl-C while trial 1 trains: its run checkpoints, the search exits 130, trial 1 stays resumable.
@@ -243,7 +245,7 @@ def test_an_interrupted_and_a_killed_search_resume_with_no_trial_lost_or_repeate
     assert proc.returncode == 130, output
     assert "Traceback" not in output and "resume with: rmc tune" in output, output
     states = [(t.number, t.state) for t in trials(path)]
-    assert states == [(0, "complete"), (1, "running")], states
+    assert states == [(0, "complete"), (1, "running")], (states, output)
     assert main(["tune", str(path), "--status"]) == 0
     assert "interrupted" in capsys.readouterr().out
     lr1 = trials(path)[1].values["learning_rate"]

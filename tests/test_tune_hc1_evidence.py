@@ -60,7 +60,8 @@ def test_collect_copies_the_storage_and_the_small_files_and_restore_brings_them_
     assert tune.restore_search(fresh, results)
     assert _rows(fresh.out / "study.db") == [(0, "COMPLETE")]
     assert (fresh.out / "trials" / "0" / "half_cheetah_task1" / "seed0" / "eval.csv").is_file()
-    assert (fresh.out.parent / "hc1-defaults" / "x" / "seed1" / "config.yaml").is_file()
+    # Not the defaults' runs: their sweep would start a run without checkpoints afresh anyway.
+    assert not (fresh.out.parent / "hc1-defaults").exists()
     assert not tune.restore_search(fresh, results) and not tune.restore_search(tuning, results)
 
 

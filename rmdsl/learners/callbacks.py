@@ -240,10 +240,11 @@ class TrainingCallback(BaseCallback):
             self.checkpoint()
             while self._next_ckpt <= self.num_timesteps:
                 self._next_ckpt += self.checkpoint_every
-        if self.stop_requested:
-            raise KeyboardInterrupt
+        # Solved first: a stop asked for at the same time (the tuner settling the run) would leave it unfinished.
         if self.solved_at is not None:
             raise SolvedStop(self.solved_at)
+        if self.stop_requested:
+            raise KeyboardInterrupt
 
     def run_evaluation(self) -> dict:
         stats = self.evaluate(self.model)

@@ -11,9 +11,11 @@ failure to load one counts as damage like a manifest mismatch.
 With ``stop_when_solved`` a run ends at the end of the rollout whose
 evaluation first meets the solved criterion (:mod:`rmdsl.runs.solved`):
 its last checkpoint and final model are then at that step, below the
-budget, and it is done (a sweep skips it). Resumed with the setting on, a
-run whose logged evaluations are solved already ends at once; resumed
-with it off, it trains on to its budget.
+budget, ``solved.json`` records the step, and it is done (a sweep skips
+it). Resumed with the setting on, a run whose logged evaluations are
+solved already ends at once (its final model is the one it has then,
+which is later than the solved step if it trained on without the
+setting); resumed with it off, it trains on to its budget.
 """
 
 from __future__ import annotations
@@ -242,6 +244,8 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         if step >= config.total_steps or solved_at is not None:
             # Nothing to train, but a stop after the last checkpoint (Ctrl-C on the last step, a kill)
             # left no final model, or the one of a shorter earlier target: the final model is this one.
+            if solved_at is not None:
+                rundir.mark_solved(solved_at)
             rundir.save_final(model)
             setup.env.close()
             return TrainResult(rundir.path, step, episodes_done, False, solved_at)
@@ -301,6 +305,8 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
     # Final (or interrupted) state: always leave a checkpoint behind.
     rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
     if not interrupted:
+        if callback.solved_at is not None:
+            rundir.mark_solved(callback.solved_at)
         rundir.save_final(model)
     setup.env.close()
     eval_env.close()

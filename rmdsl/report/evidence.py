@@ -1,8 +1,8 @@
 """The evidence of runs: the small files of each run a study commits under ``results/``.
 
 A run's evidence is what a user needs to check its results without
-rerunning it: its settings, its task, the versions it ran with and its
-logs (:data:`EVIDENCE_FILES`); never its models, replay buffers or
+rerunning it: its settings, its task, the versions it ran with, its
+logs and, when ``stop_when_solved`` ended it, the step (:data:`EVIDENCE_FILES`); never its models, replay buffers or
 TensorBoard files. :func:`collect` copies it from a folder of runs to a
 folder of evidence, the same relative paths; ``rmc report`` reads either.
 """
@@ -14,12 +14,12 @@ import sys
 from pathlib import Path
 
 from rmdsl.report.runs import find_runs
-from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, TASK, VERSIONS, RunDir, read_progress
+from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, SOLVED, TASK, VERSIONS, RunDir, read_progress
 
 __all__ = ["EVIDENCE_FILES", "collect"]
 
 #: The files of a run that are evidence (small); everything else (models, buffers, tb/) is not copied.
-EVIDENCE_FILES = (CONFIG, TASK, VERSIONS, EPISODES, EVAL)
+EVIDENCE_FILES = (CONFIG, TASK, VERSIONS, EPISODES, EVAL, SOLVED)
 
 
 def collect(source: Path, dest: Path, stream=None) -> list[Path]:
@@ -51,5 +51,7 @@ def collect(source: Path, dest: Path, stream=None) -> list[Path]:
         for name in EVIDENCE_FILES:
             if (run / name).is_file():
                 shutil.copyfile(run / name, target / name)
+            else:  # the run as it is now: e.g. solved.json goes when the run trained on past its solve
+                (target / name).unlink(missing_ok=True)
         copied.append(target)
     return copied

@@ -31,7 +31,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.runs.config import make_config
 from rmdsl.runs.csv_log import check_log, log_records
 from rmdsl.runs.names import run_method_label, task_label
-from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, TASK, RunDir, last_evaluation, read_progress
+from rmdsl.runs.run_dir import CONFIG, EPISODES, FINAL_MODEL, SOLVED, TASK, RunDir, last_evaluation, read_progress
 
 __all__ = ["Episodes", "Run", "find_runs", "read_episodes", "read_run", "read_runs", "wall_clock_hours"]
 
@@ -93,13 +93,13 @@ class Run:
 
     @property
     def complete(self) -> bool:
-        """Whether the run reached its configured steps, or stopped where ``stop_when_solved`` ends it.
+        """Whether the run reached its configured steps, or ``stop_when_solved`` ended it at a solved evaluation.
 
-        A run that stopped at its first solved evaluation has its final model
-        (in a copy without models, such as ``results/``, it counts as incomplete).
+        The second is read from ``solved.json``, which copies of the run
+        without models (the evidence under ``results/``) keep.
         """
         return self.steps_done >= self.total_steps or (bool(self.config.get("stop_when_solved"))
-                                                      and self.finished_training)
+                                                      and (self.path / SOLVED).is_file())
 
     @property
     def finished_training(self) -> bool:

@@ -7,6 +7,7 @@ Layout::
     RUN/versions.yaml     Python and package versions, seed, command line
     RUN/episodes.csv      one row per training episode (see below)
     RUN/eval.csv          one row per periodic deterministic evaluation
+    RUN/solved.json       written when stop_when_solved ended training: the solved evaluation's step
     RUN/tb/               TensorBoard logs
     RUN/checkpoints/LATEST            name of the newest complete checkpoint
     RUN/checkpoints/step-000050000/   model.zip, replay_buffer.pkl, state.json, manifest.json
@@ -65,6 +66,8 @@ EPISODES = "episodes.csv"
 EVAL = "eval.csv"
 CHECKPOINTS = "checkpoints"
 FINAL_MODEL = "final_model.zip"
+#: Written when ``stop_when_solved`` ended training (evidence: a copy of the run without models still says it).
+SOLVED = "solved.json"
 LATEST = "LATEST"
 STATE = "state.json"
 DAMAGED_PREFIX = "damaged-"
@@ -193,10 +196,10 @@ class RunDir:
         """Records that a resumed run now has ``stop_when_solved`` ``on`` (it had the other value).
 
         ``config.yaml`` is rewritten with it, so sweeps, reports and later
-        resumes see what the run does now. Turned off, a final model written
-        at the first solved evaluation, before the budget, stops being final,
-        as in :meth:`extend`: the run trains on from the checkpoint at the
-        same step.
+        resumes see what the run does now. Turned off, a run that it had
+        stopped is no longer solved-and-done (:data:`SOLVED` goes), and its
+        final model, written before the budget, stops being final, as in
+        :meth:`extend`: the run trains on from the checkpoint at the same step.
 
         Args:
             config_yaml: The run's configuration with the new value.
@@ -204,7 +207,20 @@ class RunDir:
         """
         write_text_atomic(self.path / CONFIG, config_yaml)
         if not on:
+            (self.path / SOLVED).unlink(missing_ok=True)
             (self.path / FINAL_MODEL).unlink(missing_ok=True)
+
+    def mark_solved(self, step: int) -> None:
+        """Records that ``stop_when_solved`` ended training, at the solved evaluation of ``step`` (:data:`SOLVED`)."""
+        write_text_atomic(self.path / SOLVED, json.dumps({"step": int(step)}) + "\n")
+
+    def solved_step(self) -> int | None:
+        """The step :meth:`mark_solved` recorded (``None``: training was not ended by ``stop_when_solved``)."""
+        try:
+            step = json.loads((self.path / SOLVED).read_text(encoding="utf-8"))["step"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return step if isinstance(step, int) and not isinstance(step, bool) else None
 
     def read_config(self) -> dict[str, Any]:
         """The stored configuration."""

@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rmdsl.runs.run_dir import CONFIG, FINAL_MODEL, Progress, RunDir, read_progress
+from rmdsl.runs.run_dir import CONFIG, FINAL_MODEL, SOLVED, Progress, RunDir, read_progress
 from rmdsl.sweep.layout import SweepLayout
 from rmdsl.sweep.worker import HEARTBEAT_STALE, read_json
 
@@ -41,6 +41,7 @@ class RunFacts:
     final: bool  # final_model.zip exists
     last_return: float | None
     steps_per_s: float | None
+    solved: bool = False  # solved.json exists: stop_when_solved ended its training
 
     @property
     def checkpoint_step(self) -> int:
@@ -73,17 +74,18 @@ def run_facts(run_dir: Path) -> RunFacts:
         (run_dir / FINAL_MODEL).is_file(),
         _float(row.get("return")) if row else None,
         _float(row.get("steps_per_s")) if row else None,
+        (run_dir / SOLVED).is_file(),
     )
 
 
 def is_done(facts: RunFacts, total_steps: int, stop_when_solved: bool = False) -> bool:
     """Whether a run has finished: its final model written, and its logs or checkpoints at the study's step count.
 
-    With ``stop_when_solved`` (the study's setting) a final model is enough:
-    training writes one before the budget only when it stopped at a solved
-    evaluation (:mod:`rmdsl.learners.training`).
+    With ``stop_when_solved`` (the study's setting) a run that the setting
+    stopped at a solved evaluation (``solved.json``) is finished too, below
+    its budget; one that trained an earlier, shorter budget unsolved is not.
     """
-    return facts.final and (facts.steps >= total_steps or stop_when_solved)
+    return facts.final and (facts.steps >= total_steps or (stop_when_solved and facts.solved))
 
 
 def heartbeat_alive(layout: SweepLayout, run_id: str, now: float | None = None) -> dict | None:

@@ -9,8 +9,8 @@ over those seeds alone. The runs are an ordinary ``rmc sweep`` grid in
 resumable the same way (Ctrl-C checkpoints, rerunning continues; finished
 runs are kept, so a larger K or ``top`` trains only the new runs). The
 ranking is stored with the study and used by ``--best``. With the
-``solved`` objective each run stops at its first solved evaluation
-(``stop_when_solved``), as the search's own runs do.
+``solved`` objective (and the default criterion) each run stops at its
+first solved evaluation (``stop_when_solved``), as the search's own runs do.
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ def run_confirm(tuning: Tuning, search: Search, k: int, top: int, *, backend: st
     seeds = confirm_seeds(tuning, k)
     trials = top_trials(search, top)
     # The solved objective reads nothing after a run's first solved evaluation: training on would cost steps only.
-    settles = tuning.objective.name == "solved"
-    runs = tuple(r for t in trials for r in tuning.runs(str(t.number), t.values, seeds, stop_when_solved=settles))
+    stops = tuning.objective.stops_training
+    runs = tuple(r for t in trials for r in tuning.runs(str(t.number), t.values, seeds, stop_when_solved=stops))
     study = Study(tuning.path, f"{tuning.name}-confirm", tuning.layout.confirm, tuning.retries, runs, tuning.text)
     result = run_sweep(study, backend=backend, workers=workers, address=address, gpus_per_run=gpus_per_run,
                        cpus=cpus, stream=stream, live=False)

@@ -112,6 +112,17 @@ class Objective:
         return (f"steps to solved (every episode >= {self.completions} cycles, or >= {self.success_share:.0%} "
                 f"of episodes succeed; unsolved: {UNSOLVED_FACTOR} x the budget)")
 
+    @property
+    def stops_training(self) -> bool:
+        """Whether runs may train with ``stop_when_solved``: ``solved`` with the criterion training applies.
+
+        Training stops on :mod:`rmdsl.runs.solved`'s own criterion; with other
+        ``completions`` or ``success_share`` it would stop where this
+        objective does not see the run solved (the search then stops a
+        settled run through a stop request instead).
+        """
+        return self.name == "solved" and self.completions == COMPLETIONS_GOAL and self.success_share == SUCCESS_SHARE
+
     def is_solved(self, e: Evaluation, repeating: bool, episodes: int) -> bool:
         """The solved criterion for one evaluation of ``episodes`` episodes."""
         return is_solved(e.min_completions, e.successes, repeating, episodes, self.completions, self.success_share)

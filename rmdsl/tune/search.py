@@ -28,10 +28,10 @@
    for ``solved``, its first solved evaluation) is stopped the same way, on
    its own, and counts as finished: the trial completes with the value it
    would have had at the budget, without the steps. A resumed trial does not
-   train its settled runs again. With ``solved`` the runs also train with
-   ``stop_when_solved``, so each stops at that evaluation by itself, even
-   where a stop request cannot reach it (a Ray worker off its process's
-   main thread).
+   train its settled runs again. With ``solved`` and the default criterion
+   the runs also train with ``stop_when_solved``, so each stops at that
+   evaluation by itself, even where a stop request cannot reach it (a Ray
+   worker off its process's main thread).
 5. **Tell** a trial whose runs all finished its value
    (:func:`~rmdsl.tune.objective.trial_value`); one whose runs failed, ``FAIL``
    with the reason (it does not count towards ``trials``; after
@@ -251,7 +251,7 @@ class _Driver:
         self.active[number] = t
         try:
             specs = self.tuning.runs(self.layout.trial_prefix(number), values,
-                                     stop_when_solved=self.tuning.objective.name == "solved")
+                                     stop_when_solved=self.tuning.objective.stops_training)
         except RmdslError as exc:  # a drawn combination rmc train refuses (the corners passed at parse time)
             t.failed = f"its settings are refused: {exc}"
             return 0
@@ -403,7 +403,9 @@ class _Driver:
         # At the budget a trial is as good as finished: stopping it there would save nothing.
         budget = max(run.spec.total_steps for run in t.runs.values())
         finished = all(run.state in _ENDED for run in t.runs.values())
-        if finished:
+        ended_early = any(run.state == _SETTLED or (r.evaluations and r.evaluations[-1].step < r.budget)
+                          for run, r in zip(t.runs.values(), runs))
+        if finished and ended_early:
             # The values its runs that ended early (settled, or stopped by stop_when_solved) would have reported up
             # to the budget (value_at gives them): pruners compare later trials with earlier ones at each step, and
             # leave out trials without a value there.
@@ -414,6 +416,8 @@ class _Driver:
         for step in steps:
             value = objective.value_at(runs, step)
             if value is None:
+                if finished:
+                    continue  # a step before a run's first evaluation (rollouts that end past eval_every)
                 break
             t.reported.add(step)
             if self.search.report(t.trial, step, value) and not finished and step < budget:

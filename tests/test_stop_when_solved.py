@@ -197,6 +197,19 @@ def test_it_needs_evaluations(tmp_path):
         make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True, "eval_every": 0})
 
 
+def test_a_resumed_run_that_never_evaluates_is_told_what_to_do_instead(tmp_path, capsys):
+    out = tmp_path / "run"
+    sets = [f"--set={k}={v}" for k, v in {**FAST, "eval_every": 0}.items() if k not in ("algo", "total_steps", "progress")]
+    assert main(["train", _task(tmp_path, "repeating"), "--algo", "sac", "--steps", "100", "--out", str(out),
+                 "--no-progress", *sets]) == 0
+    capsys.readouterr()
+    before = (out / "config.yaml").read_text()
+    assert main(["train", "--resume", str(out), "--stop-when-solved", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "never evaluates (eval_every 0)" in err and "train a new run" in err and "Traceback" not in err, err
+    assert (out / "config.yaml").read_text() == before
+
+
 def test_the_cli_flag_stops_a_run_and_with_resume_turns_it_off(tmp_path, capsys):
     out = tmp_path / "run"
     sets = [f"--set={k}={v}" for k, v in FAST.items() if k not in ("algo", "total_steps", "progress")]

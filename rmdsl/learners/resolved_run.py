@@ -124,6 +124,10 @@ class ResolvedRun:
             raise RmdslError(f"{run.path} is a skill run (rmc skills {stored.get(SKILL_KEY)}), not a task's: it has no "
                              f"task of its own; run a task with it: rmc solve TASK --skills {run.path}")
         changes = {k: v for k, v in changes.items() if v is not None}
+        if changes.get("stop_when_solved") and not coerce("eval_every", stored.get("eval_every", TrainConfig.eval_every)):
+            # make_config would say "give eval_every", which a resumed run cannot change.
+            raise RmdslError(f"{run.path} never evaluates (eval_every 0), so stop_when_solved cannot end it; "
+                             "train a new run with eval_every and stop_when_solved")
         config = make_config(stored, changes)
         was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))
         if config.total_steps < was:

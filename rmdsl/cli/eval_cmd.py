@@ -20,6 +20,8 @@ def register(sub) -> None:
     p.add_argument("run_dir", type=nonempty, metavar="RUN", help="a run directory written by rmc train")
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode, 0 to 2147483647 (default: 12345)")
+    p.add_argument("--step", metavar="N", help="evaluate the model of step N: a checkpoint's, or one kept by "
+                                               "keep_models (default: the final model, else the newest checkpoint's)")
     p.add_argument(
         "--video", type=nonempty, metavar="OUT.mp4",
         help="record the first episode to an MP4 file: the camera follows the robot, the task's points and "
@@ -31,6 +33,20 @@ def register(sub) -> None:
              "(.dot, .svg, .png or .pdf; all but .dot need Graphviz)",
     )
     p.set_defaults(run=run)
+
+
+def parse_step(text: str | None) -> int | None:
+    """The ``--step`` of ``rmc eval`` and ``rmc solve``: which saved model, by its step (``None``: the default one).
+
+    Raises:
+        RmdslError: Not a whole number of steps.
+    """
+    if text is None:
+        return None
+    from rmdsl.runs.config import MAX_STEPS
+    from rmdsl.runs.rules import Rule, check_value
+
+    return check_value(text, Rule("int", low=0, high=MAX_STEPS), "--step")
 
 
 def check_trace_path(text: str) -> Path:
@@ -98,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from rmdsl.runs.config import MAX_SEED
     from rmdsl.runs.rules import Rule, check_value
 
+    step = parse_step(args.step)
     args.episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     args.seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
     if args.trace:
@@ -106,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         prepare_video(args.video)
     from rmdsl.learners.evaluation import evaluate_run
 
-    report = evaluate_run(Path(args.run_dir), args.episodes, seed=args.seed, video=args.video, trace=args.trace)
+    report = evaluate_run(Path(args.run_dir), args.episodes, seed=args.seed, video=args.video, trace=args.trace, step=step)
     print(f"run {args.run_dir}: {report['model']}")
     print(f"  episodes:    {args.episodes}")
     print(f"  return:      mean {report['mean_return']:.1f}, min {report['min_return']:.1f}, max {report['max_return']:.1f}")

@@ -23,6 +23,8 @@ def register(sub) -> None:
     p.add_argument("--skills", required=True, type=nonempty, metavar="RUN", help="a skill run written by rmc skills")
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode (default: 12345)")
+    p.add_argument("--step", metavar="N", help="use the skill's model of step N: a checkpoint's, or one kept by "
+                                               "keep_models (default: its final model)")
     p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
     p.add_argument("--trace", type=nonempty, metavar="OUT",
                    help="draw the machine with how often the episodes visited each state and edge "
@@ -31,13 +33,14 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rmdsl.cli.eval_cmd import check_trace_path, prepare_video
+    from rmdsl.cli.eval_cmd import check_trace_path, parse_step, prepare_video
     from rmdsl.runs.config import MAX_SEED
     from rmdsl.runs.rules import Rule, check_value
     from rmdsl.runs.solved import is_solved
 
     episodes = check_value(args.episodes, Rule("int", low=1, high=10**6), "--episodes")
     seed = check_value(args.seed, Rule("int", low=0, high=MAX_SEED), "--seed")
+    step = parse_step(args.step)
     if args.trace:
         check_trace_path(args.trace)
     if args.video:
@@ -45,10 +48,11 @@ def run(args: argparse.Namespace) -> int:
     from rmdsl.learners.composed import solve
     from rmdsl.learners.skills import load_skill
 
-    skill = load_skill(args.skills)
+    skill = load_skill(args.skills, step)
     report = solve(args.task, skill, skill.domain, episodes, seed, video=args.video, trace=args.trace)
     solved = is_solved(report["min_completions"], report["successes"], report["repeating"], episodes)
-    print(f"task {args.task}: zero-shot with the {skill.domain.name} skill of {args.skills}")
+    at = f" (its model of step {step})" if step is not None else ""
+    print(f"task {args.task}: zero-shot with the {skill.domain.name} skill of {args.skills}{at}")
     print(f"  episodes:    {episodes}")
     print(f"  return:      mean {report['mean_return']:.1f}, min {report['min_return']:.1f}, max {report['max_return']:.1f}")
     print(f"  completions: mean {report['mean_completions']:.2f}, min {report['min_completions']} per episode")

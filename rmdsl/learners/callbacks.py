@@ -132,6 +132,7 @@ class TrainingCallback(BaseCallback):
         solved: With ``stop_when_solved``: whether an evaluation's statistics
             meet the solved criterion; training then ends at the end of that
             rollout (:class:`SolvedStop`). ``None``: train the whole budget.
+        keep_models: Keep every checkpoint's model (:meth:`RunDir.save_checkpoint`).
     """
 
     def __init__(
@@ -148,6 +149,7 @@ class TrainingCallback(BaseCallback):
         log_every: int = 1000,
         hours_done: float = 0.0,
         solved: Callable[[dict], bool] | None = None,
+        keep_models: bool = False,
     ) -> None:
         super().__init__()
         self.run = run
@@ -173,6 +175,7 @@ class TrainingCallback(BaseCallback):
         #: Set by the Ctrl-C handler; honoured at the next consistent point.
         self.stop_requested = False
         self.solved = solved
+        self.keep_models = keep_models
         #: The step of the evaluation that met ``solved`` (then training stops at the end of the rollout).
         self.solved_at: int | None = None
 
@@ -262,7 +265,7 @@ class TrainingCallback(BaseCallback):
         return {"episodes": self.episodes, "in_progress": running, "hours": self.hours()}
 
     def checkpoint(self) -> None:
-        self.run.save_checkpoint(self.model, self.num_timesteps, self.checkpoint_state())
+        self.run.save_checkpoint(self.model, self.num_timesteps, self.checkpoint_state(), keep_model=self.keep_models)
 
     def log_interrupted(self, in_progress: list[dict], step: int) -> None:
         """Logs the episodes a resume cuts short (running at the checkpoint at ``step``).

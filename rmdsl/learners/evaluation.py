@@ -6,11 +6,10 @@ import sys
 from pathlib import Path
 
 from rmdsl.errors import RmdslError
-from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.factory import build_env, load_model
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.runs.run_dir import FINAL_MODEL, RunDir
+from rmdsl.runs.run_dir import RunDir
 from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.training import evaluate
 from rmdsl.learners.video import record_video
@@ -18,25 +17,20 @@ from rmdsl.learners.visits import VisitCounter
 from rmdsl.render import graphviz_render
 
 
-def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, Path]:
-    """The final model, else the newest checkpoint's model that verifies and loads.
+def _load_best_model(run: RunDir, resolved: ResolvedRun, env, step: int | None = None) -> tuple[object, Path]:
+    """The final model, else the newest checkpoint's model that verifies and loads (or the one at ``step``).
 
     A model that cannot be used is reported on stderr and the next one is
-    tried (the final model has no manifest: it counts as damaged when it
-    does not load).
+    tried (a final or kept model has no manifest: it counts as damaged when
+    it does not load).
 
     Raises:
-        RmdslError: No model at all, or none usable (naming each problem).
+        RmdslError: No model at all (or at ``step``), or none usable (naming each problem).
     """
-    final = run.path / FINAL_MODEL
-    candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in run.checkpoint_dirs()]
-    if not candidates:
-        raise RmdslError(f"{run.path} has no final model and no checkpoint")
     problems = []
-    for path in candidates:
+    for path in run.models_to_try(step):
         try:
-            if path != final:
-                checkpoint_manifest.verify(path.parent, only=[path.name])
+            run.verify_model(path)
             try:
                 return load_model(resolved, path, env), path
             except Exception as exc:  # bad bytes fail in zipfile, torch or SB3 with many types
@@ -49,7 +43,8 @@ def _load_best_model(run: RunDir, resolved: ResolvedRun, env) -> tuple[object, P
 
 
 @flushing_subnormals()
-def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None, trace: str | None = None) -> dict:
+def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = None, trace: str | None = None,
+                 step: int | None = None) -> dict:
     """Loads a run's model and evaluates it; optionally records the first episode and draws a trace.
 
     Args:
@@ -60,13 +55,15 @@ def evaluate_run(path: Path, episodes: int, seed: int = 0, video: str | None = N
         trace: A diagram file (``.dot``, ``.svg``, ``.png``, ``.pdf``): the
             machine with how often every episode visited each state and arrow
             (:class:`rmdsl.render.dot.Visits`).
+        step: Evaluate the model of this step (a checkpoint's, or one that
+            ``keep_models`` kept) instead of the final one.
 
     Runs with subnormals flushed, as training did (:mod:`rmdsl.learners.subnormals`).
     """
     run = RunDir(path)
     resolved = ResolvedRun.stored(path, progress=False)  # the task text stored with the run, not the task file
     env = build_env(resolved, shaped=False)
-    model, model_path = _load_best_model(run, resolved, env)
+    model, model_path = _load_best_model(run, resolved, env, step)
     counter = VisitCounter() if trace else None
     report = evaluate(model, env, episodes, seed=seed, visits=counter)
     report["model"] = str(model_path)

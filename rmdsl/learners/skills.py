@@ -48,7 +48,7 @@ from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.learners.training import TrainResult, evaluation_row, graceful_interrupt
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
-from rmdsl.runs.run_dir import EPISODES, EVAL, FINAL_MODEL, RunDir
+from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
 from rmdsl.runs.skill_config import LEGACY, RESUMABLE, SkillConfig, is_skill_config, make_skill_config
 
 __all__ = ["GoalOffsetExtractor", "ReachHerBuffer", "Skill", "evaluate_skill", "load_skill", "make_goal_env",
@@ -245,7 +245,7 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
     callback = TrainingCallback(
         rundir, 2, REACH_REWARD_CONSTANT, config.total_steps, config.checkpoint_every, config.eval_every,
         lambda m: evaluate_skill(m, eval_env, config.eval_episodes, config.seed + 10_000),
-        config.progress, episodes_done, config.log_every, hours,
+        config.progress, episodes_done, config.log_every, hours, keep_models=config.keep_models,
     )
     interrupted = False
     with graceful_interrupt(callback, "rmc skills"):
@@ -254,7 +254,7 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
                         reset_num_timesteps=not resume, log_interval=None)
         except KeyboardInterrupt:
             interrupted = True
-    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
+    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state(), keep_model=config.keep_models)
     if not interrupted:
         rundir.save_final(model)
     env.close()
@@ -305,30 +305,30 @@ class Skill:
         return self.model.predict(obs, deterministic=deterministic)[0]
 
 
-def load_skill(path: str | Path) -> Skill:
+def load_skill(path: str | Path, step: int | None = None) -> Skill:
     """The skill stored in a run directory: its final model, else its newest intact checkpoint's.
 
+    Args:
+        path: A skill run.
+        step: Use the model of this step instead (a checkpoint's, or one
+            that ``keep_models`` kept).
+
     Raises:
-        RmdslError: Not a run directory, a task's run (not a skill's), or no usable model.
+        RmdslError: Not a run directory, a task's run (not a skill's), or no usable model (at ``step``).
     """
     rundir = RunDir(path)
     stored = rundir.read_config()
     if not is_skill_config(stored):
         raise RmdslError(f"{rundir.path} is a task's run, not a skill run (made by rmc skills DOMAIN)")
     config = replace(make_skill_config(LEGACY, stored, domain_defaults=False), progress=False)
-    final = rundir.path / FINAL_MODEL
-    candidates = ([final] if final.exists() else []) + [c / "model.zip" for c in rundir.checkpoint_dirs()]
     problems = []
-    for model_path in candidates:
+    for model_path in rundir.models_to_try(step):
         try:
-            if model_path != final:
-                checkpoint_manifest.verify(model_path.parent, only=[model_path.name])
+            rundir.verify_model(model_path)
             # SB3 insists on an env for a model saved with a HER buffer, though only the policy is used.
             return Skill(config, SAC.load(model_path, env=make_goal_env(config), device=config.device))
         except CheckpointDamaged as exc:
             problems.append(str(exc))
         except Exception as exc:  # noqa: BLE001 - bad bytes fail in zipfile, torch or SB3 with many types
             problems.append(f"{model_path}: cannot be loaded ({type(exc).__name__}: {exc})")
-    if not candidates:
-        raise RmdslError(f"{rundir.path} has no final model and no checkpoint")
     raise RmdslError(f"{rundir.path}: no usable model:\n  " + "\n  ".join(problems))

@@ -263,7 +263,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         skill_init.say(seeded, solved(ev), config.total_steps)
         episodes_done, hours_done = seeded.episodes, seeded.hours
         rundir.save_checkpoint(model, model.num_timesteps, {"episodes": episodes_done, "in_progress": [],
-                                                            "hours": hours_done})
+                                                            "hours": hours_done}, keep_model=config.keep_models)
         skill_init.write_seeded(rundir, seeded)  # last: the run is seeded once this file exists
         cloning = skill_init.keep_cloning(run, model, rundir)
 
@@ -280,6 +280,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         config.log_every,
         hours_done,
         solved if config.stop_when_solved else None,
+        keep_models=config.keep_models,
     )
     # The environment restarts now: the episodes running at the checkpoint end here.
     callback.log_interrupted(in_progress, model.num_timesteps)
@@ -303,7 +304,7 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         except SolvedStop:
             pass  # callback.solved_at says where: the run is done
     # Final (or interrupted) state: always leave a checkpoint behind.
-    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state())
+    rundir.save_checkpoint(model, model.num_timesteps, callback.checkpoint_state(), keep_model=config.keep_models)
     if not interrupted:
         if callback.solved_at is not None:
             rundir.mark_solved(callback.solved_at)

@@ -201,6 +201,8 @@ class TrainConfig:
                           shown="cpu or auto, cuda, cuda:N or mps (torch, backend sb3), gpu or gpu:N (JAX, backend sbx)")
     torch_threads: int = _count(1, 0, 1024, why="0 keeps torch's own choice")
     checkpoint_every: int = _count(50_000, 0, why="0 never checkpoints before the end")
+    # Keep every checkpoint's model under models/ (a few MB each), not only the newest checkpoints'.
+    keep_models: bool = setting(False)
     eval_every: int = _count(50_000, 0, why="0 never evaluates")
     eval_episodes: int = _count(5, 1, 10**6)
     # End training at the first evaluation that meets the solved criterion (rmdsl.runs.solved), its

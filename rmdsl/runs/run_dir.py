@@ -12,7 +12,14 @@ Layout::
     RUN/checkpoints/LATEST            name of the newest complete checkpoint
     RUN/checkpoints/step-000050000/   model.zip, replay_buffer.pkl, state.json, manifest.json
     RUN/checkpoints/damaged-step-.../ checkpoints that resume found damaged, set aside
+    RUN/models/step-000050000.zip     with keep_models: every checkpoint's model, kept when checkpoints go
     RUN/.writer.lock      held by whoever trains the run (one writer at a time)
+
+Only the newest :data:`KEEP_CHECKPOINTS` checkpoints are kept (their replay
+buffers are large); with ``keep_models`` each checkpoint's model (a few MB)
+is also kept under ``models/``, so that an earlier policy (a learner that
+solved a task and lost it again) can still be evaluated or used
+(:meth:`RunDir.models_to_try`).
 
 A checkpoint directory is written under a temporary name, closed by its
 manifest (sizes and SHA-256 of its files, see
@@ -65,6 +72,8 @@ VERSIONS = "versions.yaml"
 EPISODES = "episodes.csv"
 EVAL = "eval.csv"
 CHECKPOINTS = "checkpoints"
+#: With ``keep_models``: a copy (hard link) of every checkpoint's model, ``step-<9 digits>.zip``.
+MODELS = "models"
 FINAL_MODEL = "final_model.zip"
 #: Written when ``stop_when_solved`` ended training (evidence: a copy of the run without models still says it).
 SOLVED = "solved.json"
@@ -75,6 +84,7 @@ DAMAGED_PREFIX = "damaged-"
 WRITER_LOCK = ".writer.lock"
 KEEP_CHECKPOINTS = 2
 _CHECKPOINT_NAME = re.compile(r"step-(\d+)")
+_KEPT_MODEL_NAME = re.compile(r"step-(\d+)\.zip")
 #: Values of columns added after a log was started, for its older rows (rows
 #: written before ``interrupted`` existed were all finished episodes).
 COLUMN_DEFAULTS = {"interrupted": "0"}
@@ -360,8 +370,13 @@ class RunDir:
             pass
         write_text_atomic(pointer, ckpt.name + "\n")
 
-    def save_checkpoint(self, model, step: int, state: dict[str, Any], save_buffer: bool = True) -> Path:
-        """Saves model (and replay buffer) atomically as the newest checkpoint."""
+    def save_checkpoint(self, model, step: int, state: dict[str, Any], save_buffer: bool = True,
+                        keep_model: bool = False) -> Path:
+        """Saves model (and replay buffer) atomically as the newest checkpoint.
+
+        With ``keep_model`` the checkpoint's model is also kept under
+        :data:`MODELS` (``keep_models``), after the checkpoint is complete.
+        """
         self.checkpoints.mkdir(parents=True, exist_ok=True)
         name = f"step-{step:09d}"
         final = self.checkpoints / name
@@ -384,8 +399,72 @@ class RunDir:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         write_text_atomic(self.checkpoints / LATEST, name + "\n")
+        if keep_model:
+            self._keep_model(final / "model.zip", step)
         self._prune(keep=name)
         return final
+
+    def _keep_model(self, model_zip: Path, step: int) -> None:
+        models = self.path / MODELS
+        models.mkdir(exist_ok=True)
+        tmp = models / f".step-{step:09d}.{secrets.token_hex(6)}.zip"
+        try:
+            try:
+                os.link(model_zip, tmp)  # the checkpoint's file is never rewritten, only removed: a link is a copy
+            except OSError:  # a file system without hard links
+                shutil.copyfile(model_zip, tmp)
+            os.replace(tmp, models / f"step-{step:09d}.zip")
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    def kept_models(self) -> dict[int, Path]:
+        """The models ``keep_models`` kept, by step (oldest first)."""
+        models = self.path / MODELS
+        if not models.is_dir():
+            return {}
+        found = {}
+        for p in models.iterdir():
+            m = _KEPT_MODEL_NAME.fullmatch(p.name)
+            if m and p.is_file():
+                found[int(m.group(1))] = p
+        return dict(sorted(found.items()))
+
+    def models_to_try(self, step: int | None = None) -> list[Path]:
+        """The model files that hold the run's policy, best first, unverified (:meth:`verify_model`).
+
+        Args:
+            step: ``None``: the final model, then each checkpoint's, newest
+                first. A step: the model kept at that step, then the
+                checkpoint's of that step.
+
+        Raises:
+            RmdslError: No model at all, or none at ``step`` (naming the steps there are).
+        """
+        checkpoints = {int(_CHECKPOINT_NAME.fullmatch(c.name).group(1)): c / "model.zip" for c in self.checkpoint_dirs()}
+        if step is None:
+            final = self.path / FINAL_MODEL
+            found = ([final] if final.is_file() else []) + list(checkpoints.values())
+            if not found:
+                raise RmdslError(f"{self.path} has no final model and no checkpoint")
+            return found
+        found = [p for p in (self.kept_models().get(step), checkpoints.get(step)) if p is not None]
+        if not found:
+            steps = sorted(set(self.kept_models()) | set(checkpoints))
+            there = ", ".join(str(s) for s in steps) if steps else "none"
+            hint = "" if self.kept_models() else " (keep_models: true keeps every checkpoint's model)"
+            raise RmdslError(f"{self.path} has no model at step {step}; models at steps: {there}{hint}")
+        return found
+
+    @staticmethod
+    def verify_model(path: Path) -> None:
+        """Checks a checkpoint's model against its manifest; a final or kept model is checked by loading it.
+
+        Raises:
+            CheckpointDamaged: The checkpoint's model does not match its manifest.
+        """
+        if path.parent.parent.name == CHECKPOINTS:
+            checkpoint_manifest.verify(path.parent, only=[path.name])
 
     def save_final(self, model) -> Path:
         """Saves the trained model as ``final_model.zip``, atomically like the checkpoints.

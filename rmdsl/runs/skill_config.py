@@ -91,6 +91,8 @@ class SkillConfig:
     device: str = setting("cpu", choices=("cpu", "auto", "cuda"))
     torch_threads: int = setting(1, low=0, high=1024, why="0 keeps torch's own choice")
     checkpoint_every: int = setting(50_000, low=0, high=MAX_STEPS, why="0 never checkpoints before the end")
+    # Keep every checkpoint's model under models/, so an earlier skill can still be used (rmc solve --step).
+    keep_models: bool = setting(False)
     eval_every: int = setting(10_000, low=0, high=MAX_STEPS, why="0 never evaluates")
     eval_episodes: int = setting(10, low=1, high=10**6)
     log_every: int = setting(1000, low=1, high=MAX_STEPS)

@@ -35,8 +35,10 @@ Usage::
     python benchmarks/time_to_solve.py --table --collect results/eight-tasks   # commit-sized copies + report
 
 ``--collect DIR`` copies every run's small files (``config.yaml``,
-``task.rm``, ``versions.yaml``, ``episodes.csv``, ``eval.csv``; never
-models, buffers or TensorBoard logs) to ``DIR/<task>/<method>/seed<k>/``,
+``task.rm``, ``versions.yaml``, ``episodes.csv``, ``eval.csv`` and
+``solved.json`` where ``stop_when_solved`` ended the run; never models,
+buffers or TensorBoard logs; :mod:`rmdsl.report.evidence`, which keeps a
+committed copy that got further) to ``DIR/<task>/<method>/seed<k>/``,
 writes this table to ``DIR/time_to_solve.md`` and runs ``rmc report DIR -o
 DIR/report``; ``tests/test_results.py`` checks that both equal what the
 committed runs give. Exit status: that of ``rmc sweep`` (1: a run failed,

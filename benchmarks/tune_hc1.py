@@ -38,7 +38,9 @@ drawn again; a trial that was running is resumed with its number and
 values, its runs from step 0 (no checkpoints are kept), or counted settled
 when its evidence already holds a solved evaluation. The confirmation's
 and the defaults' runs train again on a new machine (their committed
-evidence is kept until a new run gets further).
+evidence is kept until a new run gets further: it finishes, or logs
+more steps unfinished). ``--collect`` refuses to replace a committed
+``study.db`` holding trials the local one lacks (a search started afresh).
 
 Exit status: that of the first step that did not finish (130: interrupted), else 0.
 """
@@ -123,11 +125,32 @@ def _snapshot(source: Path, dest: Path) -> None:
     os.replace(tmp, dest)
 
 
+def _trials_in(db: Path) -> set[tuple]:
+    """The trials an Optuna SQLite storage holds, as (number, start time): the same trial in every copy."""
+    import contextlib
+    import sqlite3
+
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as c:
+        return set(c.execute("select number, datetime_start from trials").fetchall())
+
+
 def collect_search(tuning, dest: Path) -> None:
-    """Copies the search's storage and the small files of its runs and the defaults' runs to ``dest``."""
+    """Copies the search's storage and the small files of its runs and the defaults' runs to ``dest``.
+
+    Raises:
+        SystemExit: ``dest`` holds the storage of another search (trials this one lacks: it was started
+            afresh, e.g. with ``--no-restore``), which the copy would replace.
+    """
     storage = _storage_file(tuning)
     if storage is not None and storage.is_file():
-        _snapshot(storage, dest / tuning.out.name / STORAGE_FILE)
+        saved = dest / tuning.out.name / STORAGE_FILE
+        if saved.is_file():
+            lost = _trials_in(saved) - _trials_in(storage)
+            if lost:
+                raise SystemExit(f"tune_hc1: {saved} holds {len(lost)} trial(s) that {storage} lacks (trial "
+                                 f"{min(n for n, _ in lost)} first): another search; not collected over it "
+                                 "(restore it, or remove it to keep this one)")
+        _snapshot(storage, saved)
     for runs in (tuning.out, _defaults_dir(tuning)):
         if runs.is_dir():
             collect(runs, dest / runs.name)
@@ -161,19 +184,24 @@ def _row(label: str, run: Path, objective: Objective) -> str:
     else:
         hours = float(solved.get("hours") or "nan")
         reached = f"{int(float(solved['step'])) // 1000}k / {'?' if math.isnan(hours) else f'{hours:.2f} h'}"
-    final = f"{float(last['mean_return']):.0f} @{int(float(last['step'])) // 1000}k"
+    final = f"{float(last['mean_return']):.0f} @{int(float(last['step'])) // 1000}k"  # at the solve, where runs stop
     return f"| {label} | {run.name} | {reached} | {final} |"
 
 
-def table(tuning, seeds: list[int]) -> str:
-    """Steps and hours to solved, and the final return, of the confirmed trials and the defaults, per fresh seed."""
+def table(tuning, seeds: list[int], root: Path | None = None) -> str:
+    """Steps and hours to solved, and the last return, of the confirmed trials and the defaults, per fresh seed.
+
+    ``root`` holds their runs (default: beside the search on this machine; ``--collect`` reads the collected
+    copies, which keep what earlier machines got).
+    """
+    root = tuning.out.parent if root is None else root
     from rmdsl.tune.optuna_study import open_search
 
     objective, budget = tuning.objective, tuning.steps
     task = tuning.tasks[0].label
     lines = [f"Half-Cheetah task 1, {tuning.method}, {budget // 1000}k steps; solved: every evaluation episode makes "
              f">= {objective.completions} round trips. Cells: steps / wall-clock hours trained to solved; the last "
-             "evaluation's mean return.", "", "| settings | seed | solved | final return |", "| --- | --- | --- | --- |"]
+             "evaluation's mean return.", "", "| settings | seed | solved | last return |", "| --- | --- | --- | --- |"]
     try:
         search = open_search(tuning, create=False)
     except Exception as exc:  # noqa: BLE001 - no search yet: the table says so
@@ -185,8 +213,8 @@ def table(tuning, seeds: list[int]) -> str:
         label = f"trial {number}: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
                                                  for k, v in t.values.items())
         for seed in seeds:
-            lines.append(_row(label, tuning.out / "confirm" / str(number) / task / f"seed{seed}", objective))
-    defaults = tuning.out.parent / f"{tuning.name}-defaults"
+            lines.append(_row(label, root / tuning.out.name / "confirm" / str(number) / task / f"seed{seed}", objective))
+    defaults = root / _defaults_dir(tuning).name
     for seed in seeds:
         lines.append(_row("defaults (eight-tasks recipe)", defaults / task / tuning.method / f"seed{seed}", objective))
     if record.get("ranking"):
@@ -211,10 +239,14 @@ def main() -> int:
     if args.collect is not None:
         collect_search(tuning, args.collect)
         status = subprocess.run([sys.executable, "-m", "rmdsl", "tune", str(TUNING), "--status"], cwd=ROOT,
-                                capture_output=True, text=True).stdout
+                                capture_output=True, text=True)
+        if status.returncode != 0:  # no search here: the committed summary stays as it is
+            print(f"collected the runs into {args.collect}; {tuning.name}.md kept (rmc tune --status: "
+                  f"{status.stderr.strip() or status.returncode})", file=sys.stderr)
+            return 0
         write_text_atomic(args.collect / f"{tuning.name}.md",
                           f"<!-- python benchmarks/tune_hc1.py --collect -->\n## The search (rmc tune --status)\n\n"
-                          f"```\n{status}```\n\n## The confirmation\n\n{table(tuning, seeds)}")
+                          f"```\n{status.stdout}```\n\n## The confirmation\n\n{table(tuning, seeds, args.collect)}")
         print(f"collected the search into {args.collect}", file=sys.stderr)
         return 0
     if not args.table:

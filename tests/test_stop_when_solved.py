@@ -177,6 +177,17 @@ def test_the_evidence_of_a_solved_run_says_it_is_complete_without_its_models(tmp
     assert read_run(tmp_path / "results" / "run").complete  # at its budget
 
 
+def test_a_kill_while_the_setting_is_turned_off_leaves_no_stale_solved_marker(tmp_path):
+    out = tmp_path / "run"
+    train(make_config(FAST, {"task": _task(tmp_path, "repeating"), "stop_when_solved": True}), out)
+    # As if killed after config.yaml said "off" and before solved.json went: the next resume removes it.
+    config = ResolvedRun.stored(out, stop_when_solved=False).config
+    (out / "config.yaml").write_text(config.to_yaml(), encoding="utf-8")
+    assert (out / SOLVED).is_file()
+    result = train(ResolvedRun.stored(out), out, resume=True)
+    assert result.steps == 1000 and not (out / SOLVED).exists()
+
+
 def test_a_solved_evaluation_wins_over_a_stop_asked_for_at_the_same_time(tmp_path):
     # The tuner may ask a run to stop as it sees the solved row: the run must still end done, not interrupted.
     callback = TrainingCallback(RunDir(tmp_path), 2, None, 1000, 0, 0, None, False)

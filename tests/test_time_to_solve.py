@@ -60,3 +60,43 @@ def test_collect_never_replaces_a_copy_that_got_further(tmp_path, capsys):
     (shorter / "episodes.csv").write_text("step,episode,return\n50000,50,-5.0\n")
     assert collect(tmp_path / "runs", tmp_path / "results") == [longer]
     assert (longer / "episodes.csv").read_text().startswith("step,episode,return\n50000")
+
+
+def test_collect_prefers_a_finished_run_to_a_copy_that_trained_longer_unfinished(tmp_path, capsys):
+    # A copy killed at 40k unsolved; the rerun stopped at its solved evaluation at 20k (stop_when_solved).
+    unfinished = _run_with_successes(tmp_path / "results", [0, 1, 3, 2])
+    solved = _run_with_successes(tmp_path / "runs", [0, 4])
+    (unfinished / "episodes.csv").write_text("step,episode,return\n40000,40,-5.0\n")
+    (solved / "episodes.csv").write_text("step,episode,return\n20000,20,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == []  # unfinished both: the longer copy stays
+    (solved / "solved.json").write_text('{"step": 20000}\n')
+    assert collect(tmp_path / "runs", tmp_path / "results") == [unfinished]
+    assert (unfinished / "solved.json").is_file()
+    assert (unfinished / "episodes.csv").read_text().endswith("20000,20,-5.0\n")
+    # And a finished copy is not replaced by a rerun that has not finished yet, however long.
+    (solved / "solved.json").unlink()
+    (solved / "episodes.csv").write_text("step,episode,return\n90000,90,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == []
+    assert "(finished) over" in capsys.readouterr().err
+
+
+def test_collect_never_replaces_a_copy_of_another_run(tmp_path, capsys):
+    import yaml
+
+    copy = _run_with_successes(tmp_path / "results", [0])
+    run = _run_with_successes(tmp_path / "runs", [0, 1])
+    (copy / "episodes.csv").write_text("step,episode,return\n10000,10,-5.0\n")
+    (run / "episodes.csv").write_text("step,episode,return\n20000,20,-5.0\n")
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    # Settings a resumed run may change, the task's name and keys rmdsl added since do not make another run.
+    changed = {**config, "total_steps": 10**6, "progress": True, "task": "/elsewhere/task4.rm", "keep_models": False}
+    (run / "config.yaml").write_text(yaml.safe_dump(changed))
+    assert collect(tmp_path / "runs", tmp_path / "results") == [copy]
+    (run / "config.yaml").write_text(yaml.safe_dump({**changed, "learning_rate": 0.5}))
+    (run / "episodes.csv").write_text("step,episode,return\n30000,30,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == []
+    assert "another run (learning_rate differ)" in capsys.readouterr().err
+    (run / "config.yaml").write_text(yaml.safe_dump(changed))
+    (run / "task.rm").write_text("task other \"another task\"\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == []
+    assert "another run (task.rm differ)" in capsys.readouterr().err

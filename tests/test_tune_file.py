@@ -213,6 +213,9 @@ MORE_BAD = [
     (None, "enqueue:\n  - {learning_rate: 0.5}\n", 13, "lies outside its space"),
     (None, "seeds: [0, 1, 0]\n", 12, "seed 0 is listed twice"),
     (None, "pruner: {name: median, warmup_steps: 5000}\n", 12, "beyond the budget"),
+    ("set: {net_arch: [32, 32], eval_every: 500, checkpoint_every: 500}\n",
+     "set: {net_arch: [32, 32], eval_every: 500,\n      stop_when_solved: true}\n", 4,
+     "stop_when_solved would end the runs where the final objective does not read them"),
 ]
 
 
@@ -224,6 +227,14 @@ def test_more_bad_entries_are_located(tmp_path, old, new, line, message):
     err = _error(path)
     assert f"{path}:{line}:" in err, err
     assert message in err, err
+
+
+def test_stop_when_solved_is_refused_where_training_stops_on_another_criterion(tmp_path):
+    text = GOOD.replace("eval_every: 500,", "eval_every: 500, stop_when_solved: true,")
+    err = _error(_write(tmp_path, text.replace("objective: final", "objective: {name: solved, completions: 5}")))
+    assert "t.yaml:3:62:" in err and "where the solved objective does not read them as solved" in err, err
+    # With the default criterion the tuner turns it on itself; saying so too is harmless.
+    assert load_tuning(_write(tmp_path, text.replace("objective: final", "objective: solved"))).objective.stops_training
 
 
 def test_errors_are_source_errors_with_the_file(tmp_path):

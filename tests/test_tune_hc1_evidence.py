@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ROOT / "results" / "eight-tasks" / "half_cheetah_task1" / "sbx-crossq-crm" / "seed1"  # any committed run
 
@@ -27,8 +29,8 @@ def _search(folder: Path):
     tuning = SimpleNamespace(name="hc1", out=out, storage=f"sqlite:///{out / 'study.db'}")
     out.mkdir(parents=True)
     with contextlib.closing(sqlite3.connect(out / "study.db")) as db:
-        db.execute("create table trials (number integer, state text)")
-        db.execute("insert into trials values (0, 'COMPLETE')")
+        db.execute("create table trials (number integer, state text, datetime_start text)")  # Optuna's columns
+        db.execute("insert into trials values (0, 'COMPLETE', '2026-12-24 14:55:00.000001')")
         db.commit()
     for run in (out / "trials" / "0" / "half_cheetah_task1" / "seed0", folder / "tune" / "hc1-defaults" / "x" / "seed1"):
         run.mkdir(parents=True)
@@ -72,3 +74,26 @@ def test_a_search_in_another_storage_is_not_copied(tmp_path):
     tune.collect_search(tuning, tmp_path / "results")
     assert not (tmp_path / "results" / "hc1" / "study.db").exists()
     assert (tmp_path / "results" / "hc1" / "trials").is_dir()  # the runs' evidence still is
+
+
+def test_collect_never_replaces_the_storage_of_another_search(tmp_path):
+    tune = _script()
+    results = tmp_path / "results"
+    tune.collect_search(_search(tmp_path / "machine1"), results)
+    # A search started afresh elsewhere (--no-restore): its trial 0 is another trial.
+    other = _search(tmp_path / "machine2")
+    with contextlib.closing(sqlite3.connect(other.out / "study.db")) as db:
+        db.execute("update trials set datetime_start = '2026-12-25 09:00:00.000001'")
+        db.commit()
+    with pytest.raises(SystemExit, match="holds 1 trial.* that .* lacks .*another search"):
+        tune.collect_search(other, results)
+    assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE")]
+    # The same search, further on (a restored copy with one more trial), is collected.
+    tune.collect_search(_search(tmp_path / "machine3"), results)
+    with contextlib.closing(sqlite3.connect(tmp_path / "machine3" / "tune" / "hc1" / "study.db")) as db:
+        db.execute("insert into trials values (1, 'RUNNING', '2026-12-24 16:00:00.000001')")
+        db.commit()
+    tune.collect_search(SimpleNamespace(name="hc1", out=tmp_path / "machine3" / "tune" / "hc1",
+                                        storage=f"sqlite:///{tmp_path / 'machine3' / 'tune' / 'hc1' / 'study.db'}"),
+                        results)
+    assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE"), (1, "RUNNING")]

@@ -232,6 +232,8 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
             setup.env.close()
             raise
         stopping_before = bool(rundir.read_config().get("stop_when_solved", False))
+        if not config.stop_when_solved:
+            rundir.forget_solved()  # also after a kill between the config's rewrite and solved.json's removal
         rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
         if config.stop_when_solved != stopping_before:
             rundir.set_stop_when_solved(config.to_yaml(), config.stop_when_solved)

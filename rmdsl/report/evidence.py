@@ -2,8 +2,9 @@
 
 A run's evidence is what a user needs to check its results without
 rerunning it: its settings, its task, the versions it ran with, its
-logs and, when ``stop_when_solved`` ended it, the step (:data:`EVIDENCE_FILES`); never its models, replay buffers or
-TensorBoard files. :func:`collect` copies it from a folder of runs to a
+logs and, when ``stop_when_solved`` ended it, the step
+(:data:`EVIDENCE_FILES`); never its models, replay buffers or TensorBoard
+files. :func:`collect` copies it from a folder of runs to a
 folder of evidence, the same relative paths; ``rmc report`` reads either.
 """
 
@@ -13,8 +14,10 @@ import shutil
 import sys
 from pathlib import Path
 
+from rmdsl.errors import RmdslError
 from rmdsl.report.runs import find_runs
 from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, SOLVED, TASK, VERSIONS, RunDir, read_progress
+from rmdsl.runs.stored import RESUMABLE_KEYS
 
 __all__ = ["EVIDENCE_FILES", "collect"]
 
@@ -25,10 +28,14 @@ EVIDENCE_FILES = (CONFIG, TASK, VERSIONS, EPISODES, EVAL, SOLVED)
 def collect(source: Path, dest: Path, stream=None) -> list[Path]:
     """Copies the evidence files of every run under ``source`` to the same place under ``dest``.
 
-    A run whose copy in ``dest`` got further (more steps logged) is left
-    out, with a warning: a run started again from scratch on a new machine,
-    with the id of one collected in an earlier session, would otherwise
-    replace the longer evidence with its own first steps.
+    A copy in ``dest`` is kept, with a warning, when it is further than the
+    run: it finished (its budget trained, or ``solved.json``) and the run has
+    not, or neither finished and it logged more steps. A run started again
+    from scratch on a new machine, with the id of one collected in an earlier
+    session, would otherwise replace the longer evidence with its own first
+    steps; a finished run replaces an unfinished copy even when it stopped
+    sooner (``stop_when_solved``). A copy whose settings differ (other than
+    those a resumed run may change) is another run, and is kept too.
 
     Args:
         source: A folder of runs.
@@ -43,10 +50,16 @@ def collect(source: Path, dest: Path, stream=None) -> list[Path]:
     copied = []
     for run in find_runs(source):
         target = dest / run.relative_to(source)
-        here, there = read_progress(RunDir(run)).steps, read_progress(RunDir(target)).steps if target.is_dir() else 0
-        if there > here:
-            print(f"collect: kept {target} ({there} steps) over {run} ({here} steps): it got further", file=stream)
-            continue
+        if target.is_dir():
+            other = _other_settings(run, target)
+            if other:
+                print(f"collect: kept {target} over {run}: another run ({', '.join(other)} differ)", file=stream)
+                continue
+            here, there = _how_far(run), _how_far(target)
+            if there > here:
+                print(f"collect: kept {target} ({_describe(there)}) over {run} ({_describe(here)}): it got further",
+                      file=stream)
+                continue
         target.mkdir(parents=True, exist_ok=True)
         for name in EVIDENCE_FILES:
             if (run / name).is_file():
@@ -55,3 +68,36 @@ def collect(source: Path, dest: Path, stream=None) -> list[Path]:
                 (target / name).unlink(missing_ok=True)
         copied.append(target)
     return copied
+
+
+def _how_far(run: Path) -> tuple[bool, int]:
+    """(finished, steps): finished runs rank above unfinished ones, which rank by their steps."""
+    steps = read_progress(RunDir(run)).steps
+    try:
+        budget = int(RunDir(run).read_config().get("total_steps", 0))
+    except (RmdslError, TypeError, ValueError):
+        budget = 0
+    finished = (run / SOLVED).is_file() or 0 < budget <= steps
+    return (finished, 0 if finished else steps)
+
+
+def _describe(far: tuple[bool, int]) -> str:
+    return "finished" if far[0] else f"{far[1]} steps"
+
+
+def _other_settings(run: Path, copy: Path) -> list[str]:
+    """Where two runs differ: settings both ``config.yaml`` files hold (but those a resumed run may change), the task.
+
+    A key only one of them holds is a setting added to (or gone from) rmdsl
+    between the two, at its default; ``task`` names the task where the runs
+    were made (a path on each machine), ``task.rm`` is the task itself.
+    """
+    try:
+        a, b = RunDir(run).read_config(), RunDir(copy).read_config()
+    except RmdslError:
+        return []  # an unreadable copy is replaced
+    differ = sorted(k for k in set(a) & set(b) if k not in RESUMABLE_KEYS and k != "task" and a[k] != b[k])
+    texts = [p / TASK for p in (run, copy)]
+    if all(t.is_file() for t in texts) and texts[0].read_bytes() != texts[1].read_bytes():
+        differ.append(TASK)
+    return differ

@@ -215,10 +215,14 @@ class RunDir:
             config_yaml: The run's configuration with the new value.
             on: The new value.
         """
-        write_text_atomic(self.path / CONFIG, config_yaml)
-        if not on:
-            (self.path / SOLVED).unlink(missing_ok=True)
+        if not on:  # first: a kill before the config's rewrite leaves a run that the setting still ends
+            self.forget_solved()
             (self.path / FINAL_MODEL).unlink(missing_ok=True)
+        write_text_atomic(self.path / CONFIG, config_yaml)
+
+    def forget_solved(self) -> None:
+        """Removes :data:`SOLVED`: the run is no longer one that ``stop_when_solved`` ended."""
+        (self.path / SOLVED).unlink(missing_ok=True)
 
     def mark_solved(self, step: int) -> None:
         """Records that ``stop_when_solved`` ended training, at the solved evaluation of ``step`` (:data:`SOLVED`)."""

@@ -5,7 +5,8 @@ it ended or was killed, and on any node that sees the sweep directory. A
 run is
 
 * ``done`` — its ``final_model.zip`` exists and its newest checkpoint has
-  reached the study's step count;
+  reached the study's step count, or ``stop_when_solved`` ended it below
+  that count at a solved evaluation (``solved.json``);
 * ``running`` — a worker's heartbeat for it is fresh and says it has not
   ended;
 * ``failed`` — the last sweep gave up on it (``state.json`` says so; the

@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 from rmdsl.errors import RmdslError
 from rmdsl.fileio import write_text
 from rmdsl.locks import exclusive_lock
+from rmdsl.runs.run_dir import SOLVED
 from rmdsl.sweep.plan import differences
 from rmdsl.sweep.runner import make_backend
 from rmdsl.sweep.status import heartbeat_alive, is_done, run_facts
@@ -403,9 +404,10 @@ class _Driver:
         # At the budget a trial is as good as finished: stopping it there would save nothing.
         budget = max(run.spec.total_steps for run in t.runs.values())
         finished = all(run.state in _ENDED for run in t.runs.values())
-        ended_early = any(run.state == _SETTLED or (r.evaluations and r.evaluations[-1].step < r.budget)
-                          for run, r in zip(t.runs.values(), runs))
-        if finished and ended_early:
+        # Ended early: settled, or stopped by stop_when_solved (solved.json); not a run whose last evaluation lies
+        # below its budget only because the budget is no multiple of eval_every.
+        if finished and any(run.state == _SETTLED or (self.layout.run_dir(run_id) / SOLVED).is_file()
+                            for run_id, run in t.runs.items()):
             # The values its runs that ended early (settled, or stopped by stop_when_solved) would have reported up
             # to the budget (value_at gives them): pruners compare later trials with earlier ones at each step, and
             # leave out trials without a value there.

@@ -336,6 +336,15 @@ def parse_tuning(text: str, path: Path, out: str | os.PathLike[str] | None = Non
                     seeds, pruner, sampler, (), storage, out_dir, retries)
     _check_trials(tuning, method.node, top["space"], _entry(top.get("set"), "eval_every") or
                   _entry(_method_set_node(top["method"]), "eval_every") or top["steps"])
+    if not objective.stops_training and any(layer.get("stop_when_solved") for layer in layers):
+        # The runs would stop where this objective does not read them as solved (or, for final and auc, read a
+        # value at the stop): the tuner turns it on itself where it can.
+        node = _entry(top.get("set"), "stop_when_solved") or _entry(_method_set_node(top["method"]), "stop_when_solved")
+        raise (node or top["method"]).error(
+            f"stop_when_solved would end the runs where the {objective.name} objective does not read them"
+            + (" as solved" if objective.name == "solved" else ""),
+            hint="remove it: with objective solved and the default criterion the tuner stops each run at its "
+                 "first solved evaluation by itself")
     enqueue = _enqueue(top["enqueue"], tuning) if "enqueue" in top else ()
     if pruner.name == "median" and pruner.warmup_steps > min(t.steps for t in tasks):
         raise (top.get("pruner") or root).error(f"warmup_steps ({pruner.warmup_steps}) is beyond the budget "

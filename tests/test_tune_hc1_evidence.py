@@ -97,3 +97,23 @@ def test_collect_never_replaces_the_storage_of_another_search(tmp_path):
                                         storage=f"sqlite:///{tmp_path / 'machine3' / 'tune' / 'hc1' / 'study.db'}"),
                         results)
     assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE"), (1, "RUNNING")]
+
+
+def test_the_collected_table_reads_the_collected_runs(tmp_path):
+    """--collect's table: from the results folder, which keeps what earlier machines' runs reached."""
+    from rmdsl.tune import load_tuning
+    from rmdsl.tune.optuna_study import open_search
+
+    tune = _script()
+    tuning = load_tuning(tune.TUNING, out=tmp_path / "machine" / "tune" / "hc1-crossq-crm")
+    open_search(tuning)  # a search with no trial yet, on this machine; no defaults' runs here
+    results = tmp_path / "results"
+    run = results / f"{tuning.name}-defaults" / "half_cheetah_task1" / tuning.method / "seed1"
+    run.mkdir(parents=True)
+    rows = ["step,mean_return,min_return,max_return,mean_completions,min_completions,successes,hours",
+            "10000,-300,-400,-200,0.0,0,0,0.05", "20000,4000,3500,4500,3.4,3,0,0.1"]
+    (run / "eval.csv").write_text("\n".join(rows) + "\n")
+    here, there = tune.table(tuning, [1, 2]), tune.table(tuning, [1, 2], results)
+    assert "| defaults (eight-tasks recipe) | seed1 | not evaluated yet | - |" in here
+    assert "| defaults (eight-tasks recipe) | seed1 | 20k / 0.10 h | 4000 @20k |" in there
+    assert "| defaults (eight-tasks recipe) | seed2 | not evaluated yet | - |" in there

@@ -126,12 +126,15 @@ def _snapshot(source: Path, dest: Path) -> None:
 
 
 def _trials_in(db: Path) -> set[tuple]:
-    """The trials an Optuna SQLite storage holds, as (number, start time): the same trial in every copy."""
+    """The trials an Optuna SQLite storage holds that have started, as (number, start time): the same in every copy.
+
+    An enqueued trial not asked for yet has no start time; it gets one where the search asks for it.
+    """
     import contextlib
     import sqlite3
 
-    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as c:
-        return set(c.execute("select number, datetime_start from trials").fetchall())
+    with contextlib.closing(sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True)) as c:
+        return set(c.execute("select number, datetime_start from trials where datetime_start is not null").fetchall())
 
 
 def collect_search(tuning, dest: Path) -> None:

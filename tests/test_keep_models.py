@@ -77,7 +77,7 @@ def test_the_models_to_try_best_first(tmp_path):
     (run.path / FINAL_MODEL).write_bytes(b"final")
     assert run.models_to_try() == [run.path / FINAL_MODEL, ckpt[300], ckpt[200]]
     assert run.models_to_try(100) == [run.kept_models()[100]]  # its checkpoint is gone
-    assert run.models_to_try(300) == [run.kept_models()[300], ckpt[300]]
+    assert run.models_to_try(300) == [ckpt[300], run.kept_models()[300]]  # the one with a manifest first
     with pytest.raises(RmdslError, match=r"no model at step 150; models at steps: 100, 200, 300$"):
         run.models_to_try(150)
 
@@ -151,3 +151,32 @@ def test_a_skill_keeps_its_models_and_rmc_solve_uses_the_one_asked_for(tmp_path,
     assert "(its model of step 100)" in capsys.readouterr().out
     assert main(["solve", "rmdsl/Point1D-Task1-v0", "--skills", str(out), "--step", "150", "--episodes", "1"]) == 2
     assert "no model at step 150; models at steps: 100, 200" in capsys.readouterr().err
+    # A skill run resumed with --no-keep-models: the models kept so far stay, new checkpoints' are not kept.
+    assert main(["skills", "--resume", str(out), "--steps", "300", "--no-keep-models", "--no-progress"]) == 0
+    assert list(RunDir(out).kept_models()) == [100, 200]
+
+
+def test_it_can_be_turned_on_when_a_run_resumes_and_keeps_the_checkpoint_resumed_from(tmp_path, capsys):
+    task = tmp_path / "marks.rm"
+    task.write_text(TASK, encoding="utf-8")
+    out = tmp_path / "run"
+    sets = [f"--set={k}={v}" for k, v in FAST.items() if k not in ("algo", "total_steps", "progress")]
+    assert main(["train", str(task), "--algo", "sac", "--steps", "200", "--out", str(out), "--no-progress", *sets]) == 0
+    assert RunDir(out).kept_models() == {}
+    assert main(["train", "--resume", str(out), "--steps", "400", "--keep-models", "--no-progress"]) == 0
+    assert list(RunDir(out).kept_models()) == [200, 300, 400]
+    assert "keep_models: true" in (out / "config.yaml").read_text()
+    # A sweep or resume that says nothing keeps the stored setting; --no-keep-models stops keeping new ones.
+    assert main(["train", "--resume", str(out), "--steps", "500", "--no-keep-models", "--no-progress"]) == 0
+    assert list(RunDir(out).kept_models()) == [200, 300, 400] and "keep_models: false" in (out / "config.yaml").read_text()
+    capsys.readouterr()
+
+
+def test_a_models_entry_that_is_not_the_runs_folder_is_refused(tmp_path):
+    run = RunDir(tmp_path / "run")
+    run.path.mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    (run.path / MODELS).symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(RmdslError, match="is not a folder of this run's models"):
+        _checkpoints(run, _Model(), (100,), keep=True)
+    assert list((tmp_path / "elsewhere").iterdir()) == []

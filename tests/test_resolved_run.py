@@ -41,7 +41,7 @@ def test_stored_runs_and_their_differences(tmp_path):
     assert stored.config == make_config(TINY) and stored.task == load_shipped("rmdsl/Point1D-Task1-v0")
     assert stored_differences(out, stored.config, stored.task.source) == []
     # Only the resumable keys may change, and the step budget only upwards.
-    assert set(RESUMABLE_KEYS) == {"total_steps", "progress", "stop_when_solved"}
+    assert set(RESUMABLE_KEYS) == {"total_steps", "progress", "stop_when_solved", "keep_models"}
     assert ResolvedRun.stored(out, total_steps=400).config.total_steps == 400
     with pytest.raises(RmdslError, match="seed cannot change"):
         ResolvedRun.stored(out, seed=3)

@@ -21,12 +21,16 @@ def _script():
     return module
 
 
-def _run_with_successes(tmp_path: Path, successes: list[int]) -> Path:
-    run = tmp_path / "half_cheetah_task4" / "ddpg-hrm" / "seed0"
-    shutil.copytree(RUN, run)
+def _write_evaluations(run: Path, successes: list[int]) -> None:
     rows = ["step,mean_return,min_return,max_return,mean_completions,min_completions,successes,hours"]
     rows += [f"{10_000 * (i + 1)},{200.0 * k},0,0,{k / 5},{int(k == 5)},{k},{0.01 * (i + 1)}" for i, k in enumerate(successes)]
     (run / "eval.csv").write_text("\n".join(rows) + "\n")
+
+
+def _run_with_successes(tmp_path: Path, successes: list[int]) -> Path:
+    run = tmp_path / "half_cheetah_task4" / "ddpg-hrm" / "seed0"
+    shutil.copytree(RUN, run)
+    _write_evaluations(run, successes)
     return run
 
 
@@ -73,11 +77,19 @@ def test_collect_prefers_a_finished_run_to_a_copy_that_trained_longer_unfinished
     assert collect(tmp_path / "runs", tmp_path / "results") == [unfinished]
     assert (unfinished / "solved.json").is_file()
     assert (unfinished / "episodes.csv").read_text().endswith("20000,20,-5.0\n")
-    # And a finished copy is not replaced by a rerun that has not finished yet, however long.
+    # Trained on past its solve (the same run, further on: its evaluations continue the copy's), it is collected.
     (solved / "solved.json").unlink()
+    _write_evaluations(solved, [0, 4, 5])
+    (solved / "episodes.csv").write_text("step,episode,return\n30000,30,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == [unfinished]
+    assert not (unfinished / "solved.json").exists()
+    # But a finished copy is not replaced by a rerun from scratch that has not finished yet, however long.
+    (unfinished / "solved.json").write_text('{"step": 20000}\n')
+    _write_evaluations(solved, [0, 1, 2, 1, 0, 1, 2, 1, 3])
     (solved / "episodes.csv").write_text("step,episode,return\n90000,90,-5.0\n")
+    capsys.readouterr()
     assert collect(tmp_path / "runs", tmp_path / "results") == []
-    assert "(finished) over" in capsys.readouterr().err
+    assert "it finished (30000 steps), the run has not (90000 steps)" in capsys.readouterr().err
 
 
 def test_collect_never_replaces_a_copy_of_another_run(tmp_path, capsys):
@@ -89,7 +101,10 @@ def test_collect_never_replaces_a_copy_of_another_run(tmp_path, capsys):
     (run / "episodes.csv").write_text("step,episode,return\n20000,20,-5.0\n")
     config = yaml.safe_load((run / "config.yaml").read_text())
     # Settings a resumed run may change, the task's name and keys rmdsl added since do not make another run.
-    changed = {**config, "total_steps": 10**6, "progress": True, "task": "/elsewhere/task4.rm", "keep_models": False}
+    # And a key stored at its former default, now at its current one (hrm_r_max: 1000, now null).
+    assert config["hrm_r_max"] == 1000.0
+    changed = {**config, "total_steps": 10**6, "progress": True, "task": "/elsewhere/task4.rm", "keep_models": False,
+               "hrm_r_max": None}
     (run / "config.yaml").write_text(yaml.safe_dump(changed))
     assert collect(tmp_path / "runs", tmp_path / "results") == [copy]
     (run / "config.yaml").write_text(yaml.safe_dump({**changed, "learning_rate": 0.5}))
@@ -100,3 +115,26 @@ def test_collect_never_replaces_a_copy_of_another_run(tmp_path, capsys):
     (run / "task.rm").write_text("task other \"another task\"\n")
     assert collect(tmp_path / "runs", tmp_path / "results") == []
     assert "another run (task.rm differ)" in capsys.readouterr().err
+
+
+def test_collect_takes_a_finished_copys_continuation_and_keeps_a_longer_finished_copy(tmp_path, capsys):
+    import yaml
+
+    copy = _run_with_successes(tmp_path / "results", [0, 1, 2])
+    run = _run_with_successes(tmp_path / "runs", [0, 1, 2])
+    config = yaml.safe_load((RUN / "config.yaml").read_text())
+    for path, steps in ((copy, 30000), (run, 30000)):
+        (path / "config.yaml").write_text(yaml.safe_dump({**config, "total_steps": 30000}))
+        (path / "episodes.csv").write_text(f"step,episode,return\n{steps},10,-5.0\n")
+    # The copy finished its 30k budget; the run, resumed with --steps 60000, went on from there.
+    (run / "config.yaml").write_text(yaml.safe_dump({**config, "total_steps": 60000}))
+    _write_evaluations(run, [0, 1, 2, 3])
+    (run / "episodes.csv").write_text("step,episode,return\n40000,10,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == [copy]
+    # Both finished, the copy the longer one: a rerun from scratch with a smaller budget does not replace it.
+    (copy / "config.yaml").write_text(yaml.safe_dump({**config, "total_steps": 40000}))
+    (run / "config.yaml").write_text(yaml.safe_dump({**config, "total_steps": 20000}))
+    _write_evaluations(run, [1, 1])
+    (run / "episodes.csv").write_text("step,episode,return\n20000,10,-5.0\n")
+    assert collect(tmp_path / "runs", tmp_path / "results") == []
+    assert "it got further (40000 steps, the run 20000)" in capsys.readouterr().err

@@ -99,6 +99,19 @@ def test_collect_never_replaces_the_storage_of_another_search(tmp_path):
     assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE"), (1, "RUNNING")]
 
 
+def test_a_trial_enqueued_but_not_started_when_collected_is_the_same_trial_once_started(tmp_path):
+    tune = _script()
+    results = tmp_path / "results"
+    waiting = _search(tmp_path / "machine1 #1?")  # and a path a file: URI has to escape
+    with contextlib.closing(sqlite3.connect(waiting.out / "study.db")) as db:
+        db.execute("update trials set state = 'WAITING', datetime_start = null")
+        db.commit()
+    tune.collect_search(waiting, results)
+    started = _search(tmp_path / "machine2")
+    tune.collect_search(started, results)  # not "another search"
+    assert _rows(results / "hc1" / "study.db") == [(0, "COMPLETE")]
+
+
 def test_the_collected_table_reads_the_collected_runs(tmp_path):
     """--collect's table: from the results folder, which keeps what earlier machines' runs reached."""
     from rmdsl.tune import load_tuning

@@ -31,6 +31,9 @@ def register(sub) -> None:
     p.add_argument("--resume", type=nonempty, metavar="RUN", help="continue the skill run in RUN from its last checkpoint")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a skill setting")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--keep-models", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep every checkpoint's model under RUN/models/ (rmc solve --step N); with --resume, from "
+                        "the checkpoint it resumes from on")
     p.set_defaults(run=run)
 
 
@@ -61,14 +64,16 @@ def run(args: argparse.Namespace) -> int:
                                           ("--set", args.set)) if value]
         if given:
             raise RmdslError(f"--resume continues {args.resume} with its stored settings; {', '.join(given)} cannot "
-                             "change them (only --steps and --no-progress apply)")
+                             "change them (only --steps, --no-progress and --[no-]keep-models apply)")
         out = Path(args.resume)
         steps = make_skill_config({"skill": "point1d", **flags}).total_steps if flags else None
         print(f"rmc skills: resuming {out}", file=sys.stderr)
-        result = train_skill(None, out, resume=True, total_steps=steps, progress=progress)
+        result = train_skill(None, out, resume=True, total_steps=steps, progress=progress, keep_models=args.keep_models)
     else:
         if not args.domain:
             raise RmdslError("name a domain (rmc skills DOMAIN) or --resume RUN")
+        if args.keep_models is not None:
+            flags["keep_models"] = args.keep_models
         layers = [{"skill": args.domain}, flags, _parse_set(args.set)]
         if args.seed is not None:
             layers.insert(2, {"seed": args.seed})

@@ -24,7 +24,7 @@ def register(sub) -> None:
     p.add_argument("--episodes", default="10", help="number of episodes, 1 to 1e6 (default: 10)")
     p.add_argument("--seed", default="12345", help="seed of the first episode (default: 12345)")
     p.add_argument("--step", metavar="N", help="use the skill's model of step N: a checkpoint's, or one kept by "
-                                               "keep_models (default: its final model)")
+                                               "keep_models (default: its final model, else its newest checkpoint's)")
     p.add_argument("--video", type=nonempty, metavar="OUT.mp4", help="record the first episode to an MP4 file")
     p.add_argument("--trace", type=nonempty, metavar="OUT",
                    help="draw the machine with how often the episodes visited each state and edge "

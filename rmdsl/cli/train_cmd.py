@@ -55,6 +55,9 @@ def register(sub) -> None:
                    help="end training at the first evaluation that meets the solved criterion (every episode >= 3 "
                         "cycles of a repeating task, >= 80%% of episodes succeed on a terminating one); with --resume, "
                         "--no-stop-when-solved trains a run that stopped there on to its budget")
+    p.add_argument("--keep-models", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep every checkpoint's model under RUN/models/ (rmc eval --step N); with --resume, from "
+                        "the checkpoint it resumes from on")
     p.set_defaults(run=run)
 
 
@@ -185,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
             # Never silently mixed settings: a resumed run keeps the ones it was started with.
             raise RmdslError(
                 f"--resume continues {args.resume} with its stored settings; {', '.join(given)} cannot change them "
-                "(only --steps, to train longer, --no-progress and --[no-]stop-when-solved apply); start a new run "
+                "(only --steps, to train longer, --no-progress, --[no-]stop-when-solved and --[no-]keep-models apply); start a new run "
                 "with --out instead"
             )
     layers: list[dict] = []
@@ -218,6 +221,8 @@ def run(args: argparse.Namespace) -> int:
         flags["progress"] = False
     if args.stop_when_solved is not None:
         flags["stop_when_solved"] = args.stop_when_solved
+    if args.keep_models is not None:
+        flags["keep_models"] = args.keep_models
     layers.append(flags)
     layers.append(parse_set(args.set))
     from rmdsl.learners.resolved_run import ResolvedRun
@@ -225,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         out = Path(args.resume)
         run = ResolvedRun.stored(out, total_steps=flags.get("total_steps"), progress=flags.get("progress"),
-                                 stop_when_solved=flags.get("stop_when_solved"))
+                                 stop_when_solved=flags.get("stop_when_solved"), keep_models=flags.get("keep_models"))
         config = run.config
     else:
         if any("algo" in layer for layer in layers):

@@ -193,7 +193,8 @@ def _task_text(config: SkillConfig) -> str:
 
 @flushing_subnormals()
 def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = False,
-                total_steps: int | None = None, progress: bool | None = None) -> TrainResult:
+                total_steps: int | None = None, progress: bool | None = None,
+                keep_models: bool | None = None) -> TrainResult:
     """Trains (or resumes, with ``config`` ``None``) the skill run in ``out``.
 
     Args:
@@ -202,6 +203,7 @@ def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = Fals
         resume: Continue from the newest intact checkpoint in ``out``.
         total_steps: On resume, a larger budget (``None`` keeps it).
         progress: On resume, show the progress bar or not.
+        keep_models: On resume, keep every checkpoint's model from now on (or stop keeping them).
 
     Raises:
         RmdslError: An existing run without ``resume``, nothing to resume,
@@ -213,16 +215,19 @@ def train_skill(config: SkillConfig | None, out: str | Path, resume: bool = Fals
         stored = rundir.read_config()
         if not is_skill_config(stored):
             raise RmdslError(f"{rundir.path} is a task's run, not a skill run; resume it with rmc train --resume {rundir.path}")
-        changes = {k: v for k, v in (("total_steps", total_steps), ("progress", progress)) if v is not None}
+        changes = {k: v for k, v in (("total_steps", total_steps), ("progress", progress), ("keep_models", keep_models))
+                   if v is not None}
         config = make_skill_config(LEGACY, stored, changes, domain_defaults=False)
         if config.total_steps < int(stored["total_steps"]):
             raise RmdslError(f"{rundir.path} trains to {stored['total_steps']} steps; a resume may train longer, not shorter")
     assert config is not None
     with rundir.writing():
-        return _train(config, rundir, resume, stored_steps=int(stored["total_steps"]) if resume else None)
+        return _train(config, rundir, resume, stored_steps=int(stored["total_steps"]) if resume else None,
+                      stored_keep=bool(stored.get("keep_models", False)) if resume else False)
 
 
-def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int | None) -> TrainResult:
+def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int | None,
+           stored_keep: bool = False) -> TrainResult:
     if config.torch_threads:
         th.set_num_threads(config.torch_threads)
     env = Monitor(make_goal_env(config))
@@ -230,6 +235,10 @@ def _train(config: SkillConfig, rundir: RunDir, resume: bool, stored_steps: int 
     if resume:
         model, state = _restore(rundir, env, config.device)
         rundir.extend(config.to_yaml(), config.total_steps, stored_steps)
+        if config.keep_models != stored_keep:
+            rundir.record_config(config.to_yaml())
+        if config.keep_models:
+            rundir.keep_model(rundir.latest_checkpoint())  # the one resumed from
         episodes_done, hours = state["episodes"], state["hours"]
         rundir.truncate_log(EPISODES, state["step"], max_episode=episodes_done)
         rundir.truncate_log(EVAL, state["step"])
@@ -279,6 +288,7 @@ def _restore(rundir: RunDir, env, device: str) -> tuple[SAC, dict]:
             print(f"rmc skills: checkpoint {ckpt.name} is damaged: {exc}", file=sys.stderr)
             continue
         print(f"rmc skills: resuming from checkpoint {ckpt.name} (step {state['step']})", file=sys.stderr)
+        rundir.point_latest(ckpt)
         return model, state
     if not problems:
         raise RmdslError(f"{rundir.path} has no complete checkpoint to resume from")

@@ -231,12 +231,17 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         except RmdslError:
             setup.env.close()
             raise
-        stopping_before = bool(rundir.read_config().get("stop_when_solved", False))
+        stored = rundir.read_config()
+        stopping_before = bool(stored.get("stop_when_solved", False))
         if not config.stop_when_solved:
             rundir.forget_solved()  # also after a kill between the config's rewrite and solved.json's removal
         rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
         if config.stop_when_solved != stopping_before:
             rundir.set_stop_when_solved(config.to_yaml(), config.stop_when_solved)
+        if config.keep_models != bool(stored.get("keep_models", False)):
+            rundir.record_config(config.to_yaml())
+        if config.keep_models:
+            rundir.keep_model(rundir.latest_checkpoint())  # the one resumed from (_restore pointed LATEST at it)
         episodes_done = state["episodes"]
         step = state["step"]
         # Rows logged after the checkpoint describe work that is being redone.

@@ -17,7 +17,9 @@ from pathlib import Path
 from rmdsl.errors import RmdslError
 from rmdsl.report.runs import find_runs
 from rmdsl.runs.run_dir import CONFIG, EPISODES, EVAL, SOLVED, TASK, VERSIONS, RunDir, read_progress
-from rmdsl.runs.stored import RESUMABLE_KEYS
+from rmdsl.runs.config import make_config
+from rmdsl.runs.skill_config import RESUMABLE as SKILL_RESUMABLE, is_skill_config
+from rmdsl.runs.stored import stored_differences
 
 __all__ = ["EVIDENCE_FILES", "collect"]
 
@@ -28,14 +30,17 @@ EVIDENCE_FILES = (CONFIG, TASK, VERSIONS, EPISODES, EVAL, SOLVED)
 def collect(source: Path, dest: Path, stream=None) -> list[Path]:
     """Copies the evidence files of every run under ``source`` to the same place under ``dest``.
 
-    A copy in ``dest`` is kept, with a warning, when it is further than the
-    run: it finished (its budget trained, or ``solved.json``) and the run has
-    not, or neither finished and it logged more steps. A run started again
-    from scratch on a new machine, with the id of one collected in an earlier
-    session, would otherwise replace the longer evidence with its own first
-    steps; a finished run replaces an unfinished copy even when it stopped
-    sooner (``stop_when_solved``). A copy whose settings differ (other than
-    those a resumed run may change) is another run, and is kept too.
+    A copy already in ``dest`` is replaced by the run's files when the run
+    continues it (the copy's evaluations are the first of the run's) or
+    finished where the copy did not; it is kept, with a warning, when it
+    finished (its budget trained, or ``solved.json``) and the run has not, or
+    when it logged more steps. A run started again from scratch on a new
+    machine, with the id of one collected in an earlier session, would
+    otherwise replace the longer evidence with its own first steps, while a
+    run that stopped at its solved evaluation (``stop_when_solved``)
+    replaces an unfinished copy even when it stopped sooner. A copy of a
+    run with other settings (:func:`rmdsl.runs.stored.stored_differences`,
+    the rule ``--resume`` applies) is another run, and is kept too.
 
     Args:
         source: A folder of runs.
@@ -55,10 +60,9 @@ def collect(source: Path, dest: Path, stream=None) -> list[Path]:
             if other:
                 print(f"collect: kept {target} over {run}: another run ({', '.join(other)} differ)", file=stream)
                 continue
-            here, there = _how_far(run), _how_far(target)
-            if there > here:
-                print(f"collect: kept {target} ({_describe(there)}) over {run} ({_describe(here)}): it got further",
-                      file=stream)
+            why = _keep_copy(run, target)
+            if why:
+                print(f"collect: kept {target} over {run}: {why}", file=stream)
                 continue
         target.mkdir(parents=True, exist_ok=True)
         for name in EVIDENCE_FILES:
@@ -70,34 +74,53 @@ def collect(source: Path, dest: Path, stream=None) -> list[Path]:
     return copied
 
 
-def _how_far(run: Path) -> tuple[bool, int]:
-    """(finished, steps): finished runs rank above unfinished ones, which rank by their steps."""
+def _keep_copy(run: Path, copy: Path) -> str | None:
+    """Why the copy is worth more than the run's files (``None``: replace it)."""
+    (run_done, run_steps), (copy_done, copy_steps) = _progress(run), _progress(copy)
+    if _continues(run, copy) and run_steps >= copy_steps:
+        return None
+    if run_done != copy_done:
+        return None if run_done else f"it finished ({copy_steps} steps), the run has not ({run_steps} steps)"
+    if copy_steps > run_steps:
+        return f"it got further ({copy_steps} steps, the run {run_steps})"
+    return None
+
+
+def _progress(run: Path) -> tuple[bool, int]:
+    """(finished: its budget trained or ``solved.json``, steps logged)."""
     steps = read_progress(RunDir(run)).steps
     try:
         budget = int(RunDir(run).read_config().get("total_steps", 0))
     except (RmdslError, TypeError, ValueError):
         budget = 0
-    finished = (run / SOLVED).is_file() or 0 < budget <= steps
-    return (finished, 0 if finished else steps)
+    return (run / SOLVED).is_file() or 0 < budget <= steps, steps
 
 
-def _describe(far: tuple[bool, int]) -> str:
-    return "finished" if far[0] else f"{far[1]} steps"
+def _continues(run: Path, copy: Path) -> bool:
+    """Whether the copy's evaluations (at least one) are the first ones of the run: the same run, further on."""
+    try:
+        ours = (run / EVAL).read_text(encoding="utf-8").splitlines()
+        theirs = (copy / EVAL).read_text(encoding="utf-8").splitlines()
+    except (OSError, ValueError):
+        return False
+    return len(theirs) > 1 and ours[:len(theirs)] == theirs
 
 
 def _other_settings(run: Path, copy: Path) -> list[str]:
-    """Where two runs differ: settings both ``config.yaml`` files hold (but those a resumed run may change), the task.
+    """The settings (and ``task.rm``) in which the copy is another run than the run, by ``--resume``'s rule.
 
-    A key only one of them holds is a setting added to (or gone from) rmdsl
-    between the two, at its default; ``task`` names the task where the runs
-    were made (a path on each machine), ``task.rm`` is the task itself.
+    A key only one of them stores is a setting added to rmdsl between the two,
+    at its default; a budget may differ (a resumed run may train longer).
+    Skill runs, which have a configuration of their own, compare the keys
+    both store, except those a resumed skill run may change.
     """
     try:
-        a, b = RunDir(run).read_config(), RunDir(copy).read_config()
+        ours, theirs = RunDir(run).read_config(), RunDir(copy).read_config()
+        if is_skill_config(ours) or is_skill_config(theirs):
+            return sorted(k for k in set(ours) & set(theirs)
+                          if k not in SKILL_RESUMABLE and ours[k] != theirs[k])
+        task = (run / TASK).read_text(encoding="utf-8") if (run / TASK).is_file() else ""
+        found = stored_differences(copy, make_config(ours), task)
     except RmdslError:
-        return []  # an unreadable copy is replaced
-    differ = sorted(k for k in set(a) & set(b) if k not in RESUMABLE_KEYS and k != "task" and a[k] != b[k])
-    texts = [p / TASK for p in (run, copy)]
-    if all(t.is_file() for t in texts) and texts[0].read_bytes() != texts[1].read_bytes():
-        differ.append(TASK)
-    return differ
+        return []  # an unreadable copy (or run) is not protected: the run's files are the evidence now
+    return [key for key, _, _ in found if key != "total_steps"]

@@ -46,7 +46,7 @@ FRACTIONS = (0.5, 0.9)
 #: Settings that may differ between the seeds of one method without mixing results.
 RUN_ONLY_SETTINGS = frozenset({
     "seed", "total_steps", "progress", "device", "torch_threads", "checkpoint_every", "eval_every", "eval_episodes", "log_every",
-    "stop_when_solved",
+    "stop_when_solved", "keep_models",
 })
 
 

@@ -220,6 +220,10 @@ class RunDir:
             (self.path / FINAL_MODEL).unlink(missing_ok=True)
         write_text_atomic(self.path / CONFIG, config_yaml)
 
+    def record_config(self, config_yaml: str) -> None:
+        """Rewrites ``config.yaml`` with a resumed run's new value of a setting that changes nothing it learned."""
+        write_text_atomic(self.path / CONFIG, config_yaml)
+
     def forget_solved(self) -> None:
         """Removes :data:`SOLVED`: the run is no longer one that ``stop_when_solved`` ended."""
         (self.path / SOLVED).unlink(missing_ok=True)
@@ -404,12 +408,24 @@ class RunDir:
             raise
         write_text_atomic(self.checkpoints / LATEST, name + "\n")
         if keep_model:
-            self._keep_model(final / "model.zip", step)
+            self.keep_model(final)
         self._prune(keep=name)
         return final
 
-    def _keep_model(self, model_zip: Path, step: int) -> None:
+    def keep_model(self, ckpt: Path) -> None:
+        """Keeps the model of the checkpoint ``ckpt`` under :data:`MODELS` (``keep_models``).
+
+        Resume keeps the checkpoint it starts from too: a kill between a
+        checkpoint and this call leaves it unkept.
+
+        Raises:
+            RmdslError: ``models`` is a file or a symbolic link, not the run's folder.
+        """
+        step = int(_CHECKPOINT_NAME.fullmatch(ckpt.name).group(1))
+        model_zip = ckpt / "model.zip"
         models = self.path / MODELS
+        if models.is_symlink() or (models.exists() and not models.is_dir()):
+            raise RmdslError(f"{models} is not a folder of this run's models; move it away to keep models")
         models.mkdir(exist_ok=True)
         tmp = models / f".step-{step:09d}.{secrets.token_hex(6)}.zip"
         try:
@@ -439,8 +455,8 @@ class RunDir:
 
         Args:
             step: ``None``: the final model, then each checkpoint's, newest
-                first. A step: the model kept at that step, then the
-                checkpoint's of that step.
+                first. A step: the checkpoint's model of that step (it has a
+                manifest), then the one kept at that step.
 
         Raises:
             RmdslError: No model at all, or none at ``step`` (naming the steps there are).
@@ -452,7 +468,7 @@ class RunDir:
             if not found:
                 raise RmdslError(f"{self.path} has no final model and no checkpoint")
             return found
-        found = [p for p in (self.kept_models().get(step), checkpoints.get(step)) if p is not None]
+        found = [p for p in (checkpoints.get(step), self.kept_models().get(step)) if p is not None]  # verified first
         if not found:
             steps = sorted(set(self.kept_models()) | set(checkpoints))
             there = ", ".join(str(s) for s in steps) if steps else "none"
@@ -460,14 +476,13 @@ class RunDir:
             raise RmdslError(f"{self.path} has no model at step {step}; models at steps: {there}{hint}")
         return found
 
-    @staticmethod
-    def verify_model(path: Path) -> None:
+    def verify_model(self, path: Path) -> None:
         """Checks a checkpoint's model against its manifest; a final or kept model is checked by loading it.
 
         Raises:
             CheckpointDamaged: The checkpoint's model does not match its manifest.
         """
-        if path.parent.parent.name == CHECKPOINTS:
+        if path.parent.parent == self.checkpoints:
             checkpoint_manifest.verify(path.parent, only=[path.name])
 
     def save_final(self, model) -> Path:
@@ -494,6 +509,9 @@ class RunDir:
                 shutil.rmtree(p, ignore_errors=True)
         for p in self.checkpoints.glob(".step-*"):  # leftovers of a killed save
             shutil.rmtree(p, ignore_errors=True)
+        if (self.path / MODELS).is_dir():
+            for p in (self.path / MODELS).glob(".step-*.zip"):  # of a killed keep_model
+                p.unlink(missing_ok=True)
 
     # -- CSV logs ----------------------------------------------------------------
     def append_row(self, name: str, row: dict[str, Any]) -> None:

@@ -43,7 +43,7 @@ __all__ = ["LEGACY", "SKILL_KEY", "SKILL_RULES", "SkillConfig", "is_skill_config
 #: The key that marks a stored configuration as a skill run's.
 SKILL_KEY = "skill"
 #: Keys a resumed skill run may change.
-RESUMABLE = ("total_steps", "progress")
+RESUMABLE = ("total_steps", "progress", "keep_models")
 #: The values of keys added after the first skill runs, as those runs were trained (applied under a stored config).
 LEGACY = {"reward_scale": 1.0, "progress_reward": 0.0, "goal_offset": False, "chain_goals": 1, "end_on_fall": False,
           "fall_reward": 0.0}

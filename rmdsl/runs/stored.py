@@ -18,8 +18,8 @@ from rmdsl.runs.run_dir import TASK, RunDir
 __all__ = ["RESUMABLE_KEYS", "another_run", "stored_differences"]
 
 #: The settings a resumed run may change: train longer, show or hide the progress bar, stop (or not)
-#: at the first solved evaluation. None of them changes what a step learns.
-RESUMABLE_KEYS = ("total_steps", "progress", "stop_when_solved")
+#: at the first solved evaluation, keep every checkpoint's model (or not). None of them changes what a step learns.
+RESUMABLE_KEYS = ("total_steps", "progress", "stop_when_solved", "keep_models")
 #: The current defaults of the keys whose default changed (:data:`rmdsl.runs.config.FORMER_DEFAULTS`).
 _NEW_DEFAULTS = {f.name: f.default for f in fields(TrainConfig) if f.name in FORMER_DEFAULTS}
 

@@ -37,7 +37,7 @@ from rmdsl.errors import RmdslError
 from rmdsl.runs.config import TrainConfig, coerce, make_config
 from rmdsl.runs.run_dir import RunDir
 from rmdsl.runs.skill_config import SKILL_KEY, is_skill_config
-from rmdsl.runs.stored import RESUMABLE_KEYS, another_run
+from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, resumable_values
 from rmdsl.learners.geometry_shaping import GeometryPotential
 from rmdsl.learners.shaping import potentials
 
@@ -63,8 +63,8 @@ class ResolvedRun:
             else ``None``.
         stored_in: The run directory the run was read from
             (:meth:`stored`), else ``None``.
-        stored_steps: The ``total_steps`` stored there when it was read
-            (a resume may raise it), else ``None``.
+        stored_resumable: The values of :data:`RESUMABLE_KEYS` stored there
+            when it was read (a resume may change them), else ``None``.
     """
 
     config: TrainConfig
@@ -73,7 +73,12 @@ class ResolvedRun:
     potentials: np.ndarray | None
     geometry: GeometryPotential | None = None
     stored_in: Path | None = None
-    stored_steps: int | None = None
+    stored_resumable: dict[str, Any] | None = None
+
+    @property
+    def stored_steps(self) -> int | None:
+        """The ``total_steps`` stored where the run was read from (``None``: not read from a run directory)."""
+        return None if self.stored_resumable is None else self.stored_resumable["total_steps"]
 
     @classmethod
     def resolve(cls, config: TrainConfig, task: Task | str | None = None) -> ResolvedRun:
@@ -129,10 +134,12 @@ class ResolvedRun:
             raise RmdslError(f"{run.path} never evaluates (eval_every 0), so stop_when_solved cannot end it; "
                              "train a new run with eval_every and stop_when_solved")
         config = make_config(stored, changes)
-        was = coerce("total_steps", stored.get("total_steps", TrainConfig.total_steps))
+        kept = resumable_values(stored)
+        was = kept["total_steps"]
         if config.total_steps < was:
             raise another_run(run.path, [("total_steps", was, config.total_steps)])
-        return replace(cls.resolve(config, task=run.read_task()), stored_in=run.path, stored_steps=was)
+        return replace(cls.resolve(config, task=run.read_task()), stored_in=run.path,
+                       stored_resumable=kept)
 
     def is_stored_in(self, path: str | Path) -> bool:
         """Whether this run was read from the run directory ``path`` (:meth:`stored`): it is the run stored there."""

@@ -38,7 +38,7 @@ from rmdsl.learners.obs_normalization import ObsNormalizationCallback
 from rmdsl.runs import checkpoint_manifest
 from rmdsl.runs.checkpoint_manifest import CheckpointDamaged
 from rmdsl.learners.resolved_run import ResolvedRun
-from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, stored_differences
+from rmdsl.runs.stored import RESUMABLE_KEYS, another_run, resumable_values, stored_differences
 from rmdsl.learners.subnormals import flushing_subnormals
 from rmdsl.runs.csv_log import log_dicts
 from rmdsl.runs.run_dir import EPISODES, EVAL, RunDir
@@ -231,14 +231,14 @@ def _train(run: ResolvedRun | TrainConfig, rundir: RunDir, resume: bool, skill=N
         except RmdslError:
             setup.env.close()
             raise
-        stored = rundir.read_config()
-        stopping_before = bool(stored.get("stop_when_solved", False))
+        # The stored values of the settings a resume may change (read once, where the run was resolved from).
+        stored = run.stored_resumable if run.is_stored_in(out) else resumable_values(rundir.read_config())
         if not config.stop_when_solved:
             rundir.forget_solved()  # also after a kill between the config's rewrite and solved.json's removal
-        rundir.extend(config.to_yaml(), config.total_steps, run.stored_steps if run.is_stored_in(out) else None)
-        if config.stop_when_solved != stopping_before:
+        rundir.extend(config.to_yaml(), config.total_steps, stored["total_steps"])
+        if config.stop_when_solved != stored["stop_when_solved"]:
             rundir.set_stop_when_solved(config.to_yaml(), config.stop_when_solved)
-        if config.keep_models != bool(stored.get("keep_models", False)):
+        if config.keep_models != stored["keep_models"]:
             rundir.record_config(config.to_yaml())
         if config.keep_models:
             rundir.keep_model(rundir.latest_checkpoint())  # the one resumed from (_restore pointed LATEST at it)

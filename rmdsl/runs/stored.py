@@ -12,16 +12,25 @@ from pathlib import Path
 from typing import Any
 
 from rmdsl.errors import RmdslError
-from rmdsl.runs.config import FORMER_DEFAULTS, KEYS, TrainConfig, make_config
+from rmdsl.runs.config import FORMER_DEFAULTS, KEYS, TrainConfig, coerce, make_config
 from rmdsl.runs.run_dir import TASK, RunDir
 
-__all__ = ["RESUMABLE_KEYS", "another_run", "stored_differences"]
+__all__ = ["RESUMABLE_KEYS", "another_run", "resumable_values", "stored_differences"]
 
 #: The settings a resumed run may change: train longer, show or hide the progress bar, stop (or not)
 #: at the first solved evaluation, keep every checkpoint's model (or not). None of them changes what a step learns.
 RESUMABLE_KEYS = ("total_steps", "progress", "stop_when_solved", "keep_models")
 #: The current defaults of the keys whose default changed (:data:`rmdsl.runs.config.FORMER_DEFAULTS`).
 _NEW_DEFAULTS = {f.name: f.default for f in fields(TrainConfig) if f.name in FORMER_DEFAULTS}
+
+
+def resumable_values(stored: dict[str, Any]) -> dict[str, Any]:
+    """The values of :data:`RESUMABLE_KEYS` a stored ``config.yaml`` holds (a key it lacks: the default).
+
+    Raises:
+        RmdslError: A value the key's rule refuses.
+    """
+    return {k: coerce(k, stored[k]) if k in stored else getattr(TrainConfig, k) for k in RESUMABLE_KEYS}
 
 
 def stored_differences(path: str | Path, config: TrainConfig, task_source: str) -> list[tuple[str, Any, Any]]:

@@ -4,8 +4,9 @@
 # on one seed with a deterministic evaluation every 10k; the median pruner
 # stops trials that are behind the earlier ones at the same step (from 30k
 # steps on, after 3 finished trials). eight-tasks.yaml's recipe (learning rate
-# 1e-3, batch 200, 2x256) solves the task at about 70k steps, so it is the
-# first trial: the search has to beat it.
+# 1e-3, batch 200, 2x256) solved the task at 60-70k steps in that study, so it
+# is the first trial: the search has to beat it (in this search, on seed 0,
+# it did not solve the task by 100k; results/tune has the whole search).
 #   rmc tune examples/tuning/hc1-crossq-crm.yaml                 # make (or continue) the search
 #   rmc tune examples/tuning/hc1-crossq-crm.yaml --status        # from another shell
 #   rmc tune examples/tuning/hc1-crossq-crm.yaml --best -o best.yaml
